@@ -1,0 +1,166 @@
+"""Per-ray search for the boundary of the domain of attraction (THEORY.md §5).
+
+:class:`ClosedLoop` runs the unperturbed closed loop from ``x0`` until its outcome is certain:
+
+* ``converged`` — certified by :class:`~doa.certificates.TerminalCertificate`;
+* ``diverged`` — a modal coordinate left its null-controllable interval;
+* ``undecided`` — the step budget ran out (never counted as converged);
+* ``solver_failed:<status>`` — a QP solve failed.
+
+:func:`search_ray` bisects on ``[r_lo, r_hi]`` with the invariant *r_lo was seen to converge and r_hi to
+diverge (or is r_ncr)* until ``r_hi - r_lo <= tol r_hi``, then checks a few radii below ``r_lo``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .certificates import NullControllableRegion, TerminalCertificate, null_controllable_region
+from .controllers import SOLVED, make_controller
+from .plant import Plant
+
+CONVERGED, DIVERGED, UNDECIDED = "converged", "diverged", "undecided"
+# ray statuses
+OK, CAPPED, NOT_STAR = "ok", "capped", "not_star_shaped"
+RAY_STATUSES = (OK, CAPPED, UNDECIDED, NOT_STAR, "solver_failed")
+
+STAR_CHECK = (0.25, 0.5, 0.75)  # fractions of r_lo re-simulated to catch non-star-shaped rays
+RETRY_BUDGET = 4  # an undecided run is retried once with this many times the budget
+
+
+@dataclass(frozen=True)
+class RayResult:
+    """Outcome of one ray search (like scipy's RootResults: bracket, status, counters)."""
+
+    r_lo: float
+    r_hi: float
+    r_ncr: float
+    status: str
+    n_sims: int
+    n_steps: int
+    n_bisect: int
+    wall_s: float
+    r_undecided: float = np.nan
+
+
+class ClosedLoop:
+    """A controller on its plant with the certificates that end a run early.
+
+    Parameters
+    ----------
+    plant, fault_name, controller : what to simulate
+    params : controller parameters (horizon, weights, ...)
+    max_steps : step budget of one run
+    """
+
+    def __init__(self, plant: Plant, fault_name: str, controller: str, params: dict | None = None,
+                 max_steps: int = 2000):
+        fault = plant.fault(fault_name)
+        self.plant = plant
+        self.ctl = make_controller(controller, plant, fault, **(params or {}))
+        self.ncr: NullControllableRegion = null_controllable_region(plant.A, plant.Bv, self.ctl.v_range)
+        self.cert = TerminalCertificate(self.ctl.A_cl, *self.ctl.free_region())
+        self.max_steps = max_steps
+        self.lo = fault.lo.astype(float).copy()
+        self.hi = fault.hi.astype(float).copy()
+        for i, p in fault.stuck:
+            self.lo[i] = self.hi[i] = p
+        self.ABv = plant.Bv @ plant.B
+
+    def run(self, x0: np.ndarray, budget: int | None = None) -> tuple[str, int]:
+        """Simulate from ``x0`` until certain; return ``(outcome, QP steps taken)``."""
+        A, ABv, ctl, cert, ncr = self.plant.A, self.ABv, self.ctl, self.cert, self.ncr
+        lo, hi = self.lo, self.hi
+        x = np.array(x0, dtype=float)
+        budget = self.max_steps if budget is None else budget
+        next_try = 0  # roll-out attempts back off after a failure
+        wait = 1
+        for t in range(budget):
+            if ncr.left(x):
+                return DIVERGED, t
+            if t >= next_try and cert.in_free(x):
+                ok, _ = cert.certifies(x)
+                if ok:
+                    return CONVERGED, t
+                next_try, wait = t + wait, wait * 2
+            mv = ctl.step(x)
+            if mv.status != SOLVED:
+                return mv.status, t + 1
+            u = np.minimum(np.maximum(mv.u, lo), hi)
+            x = A @ x + ABv @ u
+        if ncr.left(x):
+            return DIVERGED, budget
+        return UNDECIDED, budget
+
+
+def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float = 1e6,
+               r_start: float = 1.0) -> RayResult:
+    """Largest ``r`` with ``x0 = r d`` converging, bracketed to ``r_hi - r_lo <= tol r_hi``.
+
+    Parameters
+    ----------
+    d : (n,) unit direction
+    tol : relative bracket width
+    r_cap : doubling cap when the NCR gives no bound along ``d`` (status ``capped`` when reached)
+    r_start : first radius of the doubling
+    """
+    t0 = time.perf_counter()
+    n_sims = n_steps = n_bisect = 0
+    status = OK
+    r_ncr = loop.ncr.radius(d)
+
+    def sim(r):
+        nonlocal n_sims, n_steps
+        out, steps = loop.run(r * d)
+        n_sims += 1
+        n_steps += steps
+        if out == UNDECIDED:
+            out, steps = loop.run(r * d, RETRY_BUDGET * loop.max_steps)
+            n_sims += 1
+            n_steps += steps
+        return out
+
+    r_lo, r_hi = 0.0, r_ncr
+    r_und = np.nan
+    if not np.isfinite(r_ncr):  # no anti-stable mode excited: expand by doubling
+        r = r_start
+        while True:
+            out = sim(r)
+            if out == CONVERGED:
+                r_lo = r
+                if r >= r_cap:
+                    status, r_hi = CAPPED, np.inf
+                    break
+                r *= 2
+                continue
+            if out == DIVERGED:
+                r_hi = r
+            elif out == UNDECIDED:
+                status, r_hi, r_und = UNDECIDED, np.inf, r
+            else:
+                status, r_hi = "solver_failed", np.inf
+            break
+    # invariant: r_lo converged (or is 0), r_hi diverged or is r_ncr, r_lo < r_hi
+    while status == OK and r_hi - r_lo > tol * r_hi:
+        r = 0.5 * (r_lo + r_hi)
+        out = sim(r)
+        n_bisect += 1
+        if out == CONVERGED:
+            r_lo = r
+        elif out == DIVERGED:
+            r_hi = r
+        elif out == UNDECIDED:
+            status, r_und = UNDECIDED, r
+        else:
+            status = "solver_failed"
+    if status == OK and r_lo > 0:
+        for frac in STAR_CHECK:
+            out = sim(frac * r_lo)
+            if out != CONVERGED:
+                status = NOT_STAR if out == DIVERGED else (UNDECIDED if out == UNDECIDED else "solver_failed")
+                r_und = frac * r_lo if out == UNDECIDED else r_und
+                break
+    return RayResult(r_lo, r_hi, r_ncr, status, n_sims, n_steps, n_bisect, time.perf_counter() - t0, r_und)

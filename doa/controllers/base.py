@@ -1,0 +1,177 @@
+"""Controller protocol, registry, and the condensed MPC quadratic program shared by the MPC controllers.
+
+A controller is built for one plant and one actuator condition and answers one question per step:
+``step(x, u_prev) -> Move``.  Register a new one with :func:`register`; :func:`make_controller` builds it by
+name (an unknown name lists the valid ones).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, NamedTuple, Protocol
+
+import numpy as np
+import piqp
+
+from ..errors import unknown_name
+from ..plant import Fault, Plant
+
+SOLVED = "solved"
+
+
+class Move(NamedTuple):
+    """One controller decision.
+
+    v_d : ndarray (d,) desired virtual control; u : ndarray (m,) actuator commands;
+    status : ``"solved"`` or ``"solver_failed:<piqp status>"``.
+    """
+
+    v_d: np.ndarray
+    u: np.ndarray
+    status: str
+
+
+class Controller(Protocol):
+    """What the simulator needs of a controller."""
+
+    name: str
+
+    def step(self, x: np.ndarray, u_prev: np.ndarray | None = None, ref: np.ndarray | None = None) -> Move:
+        """Decide the move at state ``x`` (n,); ``u_prev`` (m,) the last position; ``ref`` (N k,) future outputs."""
+
+
+_REGISTRY: dict[str, Callable[..., Controller]] = {}
+
+
+def register(name: str):
+    """Class decorator registering a controller factory under ``name``."""
+
+    def deco(cls):
+        cls.name = name
+        _REGISTRY[name] = cls
+        return cls
+
+    return deco
+
+
+def controller_names() -> list[str]:
+    """Registered controller names."""
+    return sorted(_REGISTRY)
+
+
+def make_controller(name: str, plant: Plant, fault: Fault, **params) -> Controller:
+    """Build the controller registered as ``name`` for ``plant`` under ``fault``."""
+    if name not in _REGISTRY:
+        raise unknown_name("controller", name, _REGISTRY)
+    return _REGISTRY[name](plant, fault, **params)
+
+
+def prediction(A: np.ndarray, Bin: np.ndarray, C: np.ndarray, N: int, w: np.ndarray | None = None):
+    """Stacked output predictions ``Y = H x0 + S Z + y_w`` over ``j = 1..N`` (paper eq. 18).
+
+    Parameters
+    ----------
+    A : (n, n); Bin : (n, p) input matrix of the decision variable; C : (k, n); N : horizon
+    w : (n,), optional
+        Constant additive input to the state equation (e.g. ``B_v v_st`` of a stuck actuator).
+
+    Returns
+    -------
+    H : (N k, n), S : (N k, N p), y_w : (N k,)
+    """
+    n, p = Bin.shape
+    k = C.shape[0]
+    H = np.zeros((N * k, n))
+    S = np.zeros((N * k, N * p))
+    y_w = np.zeros(N * k)
+    Apow = np.eye(n)
+    CAB = []  # C A^j Bin, j = 0..N-1
+    xw = np.zeros(n)
+    for j in range(N):
+        CAB.append(C @ Apow @ Bin)
+        if w is not None:
+            xw = A @ xw + w
+            y_w[j * k:(j + 1) * k] = C @ xw
+        Apow = A @ Apow
+        H[j * k:(j + 1) * k] = C @ Apow
+    for j in range(N):
+        for i in range(j + 1):
+            S[j * k:(j + 1) * k, i * p:(i + 1) * p] = CAB[j - i]
+    return H, S, y_w
+
+
+@dataclass(eq=False)
+class CondensedMPC:
+    """``min_z ½ z'Pz + (Lx x + c0)'z`` subject to ``lo <= G z <= hi`` (or box bounds), on piqp.
+
+    Built once; each step only the linear term is updated (piqp DenseSolver setup/update).
+
+    Attributes
+    ----------
+    P : (N p, N p) Hessian ``S'Q̄S + R̄``; Lx : (N p, n); c0 : (N p,)
+    Lw : (N p, N k) or None, the linear term of a stacked output reference ``W`` (``c += Lw W``)
+    G : (q, N p) or None (then ``lo``/``hi`` are box bounds on z); lo, hi : (q,) or (N p,)
+    """
+
+    P: np.ndarray
+    Lx: np.ndarray
+    c0: np.ndarray
+    G: np.ndarray | None
+    lo: np.ndarray
+    hi: np.ndarray
+    Lw: np.ndarray | None = None
+    eps: float = 1e-9
+
+    def __post_init__(self):
+        self.solver = piqp.DenseSolver()
+        s = self.solver.settings
+        s.verbose = False
+        s.compute_timings = False
+        s.eps_abs = self.eps
+        s.eps_rel = self.eps
+        s.max_iter = 500
+        P = np.asfortranarray(self.P)
+        c = np.ascontiguousarray(self.c0)
+        if self.G is None:
+            self.solver.setup(P, c, None, None, None, None, None, self.lo, self.hi)
+        else:
+            self.solver.setup(P, c, None, None, np.asfortranarray(self.G), self.lo, self.hi, None, None)
+        # unconstrained minimiser z(x) = Kz x + kz
+        self.Kz = -np.linalg.solve(self.P, self.Lx)
+        self.kz = -np.linalg.solve(self.P, self.c0)
+
+    def solve(self, x: np.ndarray, ref: np.ndarray | None = None) -> tuple[np.ndarray, str]:
+        """Optimal z for state ``x`` (and stacked reference ``ref``, shape (N k,)).
+
+        Status ``"solved"`` or ``"solver_failed:<piqp status>"``.
+        """
+        c = self.Lx @ x + self.c0
+        if ref is not None:
+            c = c + self.Lw @ ref
+        self.solver.update(c=c)
+        st = self.solver.solve()
+        if st != piqp.PIQP_SOLVED:
+            return self.solver.result.x.copy(), f"solver_failed:{st.name}"
+        return self.solver.result.x.copy(), SOLVED
+
+    def constraint_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """All constraints as ``lo <= G z <= hi`` (box bounds expanded to identity rows)."""
+        G = np.eye(self.P.shape[0]) if self.G is None else self.G
+        return G, self.lo, self.hi
+
+
+def condense(plant: Plant, Bin: np.ndarray, Q: np.ndarray, R: np.ndarray, N: int,
+             z_star: np.ndarray, w: np.ndarray | None, G, lo, hi) -> CondensedMPC:
+    """Condense the output-regulation cost of eq. 16 for decision ``z_j`` with input matrix ``Bin``.
+
+    Cost ``sum_j y_j'Q y_j + (z_{j-1} - z*)'R(z_{j-1} - z*)``, ``j = 1..N``; ``z_star`` has shape (p,).
+    """
+    H, S, y_w = prediction(plant.A, Bin, plant.C, N, w)
+    Qb = np.kron(np.eye(N), Q)
+    Rb = np.kron(np.eye(N), R)
+    SQ = S.T @ Qb
+    P = SQ @ S + Rb
+    P = (P + P.T) / 2
+    Lx = SQ @ H
+    c0 = SQ @ y_w - Rb @ np.tile(z_star, N)
+    return CondensedMPC(P, Lx, c0, G, lo, hi, Lw=-SQ)
