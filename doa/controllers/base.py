@@ -120,7 +120,7 @@ class CondensedMPC:
     lo: np.ndarray
     hi: np.ndarray
     Lw: np.ndarray | None = None
-    eps: float = 1e-9
+    eps: float = 1e-12  # piqp eps_abs (eps_rel = eps * 1e-2): first moves exact to ~1e-9
 
     def __post_init__(self):
         self.solver = piqp.DenseSolver()
@@ -128,7 +128,7 @@ class CondensedMPC:
         s.verbose = False
         s.compute_timings = False
         s.eps_abs = self.eps
-        s.eps_rel = self.eps
+        s.eps_rel = self.eps * 1e-2
         s.max_iter = 500
         P = np.asfortranarray(self.P)
         c = np.ascontiguousarray(self.c0)

@@ -54,13 +54,18 @@ class FCAMPC(MPCController):
     Parameters
     ----------
     plant, fault : the plant and its actuator condition
-    N : horizon (default: the plant's); Q_scale, R_scale : multiply the plant's Q and R_v
+    N : horizon (default: the plant's); Q_scale, R_scale : multiply Q and R_v
     W_p : (m, m) allocation weight (default: the plant's)
+    Q : (k, k), R : (d, d) weights overriding the plant's Q and R_v
     """
 
     def __init__(self, plant: Plant, fault: Fault, N: int | None = None, Q_scale: float = 1.0,
-                 R_scale: float = 1.0, W_p: np.ndarray | None = None):
+                 R_scale: float = 1.0, W_p: np.ndarray | None = None, Q: np.ndarray | None = None,
+                 R: np.ndarray | None = None):
         df = plant.defaults
+        Q = df.Q if Q is None else np.asarray(Q, dtype=float)
+        R = df.R_v if R is None else np.asarray(R, dtype=float)
+        W_p = None if W_p is None else np.asarray(W_p, dtype=float)
         self.N = N or df.N
         self.alloc = build_allocator(plant.B, fault, df.W_p if W_p is None else W_p)
         self.B = plant.B
@@ -72,7 +77,7 @@ class FCAMPC(MPCController):
         G = np.kron(np.eye(self.N), Fh)
         lo = np.tile(self.alloc.lo[h] - self.alloc.u0[h], self.N)
         hi = np.tile(self.alloc.hi[h] - self.alloc.u0[h], self.N)
-        self.qp = condense(plant, plant.Bv, Q_scale * df.Q, R_scale * df.R_v, self.N, np.zeros(d), None,
+        self.qp = condense(plant, plant.Bv, Q_scale * Q, R_scale * R, self.N, np.zeros(d), None,
                            G, lo, hi)
         self.E = np.hstack([self.alloc.F, np.zeros((plant.m, (self.N - 1) * d))])
         self.e0 = self.alloc.u0
@@ -94,10 +99,12 @@ class StandardMPC(MPCController):
     Parameters
     ----------
     target : ``"steady"`` (input cost on ``u - u*``, offset-free, THEORY.md §2) or ``"zero"`` (``u'Ru``)
+    N, Q_scale, R_scale, Q (k, k), R (m, m) : horizon and weights as for ``fca`` (R overrides R_u)
     """
 
     def __init__(self, plant: Plant, fault: Fault, N: int | None = None, Q_scale: float = 1.0,
-                 R_scale: float = 1.0, target: str = "steady"):
+                 R_scale: float = 1.0, target: str = "steady", Q: np.ndarray | None = None,
+                 R: np.ndarray | None = None):
         if target not in ("steady", "zero"):
             raise DoaError(f"unknown standard-MPC target {target!r}; valid: steady, zero")
         df = plant.defaults
@@ -112,7 +119,9 @@ class StandardMPC(MPCController):
         u_st[h] = 0.0
         self.v_st = plant.B[:, ~h] @ u_st[~h]
         Bsa = plant.B[:, h]
-        Rh = R_scale * df.R_u[np.ix_(h, h)]
+        Q = df.Q if Q is None else np.asarray(Q, dtype=float)
+        R = df.R_u if R is None else np.asarray(R, dtype=float)
+        Rh = R_scale * R[np.ix_(h, h)]
         self.lo_h = fault.lo[h].astype(float)
         self.hi_h = fault.hi[h].astype(float)
         u_star = np.zeros(mh)
@@ -125,7 +134,7 @@ class StandardMPC(MPCController):
                                  f"its steady-state target needs actuator {i + 1} at {u_star[np.argmax(viol)]:.4g}, "
                                  f"outside [{fault.lo[i]:.4g}, {fault.hi[i]:.4g}]")
         self.u_star = u_star
-        self.qp = condense(plant, plant.Bv @ Bsa, Q_scale * df.Q, Rh, self.N, u_star, plant.Bv @ self.v_st,
+        self.qp = condense(plant, plant.Bv @ Bsa, Q_scale * Q, Rh, self.N, u_star, plant.Bv @ self.v_st,
                            None, np.tile(self.lo_h, self.N), np.tile(self.hi_h, self.N))
         self.E = np.zeros((m, self.N * mh))
         self.E[np.flatnonzero(h), np.arange(mh)] = 1.0

@@ -1,0 +1,284 @@
+"""The estimate: every (fault, controller, ray) searched in parallel with joblib, rows streamed to disk.
+
+``estimate(config)`` is the one call behind ``doa estimate`` and ``doa run``; it returns the results as a
+pandas DataFrame.  Workers return rows; this process alone writes.  Finished rays are written as atomic
+part files (``<out>.parts/<config hash>/part-NNNNN.parquet``) as they arrive, so a killed run loses at most
+the rays in flight; a rerun of the same configuration computes only the missing rays, then merges every
+row into one Parquet file and removes the parts.  A different configuration (tolerance, rays, plant file
+content, parameters) has a different hash and never mixes its rows with the old ones.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+from joblib import Parallel, delayed, parallel_config
+
+from . import __version__
+from .bisection import ClosedLoop, search_ray
+from .controllers import controller_names
+from .errors import JobError, ResultsError, unknown_name
+from .plant import Plant, load_plant
+from .rays import Rays, make_rays
+from .results import KEY, read_metadata, read_results, schema, to_table, write_atomic
+
+CONTROLLER_CHOICES = ("fca", "standard")
+PART_ROWS = 32  # rows per part file (also flushed every PART_SECONDS)
+PART_SECONDS = 5.0
+
+
+@dataclass(frozen=True)
+class EstimateConfig:
+    """Everything that determines the rows of an estimate (the configuration hash covers it).
+
+    ``jobs``, ``out``, ``backend`` and ``scheduler`` only say where and how to run, not what.
+    """
+
+    plant: str
+    faults: tuple[str, ...] = ()
+    controllers: tuple[str, ...] = CONTROLLER_CHOICES
+    rays: str = "grid:32"
+    outputs: tuple[int, int] = (0, 1)
+    directions: str | None = None
+    tol: float = 1e-3
+    seed: int = 0
+    max_steps: int = 2000
+    r_cap: float = 1e6
+    params: dict = field(default_factory=dict)
+    jobs: int = 2
+    out: str | None = None
+    backend: str = "loky"
+    scheduler: str | None = None
+
+    def validate(self) -> None:
+        """Check the options once, up front, with the bad value in the message."""
+        if not (isinstance(self.tol, (int, float)) and math.isfinite(self.tol) and 0 < self.tol < 1):
+            raise JobError(f"tol: got {self.tol!r}, expected a relative tolerance in (0, 1)")
+        if not isinstance(self.max_steps, int) or self.max_steps < 1:
+            raise JobError(f"max_steps: got {self.max_steps!r}, expected a positive integer")
+        if not isinstance(self.jobs, int) or self.jobs < 1:
+            raise JobError(f"jobs: got {self.jobs!r}, expected a positive integer")
+        if not (isinstance(self.r_cap, (int, float)) and self.r_cap > 0):
+            raise JobError(f"r_cap: got {self.r_cap!r}, expected a positive radius")
+        for c in self.controllers:
+            if c not in controller_names():
+                raise unknown_name("controller", c, controller_names())
+        if self.backend not in ("loky", "dask"):
+            raise JobError(f"backend: got {self.backend!r}, expected one of loky, dask")
+        if self.backend == "dask" and not self.scheduler:
+            raise JobError("backend 'dask' needs a scheduler address (--scheduler tcp://HOST:PORT)")
+
+    def default_out(self) -> Path:
+        """Default results path under ``results/``."""
+        rays = self.rays.replace(":", "")
+        return Path("results") / f"{self.plant}-{'-'.join(self.faults) or 'all'}-{rays}.parquet"
+
+
+@dataclass
+class Prepared:
+    """A validated estimate: the plant, the rays, the faults and the configuration hash."""
+
+    config: EstimateConfig
+    plant: Plant
+    rays: Rays
+    faults: tuple[str, ...]
+    record: dict
+    config_hash: str
+    tasks: list[tuple[str, str, int]]
+
+
+def _file_hash(path: str) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def prepare(config: EstimateConfig) -> Prepared:
+    """Validate ``config``, load its plant and rays and build every controller once (bad input raises)."""
+    config.validate()
+    plant = load_plant(config.plant)
+    faults = config.faults or tuple(plant.faults)
+    for f in faults:
+        plant.fault(f)
+    rays = make_rays(config.rays, plant.C, config.seed, config.outputs, config.directions)
+    for f in faults:  # builds controllers and certificates: a fault that cannot be realised fails here
+        for c in config.controllers:
+            ClosedLoop(plant, f, c, config.params, config.max_steps)
+    record = {
+        "plant": plant.name, "plant_hash": plant.content_hash, "faults": list(faults),
+        "controllers": list(config.controllers), "rays": rays.spec, "outputs": list(config.outputs),
+        "directions_hash": _file_hash(config.directions) if config.directions else None,
+        "tol": config.tol, "seed": config.seed, "max_steps": config.max_steps, "r_cap": config.r_cap,
+        "params": config.params,
+    }
+    digest = hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    tasks = [(f, c, i) for f in faults for c in config.controllers for i in range(len(rays.D))]
+    return Prepared(config, plant, rays, faults, record, digest, tasks)
+
+
+_LOOPS: dict = {}  # per-process cache of built closed loops
+
+
+def _loop(plant: Plant, fault: str, controller: str, params: dict, max_steps: int) -> ClosedLoop:
+    key = (plant.content_hash, fault, controller, json.dumps(params, sort_keys=True, default=str), max_steps)
+    if key not in _LOOPS:
+        _LOOPS[key] = ClosedLoop(plant, fault, controller, params, max_steps)
+    return _LOOPS[key]
+
+
+def ray_row(plant: Plant, fault: str, controller: str, ray: int, d: np.ndarray, theta: float,
+            params: dict, tol: float, max_steps: int, r_cap: float) -> dict:
+    """Search one ray and return its row (the unit of work a worker does)."""
+    loop = _loop(plant, fault, controller, params, max_steps)
+    res = search_ray(loop, d, tol=tol, r_cap=r_cap)
+    x = res.r_lo * d
+    y = plant.C @ x
+    yncr = plant.C @ (res.r_ncr * d) if np.isfinite(res.r_ncr) else np.full(plant.k, np.nan)
+    row = {"plant": plant.name, "fault": fault, "controller": controller, "ray": ray, "theta": theta,
+           "r_lo": res.r_lo, "r_hi": res.r_hi, "r_ncr": res.r_ncr, "status": res.status,
+           "n_sims": res.n_sims, "n_steps": res.n_steps, "n_bisect": res.n_bisect, "wall_s": res.wall_s,
+           "r_undecided": res.r_undecided}
+    row.update({f"d_{i}": v for i, v in enumerate(d)})
+    row.update({f"x_{i}": v for i, v in enumerate(x)})
+    row.update({f"y_{i}": v for i, v in enumerate(y)})
+    row.update({f"yncr_{i}": v for i, v in enumerate(yncr)})
+    return row
+
+
+def _parts_dir(out: Path, digest: str) -> Path:
+    return out.parent / f"{out.name}.parts" / digest
+
+
+def stored_rows(out: Path, digest: str) -> pd.DataFrame:
+    """Rows already computed for configuration ``digest``: the merged file if its hash matches, plus parts."""
+    frames = []
+    if out.is_file():
+        try:
+            if read_metadata(out).get("config_hash") == digest:
+                frames.append(read_results(out))
+        except ResultsError:
+            pass  # a foreign or stale file is recomputed and replaced
+    parts = _parts_dir(out, digest)
+    if parts.is_dir():
+        frames += [pq.read_table(p).to_pandas() for p in sorted(parts.glob("part-*.parquet"))]
+    if not frames:
+        return pd.DataFrame()
+    return pd.concat(frames, ignore_index=True).drop_duplicates(KEY, keep="first")
+
+
+def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None = None) -> pd.DataFrame:
+    """Run (or resume) an estimate and return its rows, also written to ``config.out``.
+
+    Parameters
+    ----------
+    config : EstimateConfig
+    progress : callable ``(done, total)``, optional
+        Called as rays finish (rays already stored count as done).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per (fault, controller, ray), schema in :mod:`doa.results`; ``df.attrs`` holds the
+        metadata (``config``, ``config_hash``, ``plant_hash``, ``version``, ``seed``).
+
+    Examples
+    --------
+    >>> from doa import EstimateConfig, estimate
+    >>> df = estimate(EstimateConfig(plant="mimo2x5", faults=("stuck",), rays="grid:8"))  # doctest: +SKIP
+    """
+    prep = prepare(config)
+    out = Path(config.out) if config.out else config.default_out()
+    plant, rays = prep.plant, prep.rays
+    sch = schema(plant.n, plant.k)
+    meta = {"version": __version__, "config": json.dumps(prep.record, sort_keys=True, default=str),
+            "config_hash": prep.config_hash, "plant_hash": plant.content_hash, "seed": config.seed}
+    done = stored_rows(out, prep.config_hash)
+    have = set(map(tuple, done[KEY].itertuples(index=False))) if len(done) else set()
+    todo = [(f, c, i) for f, c, i in prep.tasks if (plant.name, f, c, i) not in have]
+    total = len(prep.tasks)
+    if progress:
+        progress(total - len(todo), total)
+    parts = _parts_dir(out, prep.config_hash)
+    buffer: list[dict] = []
+    n_parts = len(list(parts.glob("part-*.parquet"))) if parts.is_dir() else 0
+    last_flush = time.monotonic()
+
+    def flush():
+        nonlocal n_parts, last_flush
+        if buffer:
+            parts.mkdir(parents=True, exist_ok=True)
+            write_atomic(to_table(pd.DataFrame(buffer), sch, meta), parts / f"part-{n_parts:05d}.parquet")
+            n_parts += 1
+            buffer.clear()
+        last_flush = time.monotonic()
+
+    if todo:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        calls = (delayed(ray_row)(plant, f, c, i, rays.D[i], float(rays.theta[i]), config.params,
+                                  config.tol, config.max_steps, config.r_cap) for f, c, i in todo)
+        with _backend(config):
+            runner = Parallel(n_jobs=config.jobs, return_as="generator_unordered", batch_size=1)
+            finished = total - len(todo)
+            for row in runner(calls):
+                buffer.append(row)
+                finished += 1
+                if len(buffer) >= PART_ROWS or time.monotonic() - last_flush > PART_SECONDS:
+                    flush()
+                if progress:
+                    progress(finished, total)
+        flush()
+    rows = stored_rows(out, prep.config_hash)
+    order = {f: i for i, f in enumerate(prep.faults)}, {c: i for i, c in enumerate(config.controllers)}
+    rows = rows.assign(_f=rows.fault.map(order[0]), _c=rows.controller.map(order[1]))
+    rows = rows.sort_values(["_f", "_c", "ray"]).drop(columns=["_f", "_c"]).reset_index(drop=True)
+    write_atomic(to_table(rows, sch, meta), out)
+    if parts.is_dir():
+        for p in parts.glob("part-*.parquet"):
+            p.unlink()
+        parts.rmdir()
+        if not any(parts.parent.iterdir()):
+            parts.parent.rmdir()
+    result = read_results(out)
+    result.attrs["path"] = str(out)
+    return result
+
+
+def _backend(config: EstimateConfig):
+    """joblib's local process pool, or a Dask cluster through joblib's Dask backend."""
+    if config.backend == "dask":
+        try:
+            from distributed import Client
+        except ImportError:
+            raise JobError("backend 'dask' needs the distributed extra: pip install '.[distributed]'") from None
+        client = Client(config.scheduler)
+        return _DaskContext(client)
+    return parallel_config(backend="loky")
+
+
+class _DaskContext:
+    """Run joblib on a Dask client for the duration of a ``with`` block, then close the client."""
+
+    def __init__(self, client):
+        self.client = client
+        self.cfg = parallel_config(backend="dask")
+
+    def __enter__(self):
+        self.cfg.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        self.cfg.__exit__(*exc)
+        self.client.close()
+        return False
+
+
+def config_dict(config: EstimateConfig) -> dict:
+    """A JSON-friendly view of the configuration."""
+    return asdict(config)

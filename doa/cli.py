@@ -1,0 +1,280 @@
+"""Command-line interface (typer).  Each command parses its options and calls one library function.
+
+Bad input prints one line ``doa: error: ...`` on stderr and exits with code 2 (``--debug`` shows the
+traceback instead).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+import typer
+
+from .errors import DoaError, JobError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Domain-of-attraction estimation for FCA-MPC versus standard MPC (over-actuated plants).")
+_state = {"debug": False}
+
+
+@app.callback()
+def _root(debug: bool = typer.Option(False, "--debug", help="Show tracebacks instead of one-line errors.")):
+    """doa: feasible constrained control allocation, MPC, and domains of attraction."""
+    _state["debug"] = debug
+
+
+def _fail(msg: str) -> None:
+    typer.echo(f"doa: error: {msg}", err=True)
+    raise typer.Exit(2)
+
+
+def handles_errors(fn: Callable) -> Callable:
+    """Turn bad input (DoaError, unreadable/unwritable files) into one line on stderr and exit code 2."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except typer.Exit:
+            raise
+        except (DoaError, OSError) as exc:
+            if _state["debug"]:
+                raise
+            msg = str(exc) if isinstance(exc, DoaError) else f"{getattr(exc, 'filename', '') or ''}: {exc.strerror or exc}"
+            _fail(msg)
+
+    return wrapper
+
+
+def _floats(text: str, what: str) -> np.ndarray:
+    try:
+        vals = np.array([float(s) for s in text.split(",")])
+    except ValueError:
+        raise DoaError(f"{what}: got {text!r}, expected comma-separated numbers") from None
+    if not np.all(np.isfinite(vals)):
+        raise DoaError(f"{what}: got {text!r}, expected finite numbers")
+    return vals
+
+
+# ------------------------------------------------------------------------------------------ plants
+
+
+@app.command("plants")
+@handles_errors
+def plants_cmd():
+    """List the plants and their fault scenarios."""
+    from .plant import available_plants, load_plant
+
+    for name in available_plants():
+        p = load_plant(name)
+        typer.echo(f"{name:14s} n={p.n:<3d} d={p.d} m={p.m}  faults: {', '.join(p.faults)}   {p.description}")
+
+
+@app.command("plant")
+@handles_errors
+def plant_cmd(name: str = typer.Argument(..., help="Plant name (plants/NAME.toml) or path to a plant file."),
+              as_json: bool = typer.Option(False, "--json", help="Print the plant as JSON.")):
+    """Show a plant: discrete-time A, B_v, C, B, sampling time, states, limits and faults."""
+    from .plant import load_plant
+
+    p = load_plant(name)
+    data = {
+        "name": p.name, "description": p.description, "sampling_time": p.Ts,
+        "A": p.A.tolist(), "Bv": p.Bv.tolist(), "C": p.C.tolist(), "B": p.B.tolist(),
+        "state_names": list(p.state_names), "output_names": list(p.output_names),
+        "actuator_names": list(p.actuator_names),
+        "limits": {"lo": p.limits.lo.tolist(), "hi": p.limits.hi.tolist(),
+                   "rate": None if p.limits.rate is None else p.limits.rate.tolist()},
+        "faults": {f.name: {"description": f.description, "lo": f.lo.tolist(), "hi": f.hi.tolist(),
+                            "rate": None if f.rate is None else f.rate.tolist(),
+                            "stuck": [{"actuator": i + 1, "position": pos} for i, pos in f.stuck]}
+                   for f in p.faults.values()},
+        "controller": {"N": p.defaults.N, "Q": p.defaults.Q.tolist(), "R_v": p.defaults.R_v.tolist(),
+                       "R_u": p.defaults.R_u.tolist(), "W_p": p.defaults.W_p.tolist()},
+        "content_hash": p.content_hash,
+    }
+    if as_json:
+        typer.echo(json.dumps(data, indent=2))
+        return
+    typer.echo(f"{p.name}: {p.description}")
+    typer.echo(f"  n={p.n} states, d={p.d} virtual controls, m={p.m} actuators, k={p.k} outputs, Ts={p.Ts} s")
+    typer.echo(f"  states: {', '.join(p.state_names)}")
+    typer.echo(f"  faults: {', '.join(p.faults)}   (--json for the matrices)")
+
+
+# ---------------------------------------------------------------------------------------- simulate
+
+
+@app.command("simulate")
+@handles_errors
+def simulate_cmd(
+    plant: str = typer.Option("mimo2x5", help="Plant name or path."),
+    fault: Optional[str] = typer.Option(None, help="Fault scenario (default: the plant's first)."),
+    controller: str = typer.Option("fca", help="Controller name (fca, standard, ...)."),
+    x0: Optional[str] = typer.Option(None, help="Initial state, comma-separated (n values)."),
+    y0: Optional[str] = typer.Option(None, help="Initial output instead: x0 = C⁺ y0 (default 0.5 on each output)."),
+    steps: int = typer.Option(200, min=1, help="Number of samples."),
+    target: Optional[str] = typer.Option(None, help="standard MPC input target: steady (default) or zero."),
+    out: Path = typer.Option(Path("results/simulate.parquet"), help="Trajectory Parquet file."),
+):
+    """Simulate one closed loop, write the trajectory as Parquet and print a summary."""
+    from .plant import load_plant
+    from .simulation import SimulationSpec, cost_js, simulate
+
+    p = load_plant(plant)
+    fault = fault or next(iter(p.faults))
+    p.fault(fault)
+    if x0 is not None:
+        x = _floats(x0, "--x0")
+        if x.size != p.n:
+            raise DoaError(f"--x0: got {x.size} values, expected {p.n} (the states of {p.name})")
+    else:
+        y = _floats(y0, "--y0") if y0 is not None else np.full(p.k, 0.5)
+        if y.size != p.k:
+            raise DoaError(f"--y0: got {y.size} values, expected {p.k} (the outputs of {p.name})")
+        x = np.linalg.pinv(p.C) @ y
+    params = {"target": target} if target else {}
+    rec = simulate(SimulationSpec(p, controller, fault, x, steps, params=params))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    rec.attrs = {}
+    rec.to_parquet(out, index=False)
+    xf = np.array(rec[[f"x_{i}" for i in range(p.n)]].iloc[-1])
+    typer.echo(f"{p.name} / {fault} / {controller}: {len(rec)} samples, status {rec.status.iloc[-1]}, "
+               f"|x(T)| = {np.linalg.norm(xf):.3e}, J_s = {cost_js(rec, p):.6g}, "
+               f"solve median {rec.solve_us.median():.0f} us")
+    typer.echo(f"wrote {out}")
+
+
+# ---------------------------------------------------------------------------------------- estimate
+
+
+def _progress_runner(quiet: bool):
+    """A progress callback: a rich bar with ETA on a terminal, plain periodic lines otherwise."""
+    if quiet:
+        return None, None
+    if sys.stderr.isatty():
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        prog = Progress(TextColumn("rays"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[rate]}"),
+                        TimeRemainingColumn(), transient=False)
+        task = {}
+
+        def cb(done, total):
+            if not task:
+                prog.start()
+                task["id"] = prog.add_task("rays", total=total, rate="")
+                task["t0"], task["d0"] = time.monotonic(), done
+            el = time.monotonic() - task["t0"]
+            rate = (done - task["d0"]) / el if el > 0 else 0.0
+            prog.update(task["id"], completed=done, rate=f"{rate:.1f} rays/s")
+
+        return cb, prog
+    state = {"t": 0.0, "t0": time.monotonic()}
+
+    def plain(done, total):
+        now = time.monotonic()
+        if done == total or now - state["t"] > 10:
+            el = now - state["t0"]
+            typer.echo(f"rays {done}/{total} ({el:.0f} s elapsed)", err=True)
+            state["t"] = now
+
+    return plain, None
+
+
+def _run_estimate(cfg, figures: Optional[Path], quiet: bool):
+    from .batch import estimate
+    from .figures import summary, write_figures
+    from .tables import markdown_table
+
+    cb, prog = _progress_runner(quiet)
+    t0 = time.perf_counter()
+    try:
+        df = estimate(cfg, progress=cb)
+    finally:
+        if prog is not None:
+            prog.stop()
+    wall = time.perf_counter() - t0
+    if not quiet:
+        typer.echo(markdown_table(summary(df)).rstrip())
+    typer.echo(f"wrote {df.attrs['path']} ({len(df)} rows, {wall:.1f} s)")
+    if figures is not None:
+        for pth in write_figures(df, figures):
+            if pth.suffix == ".png":
+                typer.echo(f"wrote {pth}")
+    return df
+
+
+@app.command("estimate")
+@handles_errors
+def estimate_cmd(
+    plant: str = typer.Option("mimo2x5", help="Plant name or path."),
+    fault: Optional[list[str]] = typer.Option(None, help="Fault scenario; repeatable (default: all)."),
+    controller: str = typer.Option("both", help="fca, standard or both."),
+    rays: str = typer.Option("grid:32", help="grid:K (output plane) or sphere:K (whole state space)."),
+    outputs: Optional[str] = typer.Option(None, help="Two output indices i,j for grid rays (default 0,1)."),
+    directions: Optional[Path] = typer.Option(None, help="File (.npy/.csv) of state-space directions, one per row."),
+    tol: float = typer.Option(1e-3, help="Relative bracket width: stop when r_hi - r_lo <= tol r_hi."),
+    jobs: int = typer.Option(2, help="Parallel worker processes."),
+    seed: int = typer.Option(0, help="Seed of every random choice (sphere rays)."),
+    max_steps: int = typer.Option(2000, help="Step budget of one simulation."),
+    out: Optional[Path] = typer.Option(None, help="Results Parquet (default under results/)."),
+    figure: bool = typer.Option(True, "--figure/--no-figure", help="Write the projected figures beside the Parquet."),
+    backend: str = typer.Option("loky", help="loky (local processes) or dask."),
+    scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address for --backend dask."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress and no summary table."),
+):
+    """Estimate domains of attraction by bisection over rays; write Parquet, figures and a summary."""
+    from .batch import CONTROLLER_CHOICES, EstimateConfig
+    from .plant import load_plant
+    from .rays import parse_outputs
+
+    choices = {"both": CONTROLLER_CHOICES, "fca": ("fca",), "standard": ("standard",)}
+    if controller not in choices:
+        raise JobError(f"--controller: got {controller!r}, expected one of fca, standard, both")
+    p = load_plant(plant)
+    cfg = EstimateConfig(plant=plant, faults=tuple(fault or ()), controllers=choices[controller], rays=rays,
+                         outputs=parse_outputs(outputs, p.k), directions=str(directions) if directions else None,
+                         tol=tol, seed=seed, max_steps=max_steps, jobs=jobs,
+                         out=str(out) if out else None, backend=backend, scheduler=scheduler)
+    out_path = Path(cfg.out) if cfg.out else cfg.default_out()
+    _run_estimate(cfg, out_path.parent if figure else None, quiet)
+
+
+@app.command("run")
+@handles_errors
+def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
+            jobs: Optional[int] = typer.Option(None, help="Override the job's worker count."),
+            quiet: bool = typer.Option(False, "--quiet", help="No progress and no summary table.")):
+    """Run a batch job file; a rerun computes only the rows not yet stored."""
+    from . import jobs as jobmod
+
+    kind, table, path = jobmod.read_job(job)
+    if kind == "estimate":
+        cfg, figures = jobmod.estimate_config(table, path, jobs=jobs)
+        _run_estimate(cfg, Path(figures) if figures else None, quiet)
+    else:
+        jobmod.JOB_KINDS[kind](table, path, jobs=jobs, quiet=quiet)
+
+
+@app.command("plot")
+@handles_errors
+def plot_cmd(results: Path = typer.Argument(..., help="Results Parquet written by doa estimate/run."),
+             out_dir: Path = typer.Option(Path("reports/figures"), help="Folder for the PNG/SVG figures.")):
+    """Figs. 10-12: projected domains of attraction with NCR bounds, one figure per fault, and a summary."""
+    from .figures import write_figures
+    from .results import read_results
+
+    df = read_results(results)
+    for pth in write_figures(df, out_dir):
+        typer.echo(f"wrote {pth}")
+
+
+def main():
+    """Console-script entry point."""
+    app()

@@ -1,0 +1,134 @@
+"""Figures and summaries of estimates (data in, figure out; nothing here simulates).
+
+``plot_doa`` draws, for one fault, the boundary of each controller's domain projected into the plane of
+two outputs (Figs. 10-12 of the paper) with that controller's NCR bound points (dashed; for grid rays they
+lie on the straight lines ``(C⁺'w)'y = lo, hi``).  Sphere rays show as point clouds with convex hulls.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from scipy.spatial import ConvexHull, QhullError  # noqa: E402
+
+from .tables import markdown_table  # noqa: E402
+
+COLORS = {"fca": "tab:blue", "standard": "tab:red", "unconstrained": "tab:green"}
+LABELS = {"fca": "FCA-MPC", "standard": "standard MPC"}
+
+
+def shoelace(points: np.ndarray) -> float:
+    """Area of the polygon through ``points`` (shape (q, 2)) in the given order (absolute value)."""
+    x, y = points[:, 0], points[:, 1]
+    return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
+def _outputs(df: pd.DataFrame) -> tuple[int, int]:
+    cfg = df.attrs.get("config") or {}
+    out = cfg.get("outputs", [0, 1])
+    return int(out[0]), int(out[1])
+
+
+def _is_grid(part: pd.DataFrame) -> bool:
+    return bool(np.isfinite(part.theta).all())
+
+
+def plot_doa(df: pd.DataFrame, fault: str, ax=None, title: str | None = None):
+    """Projected domains of every controller in ``df`` for ``fault``; returns the figure."""
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(6, 5))
+    else:
+        fig = ax.figure
+    i, j = _outputs(df)
+    sub = df[df.fault == fault]
+    # capped rays (no bound found up to r_cap) are drawn at the edge of the view, marked with triangles
+    bounded = sub[sub.status != "capped"]
+    finite = np.vstack([bounded[[f"y_{i}", f"y_{j}"]].to_numpy(), bounded[[f"yncr_{i}", f"yncr_{j}"]].to_numpy()])
+    extent = 1.15 * np.nanmax(np.abs(finite), axis=0) if len(bounded) else np.ones(2)  # per axis
+    for ctl, part in sub.groupby("controller", sort=False):
+        color = COLORS.get(ctl, None)
+        label = LABELS.get(ctl, ctl)
+        pts = part[[f"y_{i}", f"y_{j}"]].to_numpy()
+        ncr = part[[f"yncr_{i}", f"yncr_{j}"]].to_numpy()
+        capped = (part.status == "capped").to_numpy()
+        scale = np.abs(pts / extent).max(axis=1, keepdims=True)  # > 1: outside the view
+        pts = np.where(capped[:, None] & (scale > 1), pts / np.maximum(scale, 1e-300), pts)
+        if _is_grid(part):
+            order = np.argsort(part.theta.to_numpy())
+            loop = np.vstack([pts[order], pts[order][:1]])
+            ax.plot(loop[:, 0], loop[:, 1], "-o", ms=2.5, color=color, label=f"{label} domain")
+            ax.plot(ncr[order, 0], ncr[order, 1], "--", lw=1, color=color, label=f"{label} NCR bound")
+            if capped.any():
+                ax.plot(pts[capped, 0], pts[capped, 1], "^", ms=7, color=color,
+                        label=f"{label}: no bound up to r_cap (capped)")
+        else:
+            ax.plot(pts[:, 0], pts[:, 1], ".", ms=3, color=color, alpha=0.5, label=f"{label} boundary points")
+            try:
+                hull = ConvexHull(pts)
+                cyc = np.append(hull.vertices, hull.vertices[0])
+                ax.plot(pts[cyc, 0], pts[cyc, 1], "-", color=color, label=f"{label} hull")
+            except QhullError:
+                pass
+    ax.set_xlim(-extent[0], extent[0])
+    ax.set_ylim(-extent[1], extent[1])
+    ax.set_xlabel(f"output y{i + 1}")
+    ax.set_ylabel(f"output y{j + 1}")
+    ax.set_title(title or f"{sub.plant.iloc[0] if len(sub) else ''}: domain of attraction, fault '{fault}'")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def summary(df: pd.DataFrame) -> pd.DataFrame:
+    """Per (fault, controller): rays, statuses, projected area (grid rays), FCA/standard ratio, r_lo/r_ncr."""
+    i, j = _outputs(df)
+    recs = []
+    for (fault, ctl), part in df.groupby(["fault", "controller"], sort=False):
+        area = np.nan
+        if _is_grid(part) and len(part) >= 3:
+            order = np.argsort(part.theta.to_numpy())
+            area = shoelace(part[[f"y_{i}", f"y_{j}"]].to_numpy()[order])
+        finite = np.isfinite(part.r_ncr)
+        ratio = (part.r_lo[finite] / part.r_ncr[finite]).to_numpy()
+        recs.append({"fault": fault, "controller": ctl, "rays": len(part),
+                     "ok": int((part.status == "ok").sum()),
+                     "other_status": ",".join(f"{s}:{c}" for s, c in part.status.value_counts().items()
+                                              if s != "ok"),
+                     "area": area,
+                     "mean_r_lo_over_r_ncr": float(ratio.mean()) if ratio.size else np.nan,
+                     "min_r_lo_over_r_ncr": float(ratio.min()) if ratio.size else np.nan,
+                     "n_sims": int(part.n_sims.sum()), "n_steps": int(part.n_steps.sum())})
+    out = pd.DataFrame(recs)
+    if len(out):
+        std = out[out.controller == "standard"].set_index("fault").area
+        out["area_ratio_fca_over_standard"] = [
+            a / std.get(f, np.nan) if c == "fca" else np.nan for f, c, a in zip(out.fault, out.controller, out.area)
+        ]
+    return out
+
+
+def write_figures(df: pd.DataFrame, out_dir: str | Path, stem: str | None = None) -> list[Path]:
+    """One PNG and one SVG per fault plus ``<stem>-summary.md`` in ``out_dir``; returns the paths."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    plant = str(df.plant.iloc[0]) if len(df) else "empty"
+    stem = stem or f"doa-{plant}"
+    paths = []
+    for fault in df.fault.unique():
+        fig = plot_doa(df, fault)
+        for ext in ("png", "svg"):
+            p = out_dir / f"{stem}-{fault}.{ext}"
+            fig.savefig(p, dpi=130, bbox_inches="tight")
+            paths.append(p)
+        plt.close(fig)
+    table = summary(df)
+    p = out_dir / f"{stem}-summary.md"
+    p.write_text(markdown_table(table))
+    paths.append(p)
+    return paths

@@ -1,0 +1,113 @@
+"""FCA-MPC and standard MPC against theory (LQ equivalence) and an independent solver (scipy)."""
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from doa.allocation import pseudo_inverse
+from doa.controllers import make_controller
+from doa.errors import DoaError, FaultError
+from doa.plant import Fault
+from doa.simulation import SimulationSpec, simulate
+
+
+def small_state(mimo, scale=1e-2):
+    return np.linalg.pinv(mimo.C) @ np.array([scale, -scale])
+
+
+def test_lq_equivalence_unconstrained(mimo):
+    """Standard MPC with R_u equals FCA-MPC with R_v = (B R_u^-1 B')^-1 and the R_u-weighted pseudo-inverse."""
+    Ru = np.diag([1.0, 2.0, 0.5, 3.0, 1.5])
+    Rv = np.linalg.inv(mimo.B @ np.linalg.solve(Ru, mimo.B.T))
+    fault = mimo.fault("none")
+    std = make_controller("standard", mimo, fault, R=Ru)
+    fca = make_controller("fca", mimo, fault, R=Rv, W_p=Ru)
+    np.testing.assert_allclose(fca.Ku, std.Ku, atol=1e-10 * np.abs(std.Ku).max())
+    x = small_state(mimo)
+    np.testing.assert_allclose(fca.step(x).u, std.step(x).u, atol=1e-8)
+
+
+def _qp_scipy(ctl, x):
+    """The condensed QP of ``ctl`` at ``x`` solved by scipy's SLSQP (an independent solver)."""
+    qp = ctl.qp
+    c = qp.Lx @ x + qp.c0
+    G, lo, hi = qp.constraint_rows()
+    cons = [{"type": "ineq", "fun": lambda z: hi - G @ z, "jac": lambda z: -G},
+            {"type": "ineq", "fun": lambda z: G @ z - lo, "jac": lambda z: G}]
+    res = minimize(lambda z: 0.5 * z @ qp.P @ z + c @ z, np.zeros(qp.P.shape[0]), jac=lambda z: qp.P @ z + c,
+                   constraints=cons, method="SLSQP", options={"ftol": 1e-13, "maxiter": 2000})
+    # status 8 ("positive directional derivative") is SLSQP reaching its precision limit at the optimum
+    assert res.success or res.status == 8, res.message
+    # polish: solve the KKT system of the active set SLSQP identified, then check optimality exactly
+    gz = G @ res.x
+    up, dn = gz > hi - 1e-6, gz < lo + 1e-6
+    GA = np.vstack([G[up], G[dn]])
+    bA = np.concatenate([hi[up], lo[dn]])
+    nA, nz = GA.shape[0], qp.P.shape[0]
+    K = np.block([[qp.P, GA.T], [GA, np.zeros((nA, nA))]])
+    sol = np.linalg.solve(K, np.concatenate([-c, bA]))
+    z, lam = sol[:nz], sol[nz:]
+    assert np.all(G @ z <= hi + 1e-9) and np.all(G @ z >= lo - 1e-9)  # primal feasible
+    assert np.all(lam[: up.sum()] >= -1e-9) and np.all(lam[up.sum():] <= 1e-9)  # dual feasible
+    return z
+
+
+@pytest.mark.parametrize("controller", ["fca", "standard"])
+@pytest.mark.parametrize("fault", ["none", "stuck"])
+def test_constrained_qp_matches_scipy(mimo, controller, fault):
+    ctl = make_controller(controller, mimo, mimo.fault(fault))
+    x = np.linalg.pinv(mimo.C) @ np.array([40.0, 60.0])  # far enough that constraints are active
+    z, status = ctl.qp.solve(x)
+    assert status == "solved"
+    G, lo, hi = ctl.qp.constraint_rows()
+    active = np.sum((G @ z > hi - 1e-6) | (G @ z < lo + 1e-6))
+    assert active > 0, "the test state must make some constraint active"
+    np.testing.assert_allclose(z, _qp_scipy(ctl, x), atol=1e-6)
+
+
+@pytest.mark.parametrize("controller", ["fca", "standard"])
+def test_stuck_actuator_regulates_to_origin_without_offset(mimo, controller):
+    rec = simulate(SimulationSpec(mimo, controller, "stuck", small_state(mimo, 0.3), 400))
+    assert rec.attrs["final_status"] == "solved"
+    assert np.linalg.norm(rec.attrs["x_final"]) < 1e-6
+    assert np.all(rec.u_1 == 0.5)
+
+
+def test_naive_standard_mpc_has_an_offset(mimo):
+    rec = simulate(SimulationSpec(mimo, "standard", "stuck", small_state(mimo, 0.3), 400,
+                                  params={"target": "zero"}))
+    assert np.linalg.norm(rec.attrs["x_final"]) > 1e-3
+    y_end = rec[["y_0", "y_1"]].iloc[-1].to_numpy()
+    assert np.abs(y_end).max() > 1e-3  # the offset shows in the outputs
+
+
+def test_standard_target_is_the_min_norm_steady_input(mimo):
+    std = make_controller("standard", mimo, mimo.fault("stuck"))
+    Bsa = np.delete(mimo.B, 1, axis=1)
+    np.testing.assert_allclose(Bsa @ std.u_star + mimo.B[:, 1] * 0.5, 0, atol=1e-14)
+    np.testing.assert_allclose(std.u_star, -pseudo_inverse(Bsa) @ (mimo.B[:, 1] * 0.5))
+
+
+def test_standard_target_not_admissible_is_an_error():
+    from doa.plant import load_plant
+
+    mimo = load_plant("mimo2x5")
+    f = Fault("tight-stuck", -0.05 * np.ones(5), 0.05 * np.ones(5), stuck=((1, 1.0),))
+    with pytest.raises(FaultError, match="origin is not reachable for standard MPC"):
+        make_controller("standard", mimo, f)
+
+
+def test_unknown_controller_lists_the_valid_ones(mimo):
+    with pytest.raises(DoaError, match="unknown controller 'lqr'; valid: .*fca.*standard"):
+        make_controller("lqr", mimo, mimo.fault("none"))
+
+
+def test_fca_never_asks_for_an_infeasible_allocation(mimo):
+    """Along a saturating trajectory the allocated commands stay inside the box (no clipping needed)."""
+    rec = simulate(SimulationSpec(mimo, "fca", "tighter", np.linalg.pinv(mimo.C) @ np.array([20.0, 15.0]), 150))
+    ucmd = rec[[f"ucmd_{i}" for i in range(5)]].to_numpy()
+    assert np.abs(ucmd).max() <= 0.5 + 1e-7
+    assert np.abs(ucmd).max() > 0.5 - 1e-6  # the limits were reached
+    vd = rec[["vd_0", "vd_1"]].to_numpy()
+    v = rec[["v_0", "v_1"]].to_numpy()
+    np.testing.assert_allclose(v, vd, atol=1e-6)

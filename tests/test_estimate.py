@@ -1,0 +1,117 @@
+"""The estimate: an analytic oracle, the bracket invariant, bisection counts, determinism, the smoke job."""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from doa import EstimateConfig, estimate
+from doa.bisection import CONVERGED, DIVERGED, ClosedLoop
+from doa.cli import app
+from doa.plant import load_plant
+from doa.results import read_results
+
+from .conftest import REPO
+
+
+@pytest.mark.parametrize("fault, expected", [("none", (6.0, 6.0)), ("stuck", (3.0, 5.0))])
+@pytest.mark.parametrize("controller", ["fca", "standard"])
+def test_analytic_oracle_scalar_antistable_plant(tmp_path, scalar_plant_file, fault, expected, controller):
+    """x+ = 1.5 x + v, v = u1+u2+u3, |u| <= 1: an aggressive MPC saturates, so its domain is the NCR.
+
+    none: v in [-3, 3], NCR = (-6, 6).  Actuator 3 stuck at 0.5: v in [-1.5, 2.5], NCR = (-5, 3).
+    """
+    plant = scalar_plant_file(lam=1.5, N=5, Q=1000.0)
+    dirs = tmp_path / "dirs.csv"
+    dirs.write_text("1\n-1\n")
+    tol = 1e-3
+    df = estimate(EstimateConfig(plant=str(plant), faults=(fault,), controllers=(controller,), rays="grid:2",
+                                 directions=str(dirs), tol=tol, jobs=1, out=str(tmp_path / "r.parquet")))
+    for (_, row), r_true in zip(df.iterrows(), expected):
+        assert row.status == "ok"
+        assert row.r_ncr == pytest.approx(r_true, rel=1e-12)
+        assert r_true * (1 - tol) <= row.r_lo <= r_true
+        assert row.r_hi - row.r_lo <= tol * row.r_hi
+
+
+@pytest.fixture(scope="module")
+def stuck_estimate(tmp_path_factory):
+    out = tmp_path_factory.mktemp("est") / "stuck.parquet"
+    cfg = EstimateConfig(plant="mimo2x5", faults=("stuck",), rays="grid:8", tol=1e-3, jobs=2, out=str(out))
+    return cfg, estimate(cfg)
+
+
+def test_bracket_invariant_and_bisection_count(stuck_estimate):
+    cfg, df = stuck_estimate
+    mimo = load_plant("mimo2x5")
+    loops = {c: ClosedLoop(mimo, "stuck", c) for c in cfg.controllers}
+    for _, row in df.iterrows():
+        assert row.status == "ok"
+        d = row[[f"d_{i}" for i in range(mimo.n)]].to_numpy(float)
+        loop = loops[row.controller]
+        assert 0 < row.r_lo < row.r_hi <= row.r_ncr
+        assert row.r_hi - row.r_lo <= cfg.tol * row.r_hi
+        assert loop.run(row.r_lo * d)[0] == CONVERGED
+        if row.r_hi < row.r_ncr:
+            assert loop.run(row.r_hi * d)[0] == DIVERGED
+        width0 = row.r_ncr if np.isfinite(row.r_ncr) else row.r_hi  # doubling leaves a width <= r_hi
+        assert row.n_bisect <= math.ceil(math.log2(width0 / (cfg.tol * row.r_hi))) + 1
+        np.testing.assert_allclose(row[[f"x_{i}" for i in range(mimo.n)]].to_numpy(float), row.r_lo * d)
+        np.testing.assert_allclose(row[["y_0", "y_1"]].to_numpy(float), mimo.C @ (row.r_lo * d))
+
+
+def test_jobs_1_and_2_give_identical_rows(stuck_estimate, tmp_path):
+    cfg, df2 = stuck_estimate
+    df1 = estimate(EstimateConfig(**{**cfg.__dict__, "jobs": 1, "out": str(tmp_path / "one.parquet")}))
+    pd.testing.assert_frame_equal(df1.drop(columns="wall_s"), df2.drop(columns="wall_s"))
+
+
+def test_rerun_computes_nothing_and_metadata_is_stored(stuck_estimate):
+    cfg, df = stuck_estimate
+    seen = []
+    again = estimate(cfg, progress=lambda done, total: seen.append((done, total)))
+    assert seen == [(16, 16)]
+    pd.testing.assert_frame_equal(again, df)
+    meta = read_results(cfg.out).attrs
+    assert meta["plant_hash"] == load_plant("mimo2x5").content_hash
+    assert meta["config"]["tol"] == cfg.tol and meta["config"]["rays"] == "grid:8"
+    assert meta["version"] and meta["seed"] == "0"
+
+
+def test_smoke_job_through_the_cli(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    res = CliRunner().invoke(app, ["run", str(REPO / "jobs" / "smoke.toml"), "--quiet"])
+    assert res.exit_code == 0, res.output
+    df = read_results(tmp_path / "results" / "smoke.parquet")
+    assert len(df) == 3 * 2 * 8
+    assert set(df.status) <= {"ok", "capped"}
+    assert np.isinf(df.r_ncr[df.status == "capped"]).all()  # capped only where the NCR gives no bound
+    assert (df.r_lo[df.status == "capped"] >= 1e6).all()
+    res = CliRunner().invoke(app, ["plot", "results/smoke.parquet", "--out-dir", "figs"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "figs" / "doa-mimo2x5-stuck.png").stat().st_size > 0
+    assert (tmp_path / "figs" / "doa-mimo2x5-summary.md").read_text().count("|") > 10
+
+
+def test_sphere_rays_are_deterministic_and_unit():
+    from doa.rays import make_rays
+
+    mimo = load_plant("mimo2x5")
+    a = make_rays("sphere:16", mimo.C, seed=3)
+    b = make_rays("sphere:16", mimo.C, seed=3)
+    c = make_rays("sphere:16", mimo.C, seed=4)
+    np.testing.assert_array_equal(a.D, b.D)
+    assert not np.allclose(a.D, c.D)
+    np.testing.assert_allclose(np.linalg.norm(a.D, axis=1), 1.0)
+
+
+def test_grid_rays_map_to_the_output_circle():
+    from doa.rays import make_rays
+
+    mimo = load_plant("mimo2x5")
+    r = make_rays("grid:12", mimo.C)
+    Y = r.D @ mimo.C.T
+    ang = np.arctan2(Y[:, 1], Y[:, 0]) % (2 * np.pi)
+    np.testing.assert_allclose(ang, r.theta, atol=1e-12)
