@@ -32,8 +32,8 @@ from .rays import Rays, make_rays
 from .results import KEY, read_metadata, read_results, schema, to_table, write_atomic
 
 CONTROLLER_CHOICES = ("fca", "standard")
-PART_ROWS = 32  # rows per part file (also flushed every PART_SECONDS)
-PART_SECONDS = 5.0
+PART_ROWS = 64  # rows per part file (also flushed every PART_SECONDS)
+PART_SECONDS = 2.0
 
 
 @dataclass(frozen=True)
@@ -108,9 +108,10 @@ def prepare(config: EstimateConfig) -> Prepared:
     for f in faults:
         plant.fault(f)
     rays = make_rays(config.rays, plant.C, config.seed, config.outputs, config.directions)
+    check_params(config.controllers, config.params)
     for f in faults:  # builds controllers and certificates: a fault that cannot be realised fails here
         for c in config.controllers:
-            ClosedLoop(plant, f, c, config.params, config.max_steps)
+            ClosedLoop(plant, f, c, params_for(c, config.params), config.max_steps)
     record = {
         "plant": plant.name, "plant_hash": plant.content_hash, "faults": list(faults),
         "controllers": list(config.controllers), "rays": rays.spec, "outputs": list(config.outputs),
@@ -121,6 +122,30 @@ def prepare(config: EstimateConfig) -> Prepared:
     digest = hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()[:16]
     tasks = [(f, c, i) for f in faults for c in config.controllers for i in range(len(rays.D))]
     return Prepared(config, plant, rays, faults, record, digest, tasks)
+
+
+def _accepted(controller: str) -> list[str]:
+    import inspect
+
+    from .controllers.base import _REGISTRY
+
+    sig = inspect.signature(_REGISTRY[controller].__init__)
+    return [n for n in sig.parameters if n not in ("self", "plant", "fault")]
+
+
+def check_params(controllers, params: dict) -> None:
+    """A parameter no listed controller accepts is an error listing the valid ones."""
+    valid = sorted({n for c in controllers for n in _accepted(c)})
+    unknown = sorted(set(params) - set(valid))
+    if unknown:
+        raise JobError(f"unknown controller parameter(s) {unknown} for {', '.join(controllers)}; "
+                       f"valid: {', '.join(valid)}")
+
+
+def params_for(controller: str, params: dict) -> dict:
+    """The parameters ``controller`` accepts (e.g. ``target`` reaches ``standard`` only, ``W_p`` ``fca`` only)."""
+    names = set(_accepted(controller))
+    return {k: v for k, v in params.items() if k in names}
 
 
 _LOOPS: dict = {}  # per-process cache of built closed loops
@@ -136,7 +161,7 @@ def _loop(plant: Plant, fault: str, controller: str, params: dict, max_steps: in
 def ray_row(plant: Plant, fault: str, controller: str, ray: int, d: np.ndarray, theta: float,
             params: dict, tol: float, max_steps: int, r_cap: float) -> dict:
     """Search one ray and return its row (the unit of work a worker does)."""
-    loop = _loop(plant, fault, controller, params, max_steps)
+    loop = _loop(plant, fault, controller, params_for(controller, params), max_steps)
     res = search_ray(loop, d, tol=tol, r_cap=r_cap)
     x = res.r_lo * d
     y = plant.C @ x
@@ -195,6 +220,7 @@ def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None
     """
     prep = prepare(config)
     out = Path(config.out) if config.out else config.default_out()
+    check_writable(out)
     plant, rays = prep.plant, prep.rays
     sch = schema(plant.n, plant.k)
     meta = {"version": __version__, "config": json.dumps(prep.record, sort_keys=True, default=str),
@@ -207,7 +233,9 @@ def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None
         progress(total - len(todo), total)
     parts = _parts_dir(out, prep.config_hash)
     buffer: list[dict] = []
-    n_parts = len(list(parts.glob("part-*.parquet"))) if parts.is_dir() else 0
+    for stale in [*parts.glob(".*.tmp"), *out.parent.glob(f".{out.name}.*.tmp")]:
+        stale.unlink(missing_ok=True)  # temporaries of a killed run (never renamed, never read)
+    n_parts = 1 + max((int(p.stem.split("-")[1]) for p in parts.glob("part-*.parquet")), default=-1)
     last_flush = time.monotonic()
 
     def flush():
@@ -234,6 +262,13 @@ def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None
                 if progress:
                     progress(finished, total)
         flush()
+    replaced = None
+    if out.is_file():
+        try:
+            old = read_metadata(out).get("config_hash")
+            replaced = old if old != prep.config_hash else None
+        except ResultsError:
+            replaced = "not a doa results file"
     rows = stored_rows(out, prep.config_hash)
     order = {f: i for i, f in enumerate(prep.faults)}, {c: i for i, c in enumerate(config.controllers)}
     rows = rows.assign(_f=rows.fault.map(order[0]), _c=rows.controller.map(order[1]))
@@ -247,7 +282,23 @@ def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None
             parts.parent.rmdir()
     result = read_results(out)
     result.attrs["path"] = str(out)
+    result.attrs["computed"] = len(todo)
+    if replaced:
+        result.attrs["replaced"] = replaced
     return result
+
+
+def check_writable(out: Path) -> None:
+    """Fail before any computation when the results path cannot be written."""
+    if out.is_dir():
+        raise JobError(f"output path {out} is a folder, expected a .parquet file path")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        probe = out.parent / f".{out.name}.probe.tmp"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise JobError(f"output path {out} cannot be written: {exc.strerror or exc}") from None
 
 
 def _backend(config: EstimateConfig):

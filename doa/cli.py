@@ -202,7 +202,11 @@ def _run_estimate(cfg, figures: Optional[Path], quiet: bool):
     wall = time.perf_counter() - t0
     if not quiet:
         typer.echo(markdown_table(summary(df)).rstrip())
-    typer.echo(f"wrote {df.attrs['path']} ({len(df)} rows, {wall:.1f} s)")
+    if df.attrs.get("replaced"):
+        typer.echo(f"note: {df.attrs['path']} held results of another configuration "
+                   f"({df.attrs['replaced']}); they were replaced", err=True)
+    typer.echo(f"wrote {df.attrs['path']} ({len(df)} rows, {df.attrs.get('computed', 0)} rays computed, "
+               f"{wall:.1f} s)")
     if figures is not None:
         for pth in write_figures(df, figures):
             if pth.suffix == ".png":
@@ -250,13 +254,17 @@ def estimate_cmd(
 @handles_errors
 def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
             jobs: Optional[int] = typer.Option(None, help="Override the job's worker count."),
+            out: Optional[Path] = typer.Option(None, help="Override the job's results path."),
+            backend: Optional[str] = typer.Option(None, help="Override the job's backend: loky or dask."),
+            scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address (tcp://HOST:PORT)."),
             quiet: bool = typer.Option(False, "--quiet", help="No progress and no summary table.")):
     """Run a batch job file; a rerun computes only the rows not yet stored."""
     from . import jobs as jobmod
 
     kind, table, path = jobmod.read_job(job)
     if kind == "estimate":
-        cfg, figures = jobmod.estimate_config(table, path, jobs=jobs)
+        cfg, figures = jobmod.estimate_config(table, path, jobs=jobs, out=str(out) if out else None,
+                                              backend=backend, scheduler=scheduler)
         _run_estimate(cfg, Path(figures) if figures else None, quiet)
     else:
         jobmod.JOB_KINDS[kind](table, path, jobs=jobs, quiet=quiet)

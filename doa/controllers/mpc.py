@@ -21,6 +21,15 @@ from ..plant import Fault, Plant
 from .base import SOLVED, Move, condense, register
 
 
+def check_mpc_params(N, Q_scale, R_scale) -> None:
+    """Horizon and weight scales, checked with the bad value in the message."""
+    if N is not None and (not isinstance(N, (int, np.integer)) or isinstance(N, bool) or N < 1):
+        raise DoaError(f"horizon N: got {N!r}, expected a positive integer")
+    for name, val in (("Q_scale", Q_scale), ("R_scale", R_scale)):
+        if not (isinstance(val, (int, float)) and not isinstance(val, bool) and np.isfinite(val) and val > 0):
+            raise DoaError(f"{name}: got {val!r}, expected a positive finite number")
+
+
 class MPCController:
     """Shared step and unconstrained-law logic; subclasses set ``qp``, ``E``, ``e0``, ``B``."""
 
@@ -62,11 +71,18 @@ class FCAMPC(MPCController):
     def __init__(self, plant: Plant, fault: Fault, N: int | None = None, Q_scale: float = 1.0,
                  R_scale: float = 1.0, W_p: np.ndarray | None = None, Q: np.ndarray | None = None,
                  R: np.ndarray | None = None):
+        check_mpc_params(N, Q_scale, R_scale)
         df = plant.defaults
         Q = df.Q if Q is None else np.asarray(Q, dtype=float)
         R = df.R_v if R is None else np.asarray(R, dtype=float)
-        W_p = None if W_p is None else np.asarray(W_p, dtype=float)
-        self.N = N or df.N
+        if W_p is not None:
+            W_p = np.asarray(W_p, dtype=float)
+            W_p = np.diag(W_p) if W_p.ndim == 1 else W_p
+            if W_p.shape != (plant.m, plant.m) or not np.all(np.isfinite(W_p)) or \
+                    np.linalg.eigvalsh((W_p + W_p.T) / 2).min() <= 0:
+                raise DoaError(f"W_p: got shape {W_p.shape}, expected a positive definite ({plant.m}, {plant.m}) "
+                               f"matrix or a positive vector of {plant.m} diagonal entries")
+        self.N = df.N if N is None else int(N)
         self.alloc = build_allocator(plant.B, fault, df.W_p if W_p is None else W_p)
         self.B = plant.B
         region = self.alloc.region()
@@ -107,8 +123,9 @@ class StandardMPC(MPCController):
                  R: np.ndarray | None = None):
         if target not in ("steady", "zero"):
             raise DoaError(f"unknown standard-MPC target {target!r}; valid: steady, zero")
+        check_mpc_params(N, Q_scale, R_scale)
         df = plant.defaults
-        self.N = N or df.N
+        self.N = df.N if N is None else int(N)
         self.B = plant.B
         self.target = target
         h = fault.healthy
