@@ -86,29 +86,45 @@ def plot_doa(df: pd.DataFrame, fault: str, ax=None, title: str | None = None):
 
 
 def summary(df: pd.DataFrame) -> pd.DataFrame:
-    """Per (fault, controller): rays, statuses, projected area (grid rays), FCA/standard ratio, r_lo/r_ncr."""
+    """Per (fault, controller): rays, statuses, projected areas (grid rays), FCA/standard ratio, r_lo/r_ncr.
+
+    ``area`` is the shoelace area through every ray's boundary point; a capped ray contributes its last
+    converged radius, so with capped rays it is a lower bound (``area_lower_bound``).  ``area_common`` uses
+    only the rays bounded for every controller of that fault, so the controllers are compared on the same
+    directions; the FCA/standard ratio is taken on it.  ``fca_wins`` is the fraction of rays where FCA-MPC's
+    ``r_lo`` exceeds standard MPC's.
+    """
     i, j = _outputs(df)
     recs = []
-    for (fault, ctl), part in df.groupby(["fault", "controller"], sort=False):
-        area = np.nan
-        if _is_grid(part) and len(part) >= 3:
-            order = np.argsort(part.theta.to_numpy())
-            area = shoelace(part[[f"y_{i}", f"y_{j}"]].to_numpy()[order])
-        finite = np.isfinite(part.r_ncr)
-        ratio = (part.r_lo[finite] / part.r_ncr[finite]).to_numpy()
-        recs.append({"fault": fault, "controller": ctl, "rays": len(part),
-                     "ok": int((part.status == "ok").sum()),
-                     "other_status": ",".join(f"{s}:{c}" for s, c in part.status.value_counts().items()
-                                              if s != "ok"),
-                     "area": area,
-                     "mean_r_lo_over_r_ncr": float(ratio.mean()) if ratio.size else np.nan,
-                     "min_r_lo_over_r_ncr": float(ratio.min()) if ratio.size else np.nan,
-                     "n_sims": int(part.n_sims.sum()), "n_steps": int(part.n_steps.sum())})
+    for fault, fpart in df.groupby("fault", sort=False):
+        bad = set(fpart.ray[fpart.status == "capped"])
+        wide = fpart.pivot_table(index="ray", columns="controller", values="r_lo")
+        wins = float((wide["fca"] > wide["standard"]).mean()) if {"fca", "standard"} <= set(wide) else np.nan
+        for ctl, part in fpart.groupby("controller", sort=False):
+            area = area_common = np.nan
+            if _is_grid(part) and len(part) >= 3:
+                order = np.argsort(part.theta.to_numpy())
+                pts = part[[f"y_{i}", f"y_{j}"]].to_numpy()[order]
+                area = shoelace(pts)
+                keep = ~np.isin(part.ray.to_numpy()[order], list(bad))
+                area_common = shoelace(pts[keep]) if keep.sum() >= 3 else np.nan
+            finite = np.isfinite(part.r_ncr)
+            ratio = (part.r_lo[finite] / part.r_ncr[finite]).to_numpy()
+            recs.append({"fault": fault, "controller": ctl, "rays": len(part),
+                         "ok": int((part.status == "ok").sum()),
+                         "other_status": ",".join(f"{s}:{c}" for s, c in part.status.value_counts().items()
+                                                  if s != "ok"),
+                         "area": area, "area_lower_bound": bool((part.status == "capped").any()),
+                         "area_common": area_common,
+                         "mean_r_lo_over_r_ncr": float(ratio.mean()) if ratio.size else np.nan,
+                         "min_r_lo_over_r_ncr": float(ratio.min()) if ratio.size else np.nan,
+                         "fca_wins": wins, "n_sims": int(part.n_sims.sum()), "n_steps": int(part.n_steps.sum())})
     out = pd.DataFrame(recs)
     if len(out):
-        std = out[out.controller == "standard"].set_index("fault").area
+        std = out[out.controller == "standard"].set_index("fault").area_common
         out["area_ratio_fca_over_standard"] = [
-            a / std.get(f, np.nan) if c == "fca" else np.nan for f, c, a in zip(out.fault, out.controller, out.area)
+            a / std.get(f, np.nan) if c == "fca" else np.nan
+            for f, c, a in zip(out.fault, out.controller, out.area_common)
         ]
     return out
 

@@ -115,3 +115,34 @@ def test_grid_rays_map_to_the_output_circle():
     Y = r.D @ mimo.C.T
     ang = np.arctan2(Y[:, 1], Y[:, 0]) % (2 * np.pi)
     np.testing.assert_allclose(ang, r.theta, atol=1e-12)
+
+
+def test_domain_scales_with_the_limits(tmp_path):
+    """Theory: the plant is linear and the QP homogeneous, so halving every limit ([-1,1] -> [-0.5,0.5])
+    halves every radius (r_ncr exactly, r_lo to the bisection tolerance)."""
+    df = estimate(EstimateConfig(plant="mimo2x5", faults=("none", "tighter"), rays="grid:6", tol=1e-3, jobs=2,
+                                 out=str(tmp_path / "scale.parquet")))
+    wide = df[df.status == "ok"].pivot_table(index=["controller", "ray"], columns="fault", values=["r_lo", "r_ncr"])
+    np.testing.assert_allclose(wide["r_ncr"]["tighter"], 0.5 * wide["r_ncr"]["none"], rtol=1e-12)
+    np.testing.assert_allclose(wide["r_lo"]["tighter"], 0.5 * wide["r_lo"]["none"], rtol=2e-3)
+
+
+def test_summary_compares_controllers_on_common_rays():
+    from doa.figures import shoelace, summary
+
+    square = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]], float)
+    assert shoelace(square) == pytest.approx(2.0)
+    rows = []
+    for ctl, scale in (("fca", 1.0), ("standard", 2.0)):
+        for r, (th, pt) in enumerate(zip(np.arange(4) * np.pi / 2, square)):
+            capped = ctl == "standard" and r == 0
+            rows.append({"plant": "p", "fault": "f", "controller": ctl, "ray": r, "theta": th,
+                         "r_lo": 1e6 if capped else scale, "r_ncr": np.inf if capped else 4.0,
+                         "status": "capped" if capped else "ok", "n_sims": 1, "n_steps": 1,
+                         "y_0": pt[0] * (1e6 if capped else scale), "y_1": pt[1] * (1e6 if capped else scale)})
+    s = summary(pd.DataFrame(rows)).set_index("controller")
+    assert s.loc["standard", "area_lower_bound"] and not s.loc["fca", "area_lower_bound"]
+    assert s.loc["fca", "area_common"] == pytest.approx(1.0)  # triangle of rays 1, 2, 3
+    assert s.loc["fca", "area_ratio_fca_over_standard"] == pytest.approx(0.25)
+    assert s.loc["fca", "fca_wins"] == pytest.approx(0.0)
+    assert s.loc["fca", "mean_r_lo_over_r_ncr"] == pytest.approx(0.25)
