@@ -20,6 +20,9 @@ import numpy as np
 
 from .certificates import NullControllableRegion, TerminalCertificate, null_controllable_region
 from .controllers import SOLVED, make_controller
+from .controllers.base import CondensedMPC
+from .controllers.mpc import MPCController
+from .fastloop import FusedLoop
 from .plant import Plant
 
 CONVERGED, DIVERGED, UNDECIDED = "converged", "diverged", "undecided"
@@ -69,9 +72,19 @@ class ClosedLoop:
         for i, p in fault.stuck:
             self.lo[i] = self.hi[i] = p
         self.ABv = plant.Bv @ plant.B
+        self.fused = None
+        if _fusable(self.ctl):  # the MPC step as one mat-vec per active set (doa.fastloop)
+            self.fused = FusedLoop(plant.A, self.ABv, self.lo, self.hi, self.ctl, self.ncr, self.cert)
 
     def run(self, x0: np.ndarray, budget: int | None = None) -> tuple[str, int]:
         """Simulate from ``x0`` until certain; return ``(outcome, QP steps taken)``."""
+        budget = self.max_steps if budget is None else budget
+        if self.fused is not None:
+            return self.fused.run(x0, budget)
+        return self.run_steps(x0, budget)
+
+    def run_steps(self, x0: np.ndarray, budget: int | None = None) -> tuple[str, int]:
+        """:meth:`run` one ``controller.step`` at a time (any controller; the reference for the fused loop)."""
         A, ABv, ctl, cert, ncr = self.plant.A, self.ABv, self.ctl, self.cert, self.ncr
         lo, hi = self.lo, self.hi
         x = np.array(x0, dtype=float)
@@ -94,6 +107,12 @@ class ClosedLoop:
         if ncr.left(x):
             return DIVERGED, budget
         return UNDECIDED, budget
+
+
+def _fusable(ctl) -> bool:
+    """Whether ``ctl`` is an MPC whose step is exactly ``u = E z + e0`` of its condensed QP."""
+    return (isinstance(ctl, MPCController) and type(ctl).step is MPCController.step
+            and isinstance(getattr(ctl, "qp", None), CondensedMPC) and hasattr(ctl.qp, "cache"))
 
 
 def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float = 1e6,

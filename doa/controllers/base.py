@@ -14,6 +14,7 @@ import numpy as np
 import piqp
 
 from ..errors import unknown_name
+from ..fastqp import ActiveSetCache
 from ..plant import Fault, Plant
 
 SOLVED = "solved"
@@ -104,7 +105,8 @@ def prediction(A: np.ndarray, Bin: np.ndarray, C: np.ndarray, N: int, w: np.ndar
 class CondensedMPC:
     """``min_z ½ z'Pz + (Lx x + c0)'z`` subject to ``lo <= G z <= hi`` (or box bounds), on piqp.
 
-    Built once; each step only the linear term is updated (piqp DenseSolver setup/update).
+    Built once.  A step first tries the exact solution of a cached active set (:mod:`doa.fastqp`); only
+    when none checks is piqp called (DenseSolver set up once, linear term updated) and its active set cached.
 
     Attributes
     ----------
@@ -136,6 +138,9 @@ class CondensedMPC:
             self.solver.setup(P, c, None, None, None, None, None, self.lo, self.hi)
         else:
             self.solver.setup(P, c, None, None, np.asfortranarray(self.G), self.lo, self.hi, None, None)
+        # exact explicit solutions per active set (doa.fastqp); piqp only where no cached set checks
+        self.cache = ActiveSetCache(self.P, self.Lx, self.c0, self.G, self.lo, self.hi)
+        self._ref_cache: ActiveSetCache | None = None
         # unconstrained minimiser z(x) = Kz x + kz
         self.Kz = -np.linalg.solve(self.P, self.Lx)
         self.kz = -np.linalg.solve(self.P, self.c0)
@@ -143,8 +148,36 @@ class CondensedMPC:
     def solve(self, x: np.ndarray, ref: np.ndarray | None = None) -> tuple[np.ndarray, str]:
         """Optimal z for state ``x`` (and stacked reference ``ref``, shape (N k,)).
 
-        Status ``"solved"`` or ``"solver_failed:<piqp status>"``.
+        The exact KKT solution of the active set at the optimum when one checks (primal and dual
+        feasibility, :mod:`doa.fastqp`), else piqp's.  Status ``"solved"`` or ``"solver_failed:<piqp status>"``.
         """
+        if ref is None:
+            e, z, status = self.find(self.cache, x, x, None)
+        else:
+            e, z, status = self.find(self.ref_cache(), np.concatenate([x, ref]), x, ref)
+        return z, status
+
+    def find(self, cache: ActiveSetCache, p: np.ndarray, x: np.ndarray, ref: np.ndarray | None):
+        """``(entry, z, status)`` at parameter ``p`` of ``cache`` (``x``, or ``[x; ref]``).
+
+        ``entry`` is the cached active set of the optimum (None when piqp's solution had to be used).
+        """
+        e, v = cache.find(p)
+        if e is None:
+            z, status = self.solve_piqp(x, ref)
+            if status != SOLVED:
+                return None, z, status
+            r = self.solver.result
+            if self.G is None:
+                e, v = cache.learn(p, r.z_bl, r.z_bu, r.s_bl, r.s_bu)
+            else:
+                e, v = cache.learn(p, r.z_l, r.z_u, r.s_l, r.s_u)
+            if e is None:
+                return None, z, SOLVED
+        return e, v[: cache.nz], SOLVED
+
+    def solve_piqp(self, x: np.ndarray, ref: np.ndarray | None = None) -> tuple[np.ndarray, str]:
+        """The straightforward step: update piqp's linear term and solve (no active-set cache)."""
         c = self.Lx @ x + self.c0
         if ref is not None:
             c = c + self.Lw @ ref
@@ -153,6 +186,13 @@ class CondensedMPC:
         if st != piqp.PIQP_SOLVED:
             return self.solver.result.x.copy(), f"solver_failed:{st.name}"
         return self.solver.result.x.copy(), SOLVED
+
+    def ref_cache(self) -> ActiveSetCache:
+        """The active-set cache over the extended parameter ``[x; ref]`` (built on first use)."""
+        if self._ref_cache is None:
+            self._ref_cache = ActiveSetCache(self.P, np.hstack([self.Lx, self.Lw]), self.c0, self.G,
+                                             self.lo, self.hi)
+        return self._ref_cache
 
     def constraint_rows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """All constraints as ``lo <= G z <= hi`` (box bounds expanded to identity rows)."""

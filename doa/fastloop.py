@@ -1,0 +1,175 @@
+"""The closed loop of an MPC controller as one mat-vec per step (the estimator's hot loop).
+
+Within one active set ``A`` of the condensed QP (:mod:`doa.fastqp`) everything a step of
+:meth:`doa.bisection.ClosedLoop.run` computes is affine in the state: the first move ``u = E Zx x + ...``,
+the next state ``x+ = A x + A B_v u``, the QP's feasibility margins, the null-controllable-region margins and
+the terminal certificate's ``X_free`` margins.  :class:`FusedLoop` stacks them, per active set, into one
+matrix acting on ``[x; 1]``; a step is one mat-vec and one ``min`` over the margins that must be positive.
+When a margin fails the step is redone the long way: the NCR and terminal tests as before, the QP's active
+set from the cache or piqp, the clip of ``u`` to the actuator limits.
+
+Equal, to rounding, to the step-by-step loop (:meth:`ClosedLoop.run_steps`): the one shortcut is that a
+command within ``CLIP_TOL`` of a limit is not clipped (an error below 1e-12 in ``u``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .fastqp import Entry
+
+CLIP_TOL = 1e-12  # a command this close outside its limit is applied unclipped
+CONVERGED, DIVERGED, UNDECIDED = "converged", "diverged", "undecided"
+SOLVED = "solved"
+
+
+class FusedLoop:
+    """One-mat-vec steps of ``x+ = A x + A B_v clip(u(x))`` with the run's early-exit tests.
+
+    Parameters
+    ----------
+    A : (n, n); ABv : (n, m) ``B_v B``; lo, hi : (m,) actuator limits (stuck ones pinned)
+    ctl : an MPC controller (``qp`` a :class:`~doa.controllers.base.CondensedMPC`, ``u = E z + e0``)
+    ncr : :class:`~doa.certificates.NullControllableRegion`; cert : :class:`~doa.certificates.TerminalCertificate`
+    """
+
+    def __init__(self, A, ABv, lo, hi, ctl, ncr, cert):
+        n = A.shape[0]
+        self.n = n
+        self.A, self.ABv, self.lo, self.hi = A, ABv, lo, hi
+        self.ctl, self.qp, self.cache = ctl, ctl.qp, ctl.qp.cache
+        self.E, self.e0 = ctl.E, ctl.e0
+        self.ncr, self.cert = ncr, cert
+        one = np.ones((1, 1))
+        # rows that do not depend on the active set: NCR margins (> 0 inside), X_free margins (>= 0)
+        W = ncr.W
+        ncr_rows = np.vstack([np.hstack([W, -ncr._lo_out[:, None]]), np.hstack([-W, ncr._hi_out[:, None]])])
+        Gx = cert.Gx
+        free_rows = np.vstack([np.hstack([Gx, -cert.lo[:, None]]), np.hstack([-Gx, cert.hi[:, None]])])
+        self.ncr_rows, self.free_rows = ncr_rows, free_rows
+        # actuators pinned exactly by the controller (zero row of E, e0 at lo = hi) never need a clip
+        fixed = (np.abs(self.E).max(axis=1) == 0) & (lo == hi) & (self.e0 == lo)
+        self.clip_idx = np.flatnonzero(~fixed)
+        self.last_row = np.hstack([np.zeros((1, n)), one])
+        self.n_ncr = ncr_rows.shape[0]
+        self.n_free = free_rows.shape[0]
+        self.rollout = Rollout(cert)
+
+    def fused(self, e: Entry) -> tuple:
+        """``(F, a, b, f)`` for entry ``e``: ``v = F [x; 1]``; ``v[:n+1]`` is ``[x+; 1]``, ``v[n+1:a]`` must be
+        > 0 (NCR, QP, clip margins), ``v[a:b]`` are the QP and clip margins, ``v[b:]`` the X_free margins."""
+        if e.aux is not None:
+            return e.aux
+        n = self.n
+        E, e0, ABv = self.E, self.e0, self.ABv
+        Ux = E @ e.Zx
+        u0 = E @ e.z0 + e0
+        nz = e.Zx.shape[0]
+        x_rows = np.hstack([self.A + ABv @ Ux, (ABv @ u0)[:, None]])
+        qp_rows = np.hstack([e.Mx[nz:], e.m0[nz:, None]])
+        i = self.clip_idx
+        clip_rows = np.vstack([np.hstack([Ux[i], (u0[i] - self.lo[i] + CLIP_TOL)[:, None]]),
+                               np.hstack([-Ux[i], (self.hi[i] - u0[i] + CLIP_TOL)[:, None]])])
+        F = np.ascontiguousarray(np.vstack([x_rows, self.last_row, self.ncr_rows, qp_rows, clip_rows,
+                                            self.free_rows]))
+        b = n + 1 + self.n_ncr + qp_rows.shape[0] + clip_rows.shape[0]
+        e.aux = (F, b, n + 1 + self.n_ncr, b)
+        return e.aux
+
+    def run(self, x0: np.ndarray, budget: int) -> tuple[str, int]:
+        """As :meth:`doa.bisection.ClosedLoop.run_steps`: ``(outcome, QP steps taken)``."""
+        n, n1 = self.n, self.n + 1
+        ncr_lo = n1 + self.n_ncr
+        cache, qp = self.cache, self.qp
+        xa = np.append(np.asarray(x0, dtype=float), 1.0)
+        e = cache.last
+        F, a, q0, b = self.fused(e)
+        mn = np.minimum.reduce
+        dot = np.dot
+        witness = 0  # index of an X_free margin found negative last time (in_free is false while it is)
+        next_try, wait = 0, 1  # roll-out attempts back off after a failure
+        for t in range(budget):
+            v = dot(F, xa)
+            fast = mn(v[n1:a]) > 0.0
+            if not fast and mn(v[n1:ncr_lo]) <= 0.0:
+                return DIVERGED, t
+            if t >= next_try and v[b + witness] >= 0.0:
+                fm = v[b:]
+                j = int(fm.argmin())
+                if fm[j] >= 0.0:
+                    ok = self.rollout.certifies(xa[:n])
+                    if ok:
+                        return CONVERGED, t
+                    next_try, wait = t + wait, wait * 2
+                else:
+                    witness = j
+            if fast:
+                xa = v[:n1]
+                continue
+            # the QP's active set changed: try the sets that followed this one before, then the long way
+            for f in e.succ:
+                Ff, af, qf, bf = self.fused(f)
+                w = dot(Ff, xa)
+                if mn(w[qf:af]) > 0.0:
+                    e, F, a, q0, b = f, Ff, af, qf, bf
+                    cache.last = f
+                    break
+            else:
+                w = None
+            if w is not None:
+                xa = w[:n1]
+                continue
+            x = xa[:n].copy()
+            found, z, status = qp.find(cache, x, x, None)
+            if status != SOLVED:
+                return status, t + 1
+            if found is not None:
+                e = found
+                F, a, q0, b = self.fused(e)
+                v = dot(F, xa)
+                if mn(v[q0:a]) >= 0.0:  # the QP margins hold (as found) and no command needs a clip
+                    xa = v[:n1]
+                    continue
+            u = self.E @ z + self.e0
+            u = np.minimum(np.maximum(u, self.lo), self.hi)
+            xa = np.append(self.A @ x + self.ABv @ u, 1.0)
+        x = xa[:n]
+        if self.ncr.left(x):
+            return DIVERGED, budget
+        return UNDECIDED, budget
+
+
+class Rollout:
+    """:meth:`TerminalCertificate.certifies` on ``chunk`` states of the linear roll-out at a time.
+
+    The states ``A_cl^j x`` come from stacked powers instead of repeated products (equal to rounding).
+    """
+
+    def __init__(self, cert, chunk: int = 32):
+        n = cert.A_cl.shape[0]
+        pw = [np.eye(n)]
+        for _ in range(chunk):
+            pw.append(cert.A_cl @ pw[-1])
+        self.Phi = np.vstack(pw[:chunk])  # (chunk n, n): rows of A_cl^j, j = 0..chunk-1
+        self.Ak = pw[chunk]
+        self.chunk, self.n = chunk, n
+        self.P, self.gamma, self.GxT = cert.P, cert.gamma, np.ascontiguousarray(cert.Gx.T)
+        self.lo, self.hi, self.steps = cert.lo, cert.hi, cert.rollout
+
+    def certifies(self, x: np.ndarray) -> bool:
+        """True iff the roll-out from ``x`` enters the ellipsoid before it leaves ``X_free`` (within the limit)."""
+        k, n = self.chunk, self.n
+        for s0 in range(0, self.steps, k):
+            X = (self.Phi @ x).reshape(k, n)
+            ell = np.einsum("ij,jk,ik->i", X, self.P, X) <= self.gamma
+            g = X @ self.GxT
+            out = (g > self.hi).any(axis=1) | (g < self.lo).any(axis=1)
+            m = min(k, self.steps - s0)
+            i_ell = int(ell[:m].argmax()) if ell[:m].any() else m
+            i_out = int(out[:m].argmax()) if out[:m].any() else m
+            if i_ell < m and i_ell <= i_out:
+                return True
+            if i_out < m:
+                return False
+            x = self.Ak @ x
+        return False

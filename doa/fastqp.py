@@ -1,0 +1,230 @@
+"""Exact explicit solutions of the condensed MPC QP, cached per active set.
+
+The QP ``min_z ½ z'Pz + c'z  s.t.  lo <= G z <= hi`` has a fixed ``P``, ``G``, ``lo``, ``hi``; only
+``c = Lx x + c0`` moves with the parameter ``x`` (the state, or the state and a stacked reference).  For a
+fixed active set ``A`` (rows at the bound ``b_A``, side ``s = +1`` upper, ``-1`` lower) the KKT system
+
+    P z + G_A' λ = -c,    G_A z = b_A
+
+has the solution, affine in ``x``,
+
+    λ = M⁻¹ (G_A z_u - b_A),    z = z_u - P⁻¹ G_A' λ,    M = G_A P⁻¹ G_A',
+
+with ``z_u = Kz x + kz`` the unconstrained minimiser.  It is *the* optimum of the strictly convex (so
+uniquely solvable) QP exactly when it is primal feasible (every inactive row within its bounds) and dual
+feasible (``s λ >= 0``).  An :class:`Entry` holds, for one active set, the matrix ``[Zx Cx]`` and offset
+``[z0 c0]`` of ``v = Mx x + m0``: ``v[:nz]`` is the candidate ``z``, ``v[nz:]`` every feasibility margin,
+shifted by its tolerance so that the candidate is accepted iff ``min(v[nz:]) >= 0``.
+
+:meth:`ActiveSetCache.find` tries the last accepted active set, then the one that followed it last time,
+then primal-dual active-set steps from it
+(add the violated rows, drop the wrong-signed multipliers; Hintermüller-Ito-Kunisch); when no candidate
+checks, the caller solves with piqp and hands its multipliers to :meth:`ActiveSetCache.learn`.
+
+Accepting a margin of ``-tol`` (1e-10) leaves ``z`` at the exact optimum of a QP whose bounds or linear
+term moved by ``tol``: far below piqp's own error at ``eps_abs = 1e-12`` (~1e-9).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import numpy as np
+from scipy.linalg.lapack import dpotrf, dpotrs
+
+PRIMAL_TOL = 1e-10  # accepted violation of an inactive row (absolute; the bounds are O(1))
+DUAL_TOL = 1e-10  # accepted wrong-signed multiplier of an active row
+MAX_SETS = 4096  # cached active sets per QP (least recently used evicted); ~10 kB each on mimo2x5
+SUCCESSORS = 3  # successors remembered per active set
+PDAS_STEPS = 3  # primal-dual active-set steps tried before asking piqp
+RANK_TOL = 1e-10  # active sets whose M = G_A P⁻¹ G_A' has a Cholesky pivot below this are not used
+
+
+class Entry:
+    """The affine solution of one active set: ``v = Mx @ x + m0``; ``v[:nz]`` is ``z``, the rest margins.
+
+    Attributes
+    ----------
+    key : bytes, int8 side per row (-1 lower, 0 inactive, +1 upper)
+    Mx : (nz + nc, n) C-contiguous; m0 : (nz + nc,) — margins ``[hi - Gz, Gz - lo]`` of the inactive
+    rows, then ``s λ`` of the active rows with a free sign, each shifted by its tolerance
+    Zx, z0 : views ``Mx[:nz]``, ``m0[:nz]`` (``z = Zx x + z0``)
+    succ : the entries accepted after this one when it stopped checking, most recent first (at most
+    ``SUCCESSORS``): a trajectory's next active set
+    aux : slot for a caller's derived data (e.g. a fused closed-loop map), dropped with the entry
+    """
+
+    __slots__ = ("key", "Mx", "m0", "Zx", "z0", "nfree", "succ", "aux")
+
+    def __init__(self, key, Mx, m0, nz, nfree):
+        self.key, self.Mx, self.m0, self.nfree = key, Mx, m0, nfree
+        self.Zx, self.z0 = Mx[:nz], m0[:nz]
+        self.succ: list[Entry] = []  # the active sets that followed this one, most recent first
+        self.aux = None
+
+
+class ActiveSetCache:
+    """Per-active-set explicit solutions of ``min ½z'Pz + c'z, lo <= G z <= hi`` with ``c = Lx x + c0``.
+
+    Parameters
+    ----------
+    P : (nz, nz) positive definite; Lx : (nz, n); c0 : (nz,)
+    G : (q, nz) or None (box bounds, ``G = I``); lo, hi : (q,)
+    max_sets : cache size (least recently used evicted)
+    """
+
+    def __init__(self, P, Lx, c0, G, lo, hi, max_sets: int = MAX_SETS,
+                 primal_tol: float = PRIMAL_TOL, dual_tol: float = DUAL_TOL):
+        nz = P.shape[0]
+        self.nz = nz
+        self.G = np.eye(nz) if G is None else np.asarray(G, dtype=float)
+        self.lo = np.asarray(lo, dtype=float)
+        self.hi = np.asarray(hi, dtype=float)
+        self.q = self.G.shape[0]
+        L = np.linalg.cholesky(P)
+        Pinv = np.linalg.inv(L.T) @ np.linalg.inv(L)
+        self.Kz = -Pinv @ Lx  # unconstrained minimiser z_u = Kz x + kz
+        self.kz = -Pinv @ c0
+        self.PiG = Pinv @ self.G.T  # P⁻¹ G' (nz, q)
+        self.GPiG = self.G @ self.PiG  # (q, q)
+        self.Ka = np.column_stack([self.Kz, self.kz])  # z_u = Ka [x; 1]
+        self.GKa = self.G @ self.Ka
+        self.eq = self.lo == self.hi  # two-sided equalities: multiplier sign is free
+        self.max_sets = max_sets
+        self.primal_tol, self.dual_tol = primal_tol, dual_tol
+        self.sets: OrderedDict[bytes, Entry] = OrderedDict()
+        self.n_hit = self.n_succ = self.n_pdas = self.n_miss = self.n_learned = self.n_rejected = 0
+        self.unconstrained = self.build(np.zeros(self.q, dtype=np.int8))
+        self.last: Entry = self.unconstrained
+
+    # -- building -------------------------------------------------------------------------------------
+    def build(self, sides: np.ndarray) -> Entry | None:
+        """The entry of active set ``sides`` (int8 (q,), -1/0/+1), cached; None if G_A is rank deficient."""
+        key = sides.tobytes()
+        e = self.sets.get(key)
+        if e is not None:
+            self.sets.move_to_end(key)
+            return e
+        rows = np.flatnonzero(sides)
+        free = np.flatnonzero(sides == 0)
+        nz, nA, nf = self.nz, rows.size, free.size
+        if nA > nz:
+            return None
+        d = rows[~self.eq[rows]]  # active rows whose multiplier sign is checked
+        out = np.empty((nz + 2 * nf + d.size, self.Ka.shape[1]))  # rows [z; hi - Gz; Gz - lo; s λ], cols [x 1]
+        if nA:
+            M = self.GPiG[rows][:, rows]
+            cM, info = dpotrf(M, lower=False, clean=False, overwrite_a=True)
+            if info != 0:
+                return None
+            piv = np.diagonal(cM)
+            if piv.min() <= RANK_TOL * max(1.0, piv.max()):
+                return None
+            sg = sides[rows].astype(float)
+            rhs = self.GKa[rows]
+            rhs[:, -1] -= np.where(sg > 0, self.hi[rows], self.lo[rows])
+            lam, info = dpotrs(cM, rhs, lower=False, overwrite_b=True)  # λ = lam [x; 1]
+            np.subtract(self.Ka, self.PiG[:, rows] @ lam, out=out[:nz])
+            GZ = self.GKa[free] - self.GPiG[free][:, rows] @ lam
+            dual = (sides[d].astype(float))[:, None] * lam[~self.eq[rows]]
+            out[nz + 2 * nf:] = dual
+        else:
+            out[:nz] = self.Ka
+            GZ = self.GKa
+        np.negative(GZ, out=out[nz:nz + nf])
+        out[nz + nf:nz + 2 * nf] = GZ
+        out[nz:nz + nf, -1] += self.hi[free] + self.primal_tol
+        out[nz + nf:nz + 2 * nf, -1] -= self.lo[free] - self.primal_tol
+        out[nz + 2 * nf:, -1] += self.dual_tol
+        e = Entry(key, np.ascontiguousarray(out[:, :-1]), out[:, -1].copy(), nz, nf)
+        self.sets[key] = e
+        if len(self.sets) > self.max_sets:
+            _, old = self.sets.popitem(last=False)
+            old.succ = []  # an evicted entry may stay a successor of a live one, but holds no others
+            old.aux = None
+        return e
+
+    # -- solving --------------------------------------------------------------------------------------
+    def check(self, e: Entry, x: np.ndarray) -> np.ndarray | None:
+        """``z`` of entry ``e`` at ``x`` if it is the optimum there (all margins >= 0), else None."""
+        v = e.Mx @ x
+        v += e.m0
+        return v[: self.nz] if v[self.nz:].min() >= 0.0 else None
+
+    def find(self, x: np.ndarray) -> tuple[Entry | None, np.ndarray | None]:
+        """The active set of the optimum at ``x`` and ``v = Mx x + m0``, from the cache; ``(None, None)``."""
+        e = self.last
+        nz = self.nz
+        v = e.Mx @ x
+        v += e.m0
+        if v[nz:].min() >= 0.0:
+            self.n_hit += 1
+            return e, v
+        prev = e
+        for f in e.succ:
+            w = f.Mx @ x
+            w += f.m0
+            if w[nz:].min() >= 0.0:
+                self.n_succ += 1
+                self.last = f
+                return f, w
+        for _ in range(PDAS_STEPS):  # primal-dual active-set steps, each candidate checked exactly
+            e = self.build(self.step_sides(e, v))
+            if e is None:
+                break
+            v = e.Mx @ x
+            v += e.m0
+            if v[nz:].min() >= 0.0:
+                self.n_pdas += 1
+                self._follow(prev, e)
+                return e, v
+        self.n_miss += 1
+        return None, None
+
+    def lookup(self, x: np.ndarray) -> np.ndarray | None:
+        """The exact optimum ``z`` at ``x`` from cached or PDAS-built active sets, else None."""
+        e, v = self.find(x)
+        return None if e is None else v[: self.nz]
+
+    def step_sides(self, e: Entry, v: np.ndarray) -> np.ndarray:
+        """Sides after adding the violated inactive rows of ``e`` at ``v`` and dropping wrong-signed ones."""
+        sides = np.frombuffer(e.key, dtype=np.int8).copy()
+        nz, nf = self.nz, e.nfree
+        free = np.flatnonzero(sides == 0)
+        rows = np.flatnonzero(sides)
+        sides[free[v[nz:nz + nf] < 0]] = 1
+        sides[free[v[nz + nf:nz + 2 * nf] < 0]] = -1
+        rows = rows[~self.eq[rows]]
+        sides[rows[v[nz + 2 * nf:] < 0]] = 0
+        return sides
+
+    def learn(self, x: np.ndarray, z_lo: np.ndarray, z_hi: np.ndarray, s_lo: np.ndarray,
+              s_hi: np.ndarray) -> tuple[Entry | None, np.ndarray | None]:
+        """Read the active set of a solver's solution (multipliers ``z_*``, slacks ``s_*``), cache it.
+
+        Returns the entry and ``v`` at ``x`` if that active set checks there, else ``(None, None)``.
+        """
+        sides = np.zeros(self.q, dtype=np.int8)
+        sides[z_hi > s_hi] = 1
+        sides[z_lo > s_lo] = -1
+        e = self.build(sides)
+        if e is not None:
+            v = e.Mx @ x
+            v += e.m0
+            if v[self.nz:].min() >= 0.0:
+                self.n_learned += 1
+                self._follow(self.last, e)
+                return e, v
+        self.n_rejected += 1
+        return None, None
+
+    def _follow(self, prev: Entry, e: Entry) -> None:
+        """Record ``e`` as a successor of ``prev`` and make it the last accepted set."""
+        if e is not prev:
+            prev.succ = [e] + [f for f in prev.succ if f is not e][: SUCCESSORS - 1]
+        self.last = e
+
+    def stats(self) -> dict:
+        """Counters: hits of the last set, of its successor, PDAS hits, misses (piqp called), learned and rejected sets, cache size."""
+        return {"hits": self.n_hit, "succ": self.n_succ, "pdas": self.n_pdas, "misses": self.n_miss, "learned": self.n_learned,
+                "rejected": self.n_rejected, "sets": len(self.sets)}
