@@ -260,6 +260,7 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
             quiet: bool = typer.Option(False, "--quiet", help="No progress and no summary table.")):
     """Run a batch job file; a rerun computes only the rows not yet stored."""
     from . import jobs as jobmod
+    from . import scenarios  # noqa: F401  (registers the [scenario] job kind)
 
     kind, table, path = jobmod.read_job(job)
     if kind == "estimate":
@@ -281,6 +282,17 @@ def plot_cmd(results: Path = typer.Argument(..., help="Results Parquet written b
     df = read_results(results)
     for pth in write_figures(df, out_dir):
         typer.echo(f"wrote {pth}")
+
+
+@app.command("report")
+@handles_errors
+def report_cmd(out: Path = typer.Option(Path("reports/REPORT.md"), help="Report Markdown file."),
+               figures: Optional[Path] = typer.Option(None, help="Figure folder (default: beside the report)."),
+               jobs: int = typer.Option(2, help="Workers for the Figs. 10-12 estimate if it must be run.")):
+    """Build the reproduction report from stored results (running the jobs whose results are missing)."""
+    from .report import build_report
+
+    typer.echo(f"wrote {build_report(out, figures, jobs=jobs)}")
 
 
 def main():

@@ -1,0 +1,170 @@
+"""The paper's comparison schemes (§3.2, §4.1, §4.2) as controllers of the common protocol.
+
+* ``unconstrained`` — MPC in the virtual-control space with no constraints (its first move is the linear
+  law ``v_d = K x + K_w W``), followed by an optimisation allocator from :mod:`doa.allocators`: ``qp``
+  (QCAT WLS, Example 1) or ``dynamic-qp`` (Härkegård 2004, Example 2).  The allocator sees the current
+  actuator box (position limits, stuck actuators pinned, and for ``dynamic-qp`` the rate limits of eq. 9)
+  and the current effectiveness ``B(x)``; where ``v_d`` is not attainable it returns the least-violation
+  ``u`` and the produced ``B u`` differs from ``v_d``.
+* ``dynamic-fca`` — dynamic FCA-MPC (eq. 24-26): ``W_p = diag(r̄)⁻¹``, ``u_d = u(t-1)``; every step the
+  feasible region ``lo' - u_p <= F v <= hi' - u_p`` is rebuilt from the current bounds of eq. 9,
+  ``u_p = (I - F B) u(t-1)`` and ``F`` of the current ``B(x)``, and imposed on all N predicted moves (the
+  paper's approximation); then ``u = u_p + F v_d``, so ``B(x) u = v_d`` exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import piqp
+
+from ..allocation import Allocator, build_allocator
+from ..allocators import make_allocator
+from ..errors import DoaError
+from ..plant import Fault, Plant
+from .base import SOLVED, Move, prediction, register
+
+
+def _weights(plant: Plant, Q, R):
+    df = plant.defaults
+    Q = df.Q if Q is None else np.asarray(Q, dtype=float)
+    R = df.R_v if R is None else np.asarray(R, dtype=float)
+    return Q, R
+
+
+def _condensed(plant: Plant, N: int, Q: np.ndarray, R: np.ndarray):
+    """Hessian ``P`` (N d, N d) and linear terms ``Lx`` (N d, n), ``Lw`` (N d, N k) of eq. 19 with v* = 0."""
+    H, S, _ = prediction(plant.A, plant.Bv, plant.C, N)
+    Qb = np.kron(np.eye(N), Q)
+    SQ = S.T @ Qb
+    P = SQ @ S + np.kron(np.eye(N), R)
+    return (P + P.T) / 2, SQ @ H, -SQ
+
+
+def _bounds(fault: Fault, u_prev: np.ndarray | None, Ts: float, rates: bool):
+    from ..simulation import current_bounds  # late import: simulation imports the controller registry
+
+    return current_bounds(fault, u_prev, Ts, rates)
+
+
+def dynamic_allocator(plant: Plant, fault: Fault, x: np.ndarray, u_prev: np.ndarray, lo: np.ndarray,
+                      hi: np.ndarray, W_p: np.ndarray) -> Allocator:
+    """The dynamic-FCA allocator at one sample (eq. 11, 24, 25): ``u = (I - F B) u(t-1) + F v``.
+
+    ``B = B(x)`` (eq. 31 for the planar robot), ``F`` its ``W_p``-weighted pseudo-inverse, bounds
+    ``lo``/``hi`` the current ones of eq. 9.  ``region()`` is the dynamic feasible region of eq. 25 (Fig. 9).
+    """
+    return build_allocator(plant.B_at(x), fault, W_p, u_d=u_prev, lo=lo, hi=hi, check_origin=False)
+
+
+def rate_weight(plant: Plant, fault: Fault, W_p=None) -> np.ndarray:
+    """``W_p`` of eq. 24, ``diag(r̄)⁻¹`` (or the given one), shape (m, m)."""
+    if W_p is not None:
+        return np.asarray(W_p, dtype=float)
+    if fault.rate is None:
+        raise DoaError(f"dynamic-fca needs rate limits: fault {fault.name!r} of plant {plant.name!r} has none "
+                       f"(field 'limits.rate'), expected a vector of {plant.m} positive rates")
+    return np.diag(1.0 / fault.rate)
+
+
+@register("unconstrained")
+class UnconstrainedMPC:
+    """Unconstrained MPC in the virtual-control space plus an optimisation allocator.
+
+    Parameters
+    ----------
+    plant, fault : the plant and its actuator condition
+    allocator : ``"qp"`` (default) or ``"dynamic-qp"``
+    N : horizon (default: the plant's); Q (k, k), R (d, d): weights (default: the plant's Q and R_v)
+    rates : fold the rate limits of eq. 9 into the allocator's box (default: only for ``dynamic-qp``)
+    allocator_params : dict passed to the allocator (``gamma``, ``W_u``, ``W_v``, ``W_1``, ``W_2``, ``S``)
+    """
+
+    def __init__(self, plant: Plant, fault: Fault, allocator: str = "qp", N: int | None = None, Q=None, R=None,
+                 rates: bool | None = None, allocator_params: dict | None = None):
+        self.plant, self.fault = plant, fault
+        self.N = N or plant.defaults.N
+        Q, R = _weights(plant, Q, R)
+        P, Lx, Lw = _condensed(plant, self.N, Q, R)
+        d = plant.d
+        # first move of the unconstrained minimiser z = -P⁻¹(Lx x + Lw W)
+        self.K = -np.linalg.solve(P, Lx)[:d]
+        self.Kw = -np.linalg.solve(P, Lw)[:d]
+        params = dict(allocator_params or {})
+        if allocator == "dynamic-qp" and fault.rate is not None:
+            params.setdefault("rate", fault.rate)
+        self.allocator = make_allocator(allocator, plant.m, d, **params)
+        self.rates = self.allocator.dynamic if rates is None else bool(rates)
+        self.A_cl = plant.A + plant.Bv @ self.K
+
+    def step(self, x: np.ndarray, u_prev: np.ndarray | None = None, ref: np.ndarray | None = None) -> Move:
+        """``v_d = K x (+ K_w ref)``, then allocate inside the current box with ``B(x)``."""
+        v_d = self.K @ x
+        if ref is not None:
+            v_d = v_d + self.Kw @ ref
+        lo, hi = _bounds(self.fault, u_prev, self.plant.Ts, self.rates)
+        u, status = self.allocator.allocate(self.plant.B_at(x), v_d, lo, hi, u_prev)
+        return Move(v_d, u, status)
+
+
+@register("dynamic-fca")
+class DynamicFCAMPC:
+    """Dynamic FCA-MPC (eq. 24-26) with the feasible region rebuilt every sample.
+
+    Parameters
+    ----------
+    plant, fault : the plant and its actuator condition (rate limits required unless ``W_p`` is given)
+    N : horizon; Q (k, k), R (d, d): weights (default: the plant's Q and R_v)
+    W_p : (m, m) allocation weight (default ``diag(r̄)⁻¹``, eq. 24)
+    eps : piqp ``eps_abs``
+    """
+
+    def __init__(self, plant: Plant, fault: Fault, N: int | None = None, Q=None, R=None, W_p=None,
+                 eps: float = 1e-10):
+        self.plant, self.fault = plant, fault
+        self.N = N or plant.defaults.N
+        self.W_p = rate_weight(plant, fault, W_p)
+        Q, R = _weights(plant, Q, R)
+        self.P, self.Lx, self.Lw = _condensed(plant, self.N, Q, R)
+        self.eps = eps
+        self.solver = None
+        self.alloc: Allocator | None = None  # the allocator of the last step
+
+    def _solve(self, c, G, lo, hi) -> tuple[np.ndarray, str]:
+        G = np.asfortranarray(G)
+        if self.solver is None or self.solver_rows != G.shape[0]:
+            s = piqp.DenseSolver()
+            st = s.settings
+            st.verbose = False
+            st.compute_timings = False
+            st.eps_abs = self.eps
+            st.eps_rel = self.eps * 1e-2
+            st.max_iter = 500
+            s.setup(np.asfortranarray(self.P), c, None, None, G, lo, hi, None, None)
+            self.solver, self.solver_rows = s, G.shape[0]
+        else:
+            self.solver.update(c=c, G=G, h_l=lo, h_u=hi)
+        st = self.solver.solve()
+        z = self.solver.result.x.copy()
+        return z, SOLVED if st == piqp.PIQP_SOLVED else f"solver_failed:{st.name}"
+
+    def step(self, x: np.ndarray, u_prev: np.ndarray | None = None, ref: np.ndarray | None = None) -> Move:
+        """Rebuild the region of eq. 25 at ``(x, u_prev)``, solve eq. 26, allocate with eq. 11."""
+        plant, fault = self.plant, self.fault
+        if u_prev is None:
+            u_prev = np.clip(np.zeros(plant.m), fault.lo, fault.hi)
+        lo, hi = _bounds(fault, u_prev, plant.Ts, True)
+        alloc = dynamic_allocator(plant, fault, x, u_prev, lo, hi, self.W_p)
+        self.alloc = alloc
+        h = alloc.healthy
+        G = np.kron(np.eye(self.N), alloc.F[h])
+        glo = np.tile(alloc.lo[h] - alloc.u0[h], self.N)
+        ghi = np.tile(alloc.hi[h] - alloc.u0[h], self.N)
+        c = self.Lx @ x
+        if ref is not None:
+            c = c + self.Lw @ ref
+        z, status = self._solve(np.ascontiguousarray(c), G, glo, ghi)
+        v_d = z[: plant.d]
+        return Move(v_d, alloc.allocate(v_d), status)
+
+
+__all__ = ["UnconstrainedMPC", "DynamicFCAMPC", "dynamic_allocator", "rate_weight"]

@@ -1,0 +1,316 @@
+"""``doa report``: ``reports/REPORT.md`` from stored results, ours beside the paper's.
+
+Reads the scenario records (Examples 1 and 2) and the Figs. 10-12 estimate from ``results/``, running the
+job files whose results are missing, writes the figures to ``reports/figures/`` and the report with its
+tables, the assumptions table of the README and a claims table computed from the measurements.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .tables import markdown_table
+
+REPO = Path(__file__).resolve().parent.parent
+SCENARIO_JOBS = ("jobs/example1-admire.toml", "jobs/example2-robot.toml", "jobs/example2-robot-slow.toml")
+DOA_JOB = "jobs/figs10-12.toml"
+
+# what the paper says each figure shows (the paper's figures are not available as images)
+PAPER_FIGURES = {
+    "2": "MPC without control allocation: stability and acceptable performance in every mode; tighter "
+         "range and sticking increase settling time and over/undershoots.",
+    "3": "Constrained MPC with FCA: handles fault-free and faulty modes, with somewhat larger transients "
+         "than the conventional MPC.",
+    "4": "Unconstrained MPC with QP: (a) instability after t = 50 s when an actuator sticks; (b) visible "
+         "difference between desired and generated virtual control.",
+    "6": "Unconstrained MPC with dynamic QP (eq. 32): output tracking is done; (b) discrepancies between "
+         "desired and actual virtual control; (c) time-varying limits.",
+    "7": "Dynamic FCA-MPC (eq. 32): transient response improved over Fig. 6; no mismatch between desired "
+         "and actual virtual control.",
+    "8": "Dynamic FCA-MPC (eq. 33): stability maintained, only slight degradation compared with eq. 32.",
+    "8b": "(no figure in the paper) Unconstrained MPC with dynamic QP under eq. 33: the paper says it is "
+          "unstable.",
+    "9": "Dynamic feasible region of the second scenario (eq. 33) at samples 20 <= t <= 24.",
+}
+
+
+def _fmt(v, digits=4) -> str:
+    if isinstance(v, str):
+        return v
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "–"
+    return f"{v:.{digits}g}"
+
+
+@dataclass
+class Claim:
+    """One claim of the paper's §4 and what we measured."""
+
+    where: str
+    claim: str
+    reproduced: str  # "yes" | "no" | "partly"
+    measured: str
+    note: str = ""
+
+
+def ensure_results(jobs: int = 2, quiet: bool = True) -> dict[str, Path]:
+    """Run the scenario jobs and the Figs. 10-12 job whose results files are missing; return their paths."""
+    from .jobs import estimate_config, read_job
+    from .scenarios import parse_scenario, run_scenario, write_scenario
+
+    paths = {}
+    for job in SCENARIO_JOBS:
+        kind, table, p = read_job(REPO / job)
+        sc = parse_scenario(table, p)
+        out = Path(sc.out)
+        if not out.is_file():
+            write_scenario(run_scenario(sc), sc)
+        paths[sc.name] = out
+    kind, table, p = read_job(REPO / DOA_JOB)
+    cfg, _ = estimate_config(table, p, jobs=jobs)
+    out = Path(cfg.out)
+    if not out.is_file():
+        from .batch import estimate
+
+        estimate(cfg)
+    paths["figs10-12"] = out
+    return paths
+
+
+def assumptions_table(readme: Path = REPO / "README.md") -> str:
+    """The README's "Assumptions" table, verbatim."""
+    lines = readme.read_text().splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith("## Assumptions"))
+    rows = []
+    for ln in lines[start + 1:]:
+        if ln.startswith("## "):
+            break
+        if ln.startswith("|"):
+            rows.append(ln)
+    return "\n".join(rows) + "\n"
+
+
+def volume_ratios() -> pd.DataFrame:
+    """vol(feasible region) / vol(attainable set) (QCAT's vview figure) per plant and fault at the nominal B."""
+    from .allocation import build_allocator
+    from .errors import DoaError
+    from .plant import load_plant
+
+    recs = []
+    for name in ("admire", "mimo2x5", "planar_robot"):
+        plant = load_plant(name)
+        for fault in plant.faults.values():
+            try:
+                alloc = build_allocator(plant.B, fault, plant.defaults.W_p, check_origin=False)
+                ratio = alloc.volume_ratio()
+            except DoaError as exc:
+                ratio, note = math.nan, str(exc)
+            else:
+                note = ""
+            recs.append({"plant": name, "fault": fault.name, "d": plant.d, "m": plant.m,
+                         "W_p": "plant's (I)", "ratio": ratio, "note": note or fault.description})
+    return pd.DataFrame(recs)
+
+
+def _table_md(tab: pd.DataFrame) -> str:
+    out = tab.copy()
+    out["J_s (ours)"] = [_fmt(j) if not math.isnan(j) else (f"{_fmt(jp)} (run stopped)" if not math.isnan(jp) else "–")
+                         for j, jp in zip(out.J_s, out.J_s_partial)]
+    out["paper J_s"] = [_fmt(v) for v in out.paper_J_s]
+    out["paper time (µs)"] = [_fmt(v * 1e6 if isinstance(v, float) else v) for v in out.paper_time_s]
+    out = out[["method", "J_s (ours)", "paper J_s", "stability", "max_v_discrepancy", "median_us", "p95_us",
+               "paper time (µs)"]]
+    out = out.rename(columns={"max_v_discrepancy": "max ‖v_d − B u‖∞", "median_us": "time median (µs)",
+                              "p95_us": "time p95 (µs)"})
+    return markdown_table(out)
+
+
+def _row(tab: pd.DataFrame, key: str) -> pd.Series:
+    return tab[tab.key == key].iloc[0]
+
+
+def claims(tabs1: dict, tab2: pd.DataFrame, slow: pd.DataFrame, doa: pd.DataFrame) -> list[Claim]:
+    """The paper's §4 claims, each judged from the measured tables."""
+    out = []
+    t1, t2, t3 = tabs1["1"], tabs1["2"], tabs1["3"]
+    segs = {"fault-free": t1, "tighter": t2, "stuck": t3}
+
+    def st(key):
+        return ", ".join(f"{n}: {_row(t, key).stability}" for n, t in segs.items())
+
+    ok = all(_row(t, "standard").stability == "stable" for t in segs.values())
+    out.append(Claim("§4.1, Fig. 2", "MPC without control allocation keeps stability in all three conditions",
+                     "yes" if ok else "no", st("standard")))
+    ok = all(_row(t, "fca").stability == "stable" for t in segs.values())
+    out.append(Claim("§4.1, Fig. 3", "FCA-MPC keeps stability in all three conditions", "yes" if ok else "no",
+                     st("fca")))
+    worse = [float(_row(t, "fca").J_s) >= float(_row(t, "standard").J_s) for t in segs.values()]
+    out.append(Claim("§4.1, Tables 1-3", "FCA-MPC has a slightly worse cost than standard MPC (J_s FCA ≥ standard)",
+                     "yes" if all(worse) else ("partly" if any(worse) else "no"),
+                     ", ".join(f"{n}: {_fmt(float(_row(t, 'fca').J_s) / float(_row(t, 'standard').J_s), 3)}×"
+                               for n, t in segs.items()) + " (J_s FCA / standard)"))
+    for n, t, where in (("tighter", t2, "Table 2"), ("stuck", t3, "§4.1, Fig. 4(a), Table 3")):
+        s = _row(t, "qp").stability
+        out.append(Claim(where, f"Unconstrained MPC + QP is unstable in the {n} condition"
+                         + (" (loses stability after the actuator sticks)" if n == "stuck" else ""),
+                         "yes" if s == "unstable" else "no", f"{n}: {s}",
+                         "the actuator sticks at its position at t = 50 s, which is ≈ 0 after the transient "
+                         "of the 30 s reset has decayed" if n == "stuck" else ""))
+    dq = max(float(_row(t, "qp").max_v_discrepancy) for t in segs.values())
+    df_ = max(float(_row(t, "fca").max_v_discrepancy) for t in segs.values())
+    out.append(Claim("§4.1, Fig. 4(b)", "Unconstrained MPC + QP shows a discrepancy between desired and produced v; "
+                     "FCA-MPC none", "yes" if dq > 1e-6 and df_ < 1e-9 else "no",
+                     f"max ‖v_d − Bu‖∞: QP {_fmt(dq)}, FCA {_fmt(df_)}"))
+    js = [float(_row(t1, k).J_s) for k in ("standard", "fca", "qp")]
+    spread = max(js) / min(js) - 1
+    out.append(Claim("§4.1", "In fault-free operation all strategies have the same performance (paper: 5.61-5.71, "
+                     "spread 1.8%)", "yes" if spread < 0.05 else "no",
+                     f"J_s {', '.join(_fmt(j) for j in js)}: spread {100 * spread:.1f}%"))
+    inc = [float(_row(t2, k).J_s) > float(_row(t1, k).J_s) for k in ("standard", "fca")]
+    out.append(Claim("§4.1", "Tightening the range increases J_s (standard and FCA)", "yes" if all(inc) else "no",
+                     ", ".join(f"{k}: {_fmt(float(_row(t2, k).J_s) / float(_row(t1, k).J_s), 3)}×"
+                               for k in ("standard", "fca"))))
+    faster = [float(_row(t, "fca").median_us) < float(_row(t, "standard").median_us) for t in segs.values()]
+    out.append(Claim("§4.1", "FCA-MPC needs less computation time than standard MPC",
+                     "yes" if all(faster) else ("partly" if any(faster) else "no"),
+                     ", ".join(f"{n}: {_fmt(float(_row(t, 'fca').median_us), 3)} vs "
+                               f"{_fmt(float(_row(t, 'standard').median_us), 3)} µs" for n, t in segs.items()),
+                     "medians of the controller step on this machine; both QPs on piqp"))
+    r = {k: tab2[tab2.key == k].iloc[0] for k in tab2.key}
+    out.append(Claim("§4.2, Fig. 6(b)", "Dynamic QP allocation: discrepancy between desired and actual v (eq. 32)",
+                     "yes" if float(r["dqp-eq32"].max_v_discrepancy) > 1e-6 else "no",
+                     f"max ‖v_d − Bu‖∞ = {_fmt(float(r['dqp-eq32'].max_v_discrepancy))}"))
+    out.append(Claim("§4.2, Fig. 7(b)", "Dynamic FCA: no mismatch between desired and actual v",
+                     "yes" if max(float(r[k].max_v_discrepancy) for k in ("dfca-eq32", "dfca-eq33")) < 1e-9 else "no",
+                     f"max ‖v_d − Bu‖∞ = {_fmt(float(r['dfca-eq32'].max_v_discrepancy))} (eq. 32), "
+                     f"{_fmt(float(r['dfca-eq33'].max_v_discrepancy))} (eq. 33)"))
+    better = float(r["dfca-eq32"].J_s) < float(r["dqp-eq32"].J_s)
+    out.append(Claim("§4.2, Fig. 7(a)", "Dynamic FCA improves the transient response over dynamic QP (eq. 32)",
+                     "yes" if better else "no",
+                     f"J_s {_fmt(float(r['dfca-eq32'].J_s))} (FCA) vs {_fmt(float(r['dqp-eq32'].J_s))} (dynamic QP)"))
+    sl = {k: slow[slow.key == k].iloc[0] for k in slow.key}
+    out.append(Claim("§4.2", "With eq. 33, dynamic QP allocation leads to closed-loop instability",
+                     "yes" if r["dqp-eq33"].stability == "unstable" else "no",
+                     f"{r['dqp-eq33'].stability} (period-80 s reference: {sl['dqp-eq33'].stability})"))
+    out.append(Claim("§4.2, Fig. 8", "With eq. 33, dynamic FCA-MPC maintains stability",
+                     "yes" if r["dfca-eq33"].stability != "unstable" else "no",
+                     f"{r['dfca-eq33'].stability} (period-80 s reference: {sl['dfca-eq33'].stability})",
+                     "both schemes fail together on the 20 s circle and succeed together on the 80 s one: "
+                     "the rate limits of eq. 33 (≤ 0.0005 N per sample) decide, not the allocator"))
+    fca = doa[doa.controller == "fca"].set_index("fault")
+    std = doa[doa.controller == "standard"].set_index("fault")
+    ratios = {f: float(fca.loc[f, "area_ratio_fca_over_standard"]) for f in fca.index}
+    out.append(Claim("§3.3, §4.3, Figs. 10-12", "FCA enlarges the domain of attraction compared with standard MPC",
+                     "yes" if all(v > 1 for v in ratios.values()) else ("partly" if any(v > 1 for v in ratios.values())
+                                                                         else "no"),
+                     "projected area ratio FCA/standard: " + ", ".join(f"{f} {_fmt(v, 3)}" for f, v in ratios.items()),
+                     "P ⊆ AMS, so FCA's null-controllable region is inside standard MPC's (THEORY.md §3)"))
+    red = []
+    for ctl, part in (("fca", fca), ("standard", std)):
+        a0 = float(part.loc["none", "area_common"])
+        red.append((ctl, {f: float(part.loc[f, "area_common"]) / a0 for f in part.index if f != "none"}))
+    ok = all(v < 1 for _, d in red for v in d.values())
+    out.append(Claim("§4.3", "Actuator faults reduce the domain of attraction", "yes" if ok else "no",
+                     "; ".join(f"{c}: " + ", ".join(f"{f}/none {_fmt(v, 3)}" for f, v in d.items()) for c, d in red),
+                     "areas over the rays bounded for both controllers (`area_common`)"))
+    return out
+
+
+def build_report(out: str | Path = REPO / "reports" / "REPORT.md", figures: str | Path | None = None,
+                 jobs: int = 2) -> Path:
+    """Write the report (running missing results first); returns its path."""
+    from .figures import plot_doa, plt, summary
+    from .results import read_results
+    from .scenarios import read_records, read_scenario, scenario_figures, scenario_tables
+
+    out = Path(out)
+    figdir = Path(figures) if figures else out.parent / "figures"
+    figdir.mkdir(parents=True, exist_ok=True)
+    paths = ensure_results(jobs=jobs)
+    sc1, sc2, sc3 = (read_scenario(REPO / j) for j in SCENARIO_JOBS)
+    d1, d2, d3 = (read_records(paths[s.name]) for s in (sc1, sc2, sc3))
+    tabs1, tabs2, tabs3 = scenario_tables(d1, sc1), scenario_tables(d2, sc2), scenario_tables(d3, sc3)
+    figs = scenario_figures(d1, sc1, figdir) + scenario_figures(d2, sc2, figdir)
+    est = read_results(paths["figs10-12"])
+    doa_paths = []
+    for fault in est.fault.unique():  # PNG only (the SVGs of `doa plot` are not committed)
+        fig = plot_doa(est, fault)
+        doa_paths.append(figdir / f"doa-{est.plant.iloc[0]}-{fault}.png")
+        fig.savefig(doa_paths[-1], dpi=110, bbox_inches="tight")
+        plt.close(fig)
+    doa_sum = summary(est)
+    rel = lambda p: Path(p).relative_to(out.parent).as_posix() if Path(p).is_relative_to(out.parent) else str(p)  # noqa: E731
+    L = ["# Reproduction report: FCA-MPC (Examples 1-3)", "",
+         "Generated by `doa report` from the stored results under `results/` (missing ones are computed first "
+         "from `jobs/example1-admire.toml`, `jobs/example2-robot.toml`, `jobs/example2-robot-slow.toml` and "
+         "`jobs/figs10-12.toml`).  Every number below is computed from those files; the paper's values are "
+         "quoted from its Tables 1-3 and text.  The paper's figures are not available as images: each of ours is "
+         "shown beside what the paper says it shows.", ""]
+    L += ["## Claims of the paper's §4", "", "| where | claim | reproduced | measured | note |", "|---|---|---|---|---|"]
+    for c in claims(tabs1, tabs2["E2"], tabs3["E2"], doa_sum):
+        L.append(f"| {c.where} | {c.claim} | **{c.reproduced}** | {c.measured} | {c.note} |")
+    L += ["", "## Example 1: ADMIRE (§4.1)", "",
+          f"Scenario `{sc1.name}`: x0 = {np.round(np.rad2deg(sc1.x0), 3).tolist()} (deg, deg/s), Ts = "
+          f"{sc1.plant.Ts} s, {sc1.steps} samples; events "
+          + ", ".join(f"{e.kind}{'(' + e.fault + ')' if e.fault else ''}{'(u' + str(e.actuator + 1) + ')' if e.actuator is not None else ''}"
+                      f" at {e.t * sc1.plant.Ts:g} s" for e in sc1.events) + ".",
+          "J_s is eq. 28 (sum read for the printed product) over the condition's 25 s, angles in radians; the "
+          "paper does not give its units or x0, so only ratios between methods and conditions compare.  "
+          "Computation time: the controller's step (MPC + allocation), median and 95th percentile over the "
+          "segment, on this machine; the paper's times are Matlab/YALMIP seconds per step.", ""]
+    titles = {"1": "Table 1: fault-free actuators", "2": "Table 2: tighter range", "3": "Table 3: stuck actuator"}
+    for k in ("1", "2", "3"):
+        L += [f"### {titles[k]}", "", _table_md(tabs1[k])]
+    L += ["Stability: `stable` when the largest output error over the last 10% of the segment is ≤ 5% of its peak, "
+          "`unstable` when the run diverged (|x|∞ > 1e6) or that error is > 50% of the peak, `bounded` otherwise.", ""]
+    L += _fig_section(sc1, figs, rel)
+    L += ["## Example 2: planar robot (§4.2)", "",
+          f"Scenario `{sc2.name}`: reference {sc2.reference}, start at rest at the centre, "
+          f"{sc2.duration_s:g} s, rate limits clipped (eq. 9).  J_s over the whole run with the tracking error.", "",
+          _table_md(tabs2["E2"]),
+          f"Sensitivity (not in the paper): the same runs with a circle of period "
+          f"{sc3.reference.get('period_s')} s (`{sc3.name}`):", "", _table_md(tabs3["E2"])]
+    L += _fig_section(sc2, figs, rel)
+    L += ["## Example 3: domains of attraction (§4.3, Figs. 10-12)", "",
+          "From `results/figs10-12.parquet` (`doa run jobs/figs10-12.toml`): mimo2x5, 64 grid rays in the "
+          "(y1, y2) plane per fault and controller.  The paper: the domain of the proposed method is "
+          "'significantly larger' than standard MPC's, and faults reduce it.", "",
+          markdown_table(doa_sum[["fault", "controller", "rays", "ok", "other_status", "area", "area_lower_bound",
+                                  "area_common", "area_ratio_fca_over_standard", "mean_r_lo_over_r_ncr"]])]
+    for fig_no, fault in (("10", "none"), ("11", "tighter"), ("12", "stuck")):
+        png = next((p for p in doa_paths if p.suffix == ".png" and p.stem.endswith(f"-{fault}")), None)
+        if png is not None:
+            L += [f"**Fig. {fig_no}** (fault `{fault}`). Paper: FCA-MPC's domain larger than standard MPC's.", "",
+                  f"![Fig. {fig_no}]({rel(png)})", ""]
+    L += ["## Feasible region versus attainable set", "",
+          "vol(P)/vol(AMS) of the static pseudo-inverse allocator (QCAT's `vview` figure) at the nominal B and the "
+          "plant's W_p; P ⊆ AMS always, so the ratio is ≤ 1.", "", markdown_table(volume_ratios())]
+    L += ["## Assumptions (values the paper does not give)", "", "From the README:", "", assumptions_table()]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(L) + "\n")
+    return out
+
+
+def _fig_section(sc, figs, rel) -> list[str]:
+    lines = []
+    for mt in sc.methods:
+        if mt.figure is None:
+            continue
+        p = next((f for f in figs if f.name == f"fig{mt.figure}-{mt.key}.png"), None)
+        if p is None:
+            continue
+        lines += [f"**Fig. {mt.figure}** — {mt.label}, fault `{mt.fault}`.  Paper: {PAPER_FIGURES.get(mt.figure, '')}",
+                  "", f"![Fig. {mt.figure}]({rel(p)})", ""]
+    if sc.region:
+        no = str(sc.region.get("figure", "9"))
+        p = next((f for f in figs if f.name == f"fig{no}-regions.png"), None)
+        if p is not None:
+            lines += [f"**Fig. {no}** — dynamic feasible regions (eq. 25) of `{sc.region['method']}` at samples "
+                      f"{sc.region['from_sample']}-{sc.region['to_sample']}, dots: the chosen v_d.  Paper: "
+                      f"{PAPER_FIGURES.get(no, '')}", "", f"![Fig. {no}]({rel(p)})", ""]
+    return lines

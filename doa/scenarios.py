@@ -1,0 +1,479 @@
+"""Scenario jobs (``[scenario]`` job files): the paper's Examples 1 and 2, their tables and figures.
+
+A scenario is one closed-loop experiment run for several methods (controller + parameters + fault), with
+a fault/reset schedule and an optional output reference.  Layout of a job file::
+
+    [scenario]
+    name = "example1-admire"
+    plant = "admire"
+    x0 = [...]            # or x0_deg (converted to radians)
+    duration_s = 75.0
+    enforce_rates = false # clip to the rate limits of eq. 9 in the plant (default true)
+    out = "results/example1-admire.parquet"
+    events = [{t_s = 25.0, kind = "fault", fault = "tighter"}, {t_s = 30.0, kind = "reset"},
+              {t_s = 50.0, kind = "stick", actuator = 2}]          # actuator 1-based
+    reference = {kind = "circle", radius = 0.1, period_s = 20.0}   # or kind = "zero" (default)
+    region = {method = "dfca-eq33", from_sample = 20, to_sample = 24, figure = "9"}   # optional
+    [[scenario.method]]
+    key = "fca"; label = "Constrained MPC with FCA"; controller = "fca"; fault = "none"
+    params = {}; figure = "3"
+    [[scenario.segment]]
+    name = "fault-free"; from_s = 0.0; to_s = 25.0; table = "1"
+    paper_cost = {fca = 5.71}; paper_time_s = {fca = 0.08}     # "Unstable" allowed as a cost
+
+Results: one Parquet file, the records of :func:`doa.simulation.simulate` of every method stacked with a
+``method`` column and the reference ``w_0..w_{k-1}``; the job configuration is stored as metadata.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import pyarrow as pa  # noqa: E402
+import pyarrow.parquet as pq  # noqa: E402
+
+from .errors import JobError  # noqa: E402
+from .plant import Plant, load_plant  # noqa: E402
+from .simulation import Event, SimulationSpec, cost_js, simulate  # noqa: E402
+
+STABLE_TOL = 0.05  # stable: final-10% error <= 5% of the segment's peak error
+UNSTABLE_TOL = 0.5  # unstable: blew up, or final-10% error > 50% of the peak
+BLOWUP = 1e6  # |x|_inf beyond which a run is stopped as diverged
+
+
+class ScenarioError(JobError):
+    """A scenario job file is invalid."""
+
+
+@dataclass(frozen=True)
+class Method:
+    """One compared scheme: a controller with parameters under a fault."""
+
+    key: str
+    label: str
+    controller: str
+    fault: str
+    params: dict = field(default_factory=dict)
+    figure: str | None = None
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A time window evaluated in a table (seconds), with the paper's values per method key."""
+
+    name: str
+    from_s: float
+    to_s: float
+    table: str | None = None
+    paper_cost: dict = field(default_factory=dict)
+    paper_time_s: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A parsed ``[scenario]`` job."""
+
+    name: str
+    plant: Plant
+    x0: np.ndarray
+    duration_s: float
+    methods: tuple[Method, ...]
+    events: tuple[Event, ...] = ()
+    segments: tuple[Segment, ...] = ()
+    reference: dict = field(default_factory=lambda: {"kind": "zero"})
+    enforce_rates: bool = True
+    region: dict | None = None
+    out: str = ""
+    raw: dict = field(default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        """Number of samples."""
+        return int(round(self.duration_s / self.plant.Ts))
+
+    def sample(self, t_s: float) -> int:
+        """Sample index of time ``t_s`` seconds."""
+        return int(round(t_s / self.plant.Ts))
+
+    def reference_array(self, extra: int = 0) -> np.ndarray:
+        """The output reference w(t), shape (steps + extra, k)."""
+        return reference_signal(self.reference, self.plant, self.steps + extra)
+
+
+def reference_signal(spec: dict, plant: Plant, steps: int) -> np.ndarray:
+    """Reference w(t) (steps, k): ``zero``, or ``circle`` starting at the origin.
+
+    ``circle``: ``w(t) = centre + r [sin ωt, -cos ωt]`` with centre ``(0, r)`` by default, ω = 2π/period,
+    on outputs 0 and 1.
+    """
+    kind = spec.get("kind", "zero")
+    t = np.arange(steps) * plant.Ts
+    w = np.zeros((steps, plant.k))
+    if kind == "zero":
+        return w
+    if kind == "circle":
+        r = float(spec.get("radius", 0.1))
+        per = float(spec.get("period_s", 20.0))
+        if not (r > 0 and per > 0) or plant.k < 2:
+            raise ScenarioError(f"reference circle: got radius {r!r}, period_s {per!r} on a plant with {plant.k} "
+                                f"outputs, expected positive numbers and at least 2 outputs")
+        cx, cy = spec.get("centre", [0.0, r])
+        om = 2 * math.pi / per
+        w[:, 0] = cx + r * np.sin(om * t)
+        w[:, 1] = cy - r * np.cos(om * t)
+        return w
+    raise ScenarioError(f"field 'scenario.reference.kind': got {kind!r}, expected one of zero, circle")
+
+
+# ------------------------------------------------------------------------------------------ parsing
+
+
+def _need(p: Path, table: dict, key: str, kind, what: str, prefix: str = "scenario."):
+    if key not in table:
+        raise ScenarioError(f"{p}: missing required field '{prefix}{key}'")
+    v = table[key]
+    if not isinstance(v, kind) or (isinstance(v, bool) and kind is not bool):
+        raise ScenarioError(f"{p}: field '{prefix}{key}': got {v!r}, expected {what}")
+    return v
+
+
+SCENARIO_KEYS = {"name", "plant", "x0", "x0_deg", "duration_s", "enforce_rates", "out", "events", "reference",
+                 "method", "segment", "region", "figures"}
+
+
+def parse_scenario(table: dict, p: Path) -> Scenario:
+    """Validate a ``[scenario]`` table (every error names the file, the field and the value)."""
+    unknown = sorted(set(table) - SCENARIO_KEYS)
+    if unknown:
+        raise ScenarioError(f"{p}: unknown field(s) {unknown} in [scenario]; valid: {', '.join(sorted(SCENARIO_KEYS))}")
+    name = _need(p, table, "name", str, "a name")
+    plant = load_plant(_need(p, table, "plant", str, "a plant name"))
+    if "x0_deg" in table:
+        x0 = np.deg2rad(np.asarray(_need(p, table, "x0_deg", list, "a list of numbers"), dtype=float))
+    else:
+        x0 = np.asarray(table.get("x0", [0.0] * plant.n), dtype=float)
+    if x0.shape != (plant.n,):
+        raise ScenarioError(f"{p}: field 'scenario.x0': got {x0.size} values, expected {plant.n} "
+                            f"(the states {', '.join(plant.state_names)})")
+    dur = _need(p, table, "duration_s", (int, float), "a positive duration in seconds")
+    if not dur > 0:
+        raise ScenarioError(f"{p}: field 'scenario.duration_s': got {dur!r}, expected a positive duration")
+    methods = []
+    for i, mt in enumerate(table.get("method", [])):
+        pre = f"scenario.method[{i}]."
+        fault = _need(p, mt, "fault", str, "a fault name", pre)
+        plant.fault(fault)
+        methods.append(Method(key=_need(p, mt, "key", str, "a short key", pre),
+                              label=str(mt.get("label", mt["key"])),
+                              controller=_need(p, mt, "controller", str, "a controller name", pre),
+                              fault=fault, params=dict(mt.get("params", {})),
+                              figure=None if "figure" not in mt else str(mt["figure"])))
+    if not methods:
+        raise ScenarioError(f"{p}: field 'scenario.method': got none, expected at least one [[scenario.method]]")
+    from .controllers import controller_names
+
+    for mt in methods:
+        if mt.controller not in controller_names():
+            raise ScenarioError(f"{p}: field 'scenario.method.controller': got {mt.controller!r}, expected one of "
+                                f"{', '.join(controller_names())}")
+    keys = [mt.key for mt in methods]
+    if len(set(keys)) != len(keys):
+        raise ScenarioError(f"{p}: field 'scenario.method.key': got duplicates in {keys}, expected unique keys")
+    events = []
+    for i, ev in enumerate(table.get("events", [])):
+        pre = f"scenario.events[{i}]."
+        t_s = _need(p, ev, "t_s", (int, float), "a time in seconds", pre)
+        kind = _need(p, ev, "kind", str, "fault, stick or reset", pre)
+        if kind not in ("fault", "stick", "reset"):
+            raise ScenarioError(f"{p}: field '{pre}kind': got {kind!r}, expected fault, stick or reset")
+        act = ev.get("actuator")
+        if kind == "stick" and (not isinstance(act, int) or not 1 <= act <= plant.m):
+            raise ScenarioError(f"{p}: field '{pre}actuator': got {act!r}, expected an actuator in 1..{plant.m}")
+        if kind == "fault":
+            plant.fault(_need(p, ev, "fault", str, "a fault name", pre))
+        events.append(Event(int(round(t_s / plant.Ts)), kind, fault=ev.get("fault"),
+                            actuator=None if act is None else act - 1))
+    segments = []
+    for i, sg in enumerate(table.get("segment", [])):
+        pre = f"scenario.segment[{i}]."
+        a = _need(p, sg, "from_s", (int, float), "a time in seconds", pre)
+        b = _need(p, sg, "to_s", (int, float), "a time in seconds", pre)
+        if not 0 <= a < b <= dur:
+            raise ScenarioError(f"{p}: field '{pre}to_s': got [{a}, {b}], expected 0 <= from_s < to_s <= {dur}")
+        segments.append(Segment(_need(p, sg, "name", str, "a name", pre), float(a), float(b),
+                                None if "table" not in sg else str(sg["table"]),
+                                dict(sg.get("paper_cost", {})), dict(sg.get("paper_time_s", {}))))
+    ref = dict(table.get("reference", {"kind": "zero"}))
+    reference_signal(ref, plant, 1)  # validates
+    region = table.get("region")
+    if region is not None and region.get("method") not in keys:
+        raise ScenarioError(f"{p}: field 'scenario.region.method': got {region.get('method')!r}, expected one of {keys}")
+    out = str(table.get("out", f"results/{name}.parquet"))
+    return Scenario(name, plant, x0, float(dur), tuple(methods), tuple(events), tuple(segments), ref,
+                    bool(table.get("enforce_rates", True)), region, out, raw=json.loads(json.dumps(table)))
+
+
+def read_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario job file."""
+    from .jobs import read_job
+
+    kind, table, p = read_job(path)
+    if kind != "scenario":
+        raise ScenarioError(f"{p}: expected a [scenario] job, got [{kind}]")
+    return parse_scenario(table, p)
+
+
+# ------------------------------------------------------------------------------------------ running
+
+
+def run_scenario(sc: Scenario) -> pd.DataFrame:
+    """Simulate every method of ``sc``; return the stacked records (``method`` column, reference ``w_*``)."""
+    horizon = max(int(mt.params.get("N", sc.plant.defaults.N)) for mt in sc.methods)
+    ref = sc.reference_array(horizon + 1)
+    use_ref = sc.reference.get("kind", "zero") != "zero"
+    parts = []
+    for mt in sc.methods:
+        rec = simulate(SimulationSpec(sc.plant, mt.controller, mt.fault, sc.x0, sc.steps, events=sc.events,
+                                      params=mt.params, reference=ref if use_ref else None,
+                                      enforce_rates=sc.enforce_rates, blowup=BLOWUP))
+        rec.insert(0, "method", mt.key)
+        for i in range(sc.plant.k):
+            rec[f"w_{i}"] = ref[rec.t.to_numpy(), i]
+        rec["final_status"] = rec.attrs.get("final_status", "solved")
+        rec.attrs = {}
+        parts.append(rec)
+    df = pd.concat(parts, ignore_index=True)
+    df.attrs["scenario"] = sc.raw
+    return df
+
+
+def write_scenario(df: pd.DataFrame, sc: Scenario) -> Path:
+    """Write the records to ``sc.out`` (Parquet, configuration as metadata ``doa.scenario``)."""
+    out = Path(sc.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    table = table.replace_schema_metadata({b"doa.scenario": json.dumps(sc.raw).encode(),
+                                           b"doa.plant_hash": sc.plant.content_hash.encode()})
+    pq.write_table(table, out)
+    return out
+
+
+def read_records(path: str | Path) -> pd.DataFrame:
+    """Read scenario records written by :func:`write_scenario` (``attrs['scenario']`` holds the job)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"{path}: scenario results not found")
+    meta = pq.read_schema(path).metadata or {}
+    if b"doa.scenario" not in meta:
+        raise ScenarioError(f"{path}: not a scenario results file (no 'doa.scenario' metadata)")
+    df = pq.read_table(path).to_pandas()
+    df.attrs["scenario"] = json.loads(meta[b"doa.scenario"])
+    return df
+
+
+# ------------------------------------------------------------------------------------------ tables
+
+
+def classify(seg: pd.DataFrame, plant: Plant, reached: bool, stopped: str | None) -> str:
+    """``stable`` / ``bounded`` / ``unstable`` / ``not reached`` from the output error of a segment.
+
+    stable: the largest ``|y - w|_inf`` over the last 10% of the segment is at most 5% of its peak in the
+    segment; unstable: the run diverged (``|x|_inf > 1e6``) or failed in the segment, or that final error
+    is above 50% of the peak; otherwise bounded (a tracking error that neither grows nor vanishes).
+    """
+    if not reached:
+        return "not reached"
+    if stopped is not None:
+        return "unstable" if stopped == "blew_up" else f"failed ({stopped})"
+    e = np.abs(seg[[f"y_{i}" for i in range(plant.k)]].to_numpy()
+               - seg[[f"w_{i}" for i in range(plant.k)]].to_numpy()).max(axis=1)
+    peak = e.max()
+    tail = e[-max(1, len(e) // 10):].max()
+    if peak == 0 or tail <= STABLE_TOL * peak:
+        return "stable"
+    return "unstable" if tail > UNSTABLE_TOL * peak else "bounded"
+
+
+def segment_rows(df: pd.DataFrame, sc: Scenario, seg: Segment) -> list[dict]:
+    """One row per method for one segment: J_s, stability, discrepancy, timing, and the paper's values."""
+    a, b = sc.sample(seg.from_s), sc.sample(seg.to_s)
+    rows = []
+    for mt in sc.methods:
+        rec = df[df.method == mt.key]
+        part = rec[(rec.t >= a) & (rec.t < b)]
+        last_t = int(rec.t.max())
+        final = str(rec.final_status.iloc[0])
+        stopped_here = final != "solved" and a <= last_t < b
+        reached = len(part) > 0
+        full = reached and not stopped_here and (last_t >= b - 1)
+        status = classify(part, sc.plant, reached, final if stopped_here else None)
+        ref = None
+        if sc.reference.get("kind", "zero") != "zero":
+            ref = np.zeros((int(rec.t.max()) + 1, sc.plant.k))
+            ref[rec.t.to_numpy()] = rec[[f"w_{i}" for i in range(sc.plant.k)]].to_numpy()
+        js = cost_js(rec, sc.plant, a, b, reference=ref) if reached else math.nan
+        dv = (np.abs(part[[f"vd_{i}" for i in range(sc.plant.d)]].to_numpy()
+                     - part[[f"v_{i}" for i in range(sc.plant.d)]].to_numpy()).max() if reached else math.nan)
+        pc = seg.paper_cost.get(mt.key, math.nan)
+        rows.append({
+            "condition": seg.name, "method": mt.label, "key": mt.key,
+            "J_s": js if full else math.nan, "J_s_partial": js if reached and not full else math.nan,
+            "stability": status, "max_v_discrepancy": dv,
+            "median_us": float(part.solve_us.median()) if reached else math.nan,
+            "p95_us": float(part.solve_us.quantile(0.95)) if reached else math.nan,
+            "paper_J_s": pc, "paper_time_s": seg.paper_time_s.get(mt.key, math.nan),
+        })
+    return rows
+
+
+def scenario_tables(df: pd.DataFrame, sc: Scenario) -> dict[str, pd.DataFrame]:
+    """Tables by name (``table`` of each segment, or the segment name) of :func:`segment_rows`."""
+    out: dict[str, list] = {}
+    for seg in sc.segments:
+        out.setdefault(seg.table or seg.name, []).extend(segment_rows(df, sc, seg))
+    return {k: pd.DataFrame(v) for k, v in out.items()}
+
+
+# ------------------------------------------------------------------------------------------ figures
+
+
+def plot_method(df: pd.DataFrame, sc: Scenario, key: str, title: str | None = None):
+    """Outputs (with reference), desired vs produced virtual control, controls with their limits."""
+    plant = sc.plant
+    rec = df[df.method == key]
+    t = rec.time_s.to_numpy()
+    fig, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i in range(plant.k):
+        axes[0].plot(t, rec[f"y_{i}"], color=colors[i], label=plant.output_names[i])
+        if sc.reference.get("kind", "zero") != "zero":
+            axes[0].plot(t, rec[f"w_{i}"], "--", color=colors[i], lw=0.8, label=f"w({plant.output_names[i]})")
+    axes[0].set_ylabel("(a) outputs")
+    for i in range(plant.d):
+        axes[1].plot(t, rec[f"vd_{i}"], color=colors[i], label=f"desired v{i + 1}")
+        axes[1].plot(t, rec[f"v_{i}"], ":", color=colors[i], lw=2, label=f"produced v{i + 1}")
+    axes[1].set_ylabel("(b) virtual control")
+    for i in range(plant.m):
+        axes[2].plot(t, rec[f"u_{i}"], color=colors[i], label=plant.actuator_names[i])
+        axes[2].plot(t, rec[f"lo_{i}"], "--", color=colors[i], lw=0.7)
+        axes[2].plot(t, rec[f"hi_{i}"], "--", color=colors[i], lw=0.7)
+    axes[2].set_ylabel("(c) controls, limits dashed")
+    axes[2].set_xlabel("time (s)")
+    for ev in sc.events:
+        for ax in axes:
+            ax.axvline(ev.t * plant.Ts, color="0.6", lw=0.6)
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, ncol=4, loc="upper right")
+    final = str(rec.final_status.iloc[0])
+    stop = "" if final == "solved" else f" — stopped at t = {t[-1]:.2f} s ({final})"
+    axes[0].set_title(title or f"{sc.name}: {key}{stop}")
+    fig.tight_layout()
+    return fig
+
+
+def region_polygons(df: pd.DataFrame, sc: Scenario, key: str, samples) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """Dynamic feasible regions (eq. 25) of the ``dynamic-fca`` run ``key`` at the given samples.
+
+    Rebuilt from the record (state, previous position, current bounds) with the controller's own
+    :func:`doa.controllers.comparators.dynamic_allocator`.  Returns ``(t, vertices (q, 2), v_d (2,))``.
+    """
+    from .controllers.comparators import dynamic_allocator, rate_weight
+
+    mt = next(m for m in sc.methods if m.key == key)
+    fault = sc.plant.fault(mt.fault)
+    W_p = rate_weight(sc.plant, fault, mt.params.get("W_p"))
+    rec = df[df.method == key].set_index("t")
+    out = []
+    for t in samples:
+        if t not in rec.index or t - 1 not in rec.index:
+            continue
+        row, prev = rec.loc[t], rec.loc[t - 1]
+        x = row[[f"x_{i}" for i in range(sc.plant.n)]].to_numpy(float)
+        u_prev = prev[[f"u_{i}" for i in range(sc.plant.m)]].to_numpy(float)
+        lo = row[[f"lo_{i}" for i in range(sc.plant.m)]].to_numpy(float)
+        hi = row[[f"hi_{i}" for i in range(sc.plant.m)]].to_numpy(float)
+        alloc = dynamic_allocator(sc.plant, fault, x, u_prev, lo, hi, W_p)
+        out.append((int(t), alloc.region().vertices(), row[[f"vd_{i}" for i in range(sc.plant.d)]].to_numpy(float)))
+    return out
+
+
+def plot_regions(polys, title: str):
+    """Fig. 9: one polygon per sample in the virtual-control plane, with the chosen v_d."""
+    fig, ax = plt.subplots(figsize=(6, 5))
+    for t, V, vd in polys:
+        loop = np.vstack([V, V[:1]])
+        line, = ax.plot(loop[:, 0], loop[:, 1], "-", label=f"t = {t}")
+        ax.plot(vd[0], vd[1], "o", color=line.get_color(), ms=4)
+    ax.set_xlabel("v1 = f_x")
+    ax.set_ylabel("v2 = f_y")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_aspect("equal", adjustable="datalim")
+    return fig
+
+
+def scenario_figures(df: pd.DataFrame, sc: Scenario, out_dir: str | Path) -> list[Path]:
+    """PNG per method with a ``figure`` number (``fig<N>-<key>.png``) and the region figure."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for mt in sc.methods:
+        if mt.figure is None:
+            continue
+        fig = plot_method(df, sc, mt.key, f"Fig. {mt.figure} ({sc.name}): {mt.label}, fault {mt.fault}")
+        p = out_dir / f"fig{mt.figure}-{mt.key}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    if sc.region:
+        r = sc.region
+        polys = region_polygons(df, sc, r["method"], range(int(r["from_sample"]), int(r["to_sample"]) + 1))
+        fig = plot_regions(polys, f"Fig. {r.get('figure', '9')}: dynamic feasible regions, {r['method']}")
+        p = out_dir / f"fig{r.get('figure', '9')}-regions.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+# ------------------------------------------------------------------------------------------ job kind
+
+
+def run_scenario_job(table: dict, path: Path, jobs=None, quiet: bool = False) -> Path:
+    """``doa run`` entry for ``[scenario]`` jobs: simulate, write the records, print the tables."""
+    import typer
+
+    from .tables import markdown_table
+
+    sc = parse_scenario(table, Path(path))
+    df = run_scenario(sc)
+    out = write_scenario(df, sc)
+    if not quiet:
+        for name, tab in scenario_tables(df, sc).items():
+            typer.echo(f"Table {name}")
+            typer.echo(markdown_table(tab.drop(columns=["key"])).rstrip())
+    if table.get("figures"):
+        for p in scenario_figures(df, sc, table["figures"]):
+            typer.echo(f"wrote {p}")
+    typer.echo(f"wrote {out} ({len(df)} rows)")
+    return out
+
+
+def _register():
+    from .jobs import JOB_KINDS
+
+    JOB_KINDS["scenario"] = run_scenario_job
+
+
+_register()
