@@ -27,6 +27,7 @@ from . import __version__
 from .bisection import ClosedLoop, search_ray
 from .controllers import controller_names
 from .errors import JobError, ResultsError, unknown_name
+from .faultparams import apply_fault_params
 from .plant import Plant, load_plant
 from .rays import Rays, make_rays
 from .results import KEY, read_metadata, read_results, schema, to_table, write_atomic
@@ -54,6 +55,7 @@ class EstimateConfig:
     max_steps: int = 2000
     r_cap: float = 1e6
     params: dict = field(default_factory=dict)
+    fault_params: dict = field(default_factory=dict)  # doa.faultparams: stuck actuator/position, limit scale
     jobs: int = 2
     out: str | None = None
     backend: str = "loky"
@@ -103,7 +105,7 @@ def _file_hash(path: str) -> str:
 def prepare(config: EstimateConfig) -> Prepared:
     """Validate ``config``, load its plant and rays and build every controller once (bad input raises)."""
     config.validate()
-    plant = load_plant(config.plant)
+    plant = apply_fault_params(load_plant(config.plant), config.fault_params, config.faults)
     faults = config.faults or tuple(plant.faults)
     for f in faults:
         plant.fault(f)
@@ -118,6 +120,7 @@ def prepare(config: EstimateConfig) -> Prepared:
         "directions_hash": _file_hash(config.directions) if config.directions else None,
         "tol": config.tol, "seed": config.seed, "max_steps": config.max_steps, "r_cap": config.r_cap,
         "params": config.params,
+        **({"fault_params": config.fault_params} if config.fault_params else {}),
     }
     digest = hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()[:16]
     tasks = [(f, c, i) for f in faults for c in config.controllers for i in range(len(rays.D))]

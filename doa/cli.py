@@ -260,6 +260,7 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
             quiet: bool = typer.Option(False, "--quiet", help="No progress and no summary table.")):
     """Run a batch job file; a rerun computes only the rows not yet stored."""
     from . import jobs as jobmod
+    from . import sweeps  # noqa: F401  (registers the [sweep] job kind)
     from . import scenarios  # noqa: F401  (registers the [scenario] job kind)
 
     kind, table, path = jobmod.read_job(job)
@@ -280,8 +281,25 @@ def plot_cmd(results: Path = typer.Argument(..., help="Results Parquet written b
     from .results import read_results
 
     df = read_results(results)
+    if df.attrs.get("sweep_params"):  # a sweep: metrics against the swept parameters
+        from .sweep_figures import write_sweep_figures as write_figures  # noqa: F811
     for pth in write_figures(df, out_dir):
         typer.echo(f"wrote {pth}")
+
+
+@app.command("summarize")
+@handles_errors
+def summarize_cmd(results: Path = typer.Argument(..., help="Results Parquet written by doa estimate/run."),
+                  as_json: bool = typer.Option(False, "--json", help="Print the table as JSON records.")):
+    """Domain sizes per swept parameter, fault and controller: volume or area ratios with CIs, per-ray ratios."""
+    from .sweeps import summarize_file, summary_records
+    from .tables import markdown_table
+
+    table = summarize_file(results)
+    if as_json:
+        typer.echo(json.dumps(summary_records(table), indent=2))
+    else:
+        typer.echo(markdown_table(table).rstrip())
 
 
 @app.command("report")

@@ -1,0 +1,348 @@
+"""Parameter sweeps: one estimate per point of a grid of controller and fault parameters.
+
+A ``[sweep]`` job holds the keys of an ``[estimate]`` job plus the points, as a Cartesian product or as an
+explicit list::
+
+    [sweep]
+    plant = "mimo2x5"
+    faults = ["none", "tighter", "stuck"]
+    rays = "grid:24"
+    out = "results/horizon-sweep.parquet"
+    figures = "reports/figures"              # optional: the sweep figures
+    [sweep.grid]                             # Cartesian product, in the order written
+    N = [3, 5, 8, 10, 15, 20]
+    # or, instead of [sweep.grid]:  points = [{N = 3, Q_scale = 2.0}, {N = 10}]
+
+Parameters (:data:`SWEEP_PARAMS`): controller parameters ``N``, ``Q_scale``, ``R_scale`` (both
+controllers), ``W_p`` (FCA-MPC's allocator weight: m positive diagonal entries, or an m×m matrix) and
+``target`` (standard MPC's steady-state target, ``steady`` or ``zero``); fault parameters of
+:mod:`doa.faultparams` (``stuck_actuator``, ``stuck_position``, ``limit_scale``).
+
+Every (point, controller) is one :func:`doa.batch.estimate` with only the parameters that controller
+accepts, in its own results file ``<out>.runs/<controller>-<digest>.parquet``; its configuration hash covers
+every parameter value, so a rerun computes only what is missing, a new point only its own rays, and a
+changed value never reuses a stale row.  Two points that are the same for a controller (``W_p`` for
+standard MPC) share its run.  A fault that cannot be realised at a point (the origin not admissible for the
+allocator or for standard MPC's target) is recorded as infeasible, not simulated.  The merged file ``out``
+holds every row with one column per swept parameter, and the metadata ``doa.sweep_params`` and
+``doa.infeasible``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+
+from . import __version__
+from .batch import EstimateConfig, estimate
+from .bisection import ClosedLoop
+from .errors import FaultError, JobError
+from .faultparams import FAULT_PARAMS, apply_fault_params, check_fault_params
+from .jobs import JOB_KINDS, ESTIMATE_KEYS, estimate_config
+from .plant import load_plant
+from .results import read_results, schema, to_table, write_atomic
+
+BOTH = ("fca", "standard")
+CONTROLLER_PARAMS = {"N": BOTH, "Q_scale": BOTH, "R_scale": BOTH, "W_p": ("fca",), "target": ("standard",)}
+SWEEP_PARAMS = (*CONTROLLER_PARAMS, *FAULT_PARAMS)
+COLUMN_TYPES = {"N": pa.int64(), "Q_scale": pa.float64(), "R_scale": pa.float64(), "W_p": pa.string(),
+                "target": pa.string(), "stuck_actuator": pa.int64(), "stuck_position": pa.float64(),
+                "limit_scale": pa.float64()}
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A base estimate and the points of the sweep (dicts of parameter values, in the order given)."""
+
+    base: EstimateConfig
+    names: tuple[str, ...]
+    points: tuple[dict, ...]
+
+
+@dataclass(frozen=True)
+class Run:
+    """One (point, controller) estimate; ``faults`` are the feasible ones, ``infeasible`` the others."""
+
+    point: int
+    controller: str
+    config: EstimateConfig
+    infeasible: tuple[tuple[str, str], ...]  # (fault, reason)
+
+
+# ------------------------------------------------------------------------------------------ points
+
+
+def _positive(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+
+
+def check_value(name: str, value, m: int) -> None:
+    """Validate one swept value (``m`` actuators) with the bad value in the message."""
+    if name not in SWEEP_PARAMS:
+        raise JobError(f"unknown sweep parameter {name!r}; valid: {', '.join(SWEEP_PARAMS)}")
+    if name == "N" and not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+        raise JobError(f"sweep parameter N: got {value!r}, expected a positive integer horizon")
+    if name in ("Q_scale", "R_scale") and not _positive(value):
+        raise JobError(f"sweep parameter {name}: got {value!r}, expected a positive finite scale")
+    if name == "target" and value not in ("steady", "zero"):
+        raise JobError(f"sweep parameter target: got {value!r}, expected one of steady, zero")
+    if name == "W_p":
+        W = np.asarray(value, dtype=object)
+        ok = W.shape in ((m,), (m, m)) and all(_positive(w) or (W.ndim == 2 and isinstance(w, (int, float))
+                                                                and not isinstance(w, bool)) for w in W.flat)
+        if ok and W.ndim == 2:
+            Wf = W.astype(float)
+            ok = np.allclose(Wf, Wf.T) and np.linalg.eigvalsh(Wf).min() > 0
+        if not ok:
+            raise JobError(f"sweep parameter W_p: got {value!r}, expected {m} positive diagonal weights "
+                           f"or a symmetric positive definite {m}x{m} matrix")
+    if name in FAULT_PARAMS:
+        check_fault_params({name: value}, m)
+
+
+def expand(grid: dict | None, points: list | None, m: int) -> tuple[tuple[str, ...], tuple[dict, ...]]:
+    """Parameter names and points of a sweep: the Cartesian product of ``grid`` or the list ``points``."""
+    valid = ", ".join(SWEEP_PARAMS)
+    if grid is not None and points is not None:
+        raise JobError("a sweep takes either [sweep.grid] (Cartesian product) or points = [...], not both")
+    if grid is not None:
+        if not isinstance(grid, dict) or not grid:
+            raise JobError(f"empty sweep: [sweep.grid] names no parameter; valid: {valid}")
+        for name, values in grid.items():
+            if name not in SWEEP_PARAMS:
+                raise JobError(f"unknown sweep parameter {name!r}; valid: {valid}")
+            if not isinstance(values, list) or not values:
+                raise JobError(f"empty sweep: parameter {name!r} needs a non-empty list of values, got {values!r}")
+        names = tuple(grid)
+        pts = tuple(dict(zip(names, combo)) for combo in itertools.product(*grid.values()))
+    elif points is not None:
+        if not isinstance(points, list) or not points or not all(isinstance(p, dict) and p for p in points):
+            raise JobError(f"empty sweep: points must be a non-empty list of tables of parameters; valid: {valid}")
+        names = tuple(dict.fromkeys(k for p in points for k in p))
+        pts = tuple(dict(p) for p in points)
+    else:
+        raise JobError(f"empty sweep: give [sweep.grid] or points = [...]; valid parameters: {valid}")
+    for p in pts:
+        for name, value in p.items():
+            check_value(name, value, m)
+    keys = [json.dumps(p, sort_keys=True) for p in pts]
+    if len(set(keys)) != len(keys):
+        dup = next(k for k in keys if keys.count(k) > 1)
+        raise JobError(f"sweep point {dup} appears twice")
+    return names, pts
+
+
+def _controller_params(point: dict, base: dict, controller: str) -> dict:
+    """What ``controller`` accepts of the base parameters and the point (the point wins)."""
+    merged = {**base, **{k: v for k, v in point.items() if k in CONTROLLER_PARAMS}}
+    out = {k: v for k, v in merged.items() if controller in CONTROLLER_PARAMS.get(k, (controller,))}
+    if "W_p" in out and np.ndim(out["W_p"]) == 1:
+        out["W_p"] = np.diag(np.asarray(out["W_p"], dtype=float)).tolist()
+    return out
+
+
+def plan(sweep: Sweep) -> list[Run]:
+    """Every (point, controller) estimate of ``sweep``, with its infeasible faults found up front.
+
+    Bad parameter values raise here, before anything is simulated.
+    """
+    base = sweep.base
+    plant0 = load_plant(base.plant)
+    faults = base.faults or tuple(plant0.faults)
+    for f in faults:
+        plant0.fault(f)
+    out = Path(base.out) if base.out else base.default_out()
+    runs = []
+    for i, point in enumerate(sweep.points):
+        fp = {k: v for k, v in point.items() if k in FAULT_PARAMS}
+        plant = apply_fault_params(plant0, fp, faults)
+        for c in base.controllers:
+            params = _controller_params(point, base.params, c)
+            feasible, bad = [], []
+            for f in faults:
+                try:
+                    ClosedLoop(plant, f, c, params, base.max_steps)
+                    feasible.append(f)
+                except FaultError as exc:
+                    bad.append((f, str(exc)))
+            tag = json.dumps({"c": c, "params": params, "fault_params": fp, "faults": feasible}, sort_keys=True)
+            digest = hashlib.sha256(tag.encode()).hexdigest()[:16]
+            cfg = replace(base, faults=tuple(feasible), controllers=(c,), params=params, fault_params=fp,
+                          out=str(out.parent / f"{out.name}.runs" / f"{c}-{digest}.parquet"))
+            runs.append(Run(i, c, cfg, tuple(bad)))
+    return runs
+
+
+# -------------------------------------------------------------------------------------------- run
+
+
+def _column_value(name: str, value):
+    if value is None:
+        return None
+    if name == "W_p":
+        return json.dumps(value)
+    return value
+
+
+def run_sweep(sweep: Sweep, on_run: Callable[[int, int, Run, dict], None] | None = None,
+              progress: Callable[[int, int], None] | None = None) -> pd.DataFrame:
+    """Run (or resume) every point of ``sweep`` and return the merged rows, also written to its ``out``.
+
+    Parameters
+    ----------
+    on_run : callable ``(index, total, run, info)``, optional
+        Called after each run; ``info`` holds ``computed`` (rays searched now), ``rows`` and ``wall_s``.
+    progress : callable ``(done, total)``, optional
+        Passed to each :func:`~doa.batch.estimate`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The rows of every run with one column per swept parameter; ``df.attrs`` holds the metadata plus
+        ``computed`` (rays searched in this call) and ``infeasible`` (list of dicts).
+    """
+    base = sweep.base
+    runs = plan(sweep)
+    out = Path(base.out) if base.out else base.default_out()
+    frames, infeasible, done_hashes, computed = [], [], {}, 0
+    for k, run in enumerate(runs):
+        point = sweep.points[run.point]
+        cols = {name: _column_value(name, point.get(name)) for name in sweep.names}
+        for fault, reason in run.infeasible:
+            infeasible.append({**cols, "fault": fault, "controller": run.controller, "reason": reason})
+        info = {"computed": 0, "rows": 0, "wall_s": 0.0}
+        if run.config.faults:
+            seen = []
+            t0 = time.perf_counter()
+
+            def track(done, total, _seen=seen):
+                _seen.append((done, total))
+                if progress:
+                    progress(done, total)
+
+            df = estimate(run.config, progress=track)
+            info = {"computed": seen[0][1] - seen[0][0], "rows": len(df), "wall_s": time.perf_counter() - t0}
+            computed += info["computed"]
+            done_hashes[run.config.out] = df.attrs["config_hash"]
+            df.attrs = {}
+            frames.append(df.assign(**cols))
+        if on_run:
+            on_run(k, len(runs), run, info)
+    plant = load_plant(base.plant)
+    extra = {name: COLUMN_TYPES[name] for name in sweep.names}
+    sch = schema(plant.n, plant.k, extra)
+    rows = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=sch.names)
+    record = {"kind": "sweep", "plant": plant.name, "plant_hash": plant.content_hash,
+              "faults": list(base.faults or plant.faults), "controllers": list(base.controllers),
+              "rays": base.rays if not base.directions else "directions", "outputs": list(base.outputs), "tol": base.tol,
+              "seed": base.seed, "max_steps": base.max_steps, "r_cap": base.r_cap, "params": base.params,
+              "names": list(sweep.names), "points": list(sweep.points),
+              "runs": sorted(done_hashes.values())}
+    text = json.dumps(record, sort_keys=True, default=str)
+    meta = {"version": __version__, "config": text, "config_hash": hashlib.sha256(text.encode()).hexdigest()[:16],
+            "plant_hash": plant.content_hash, "seed": base.seed, "sweep_params": json.dumps(list(sweep.names)),
+            "infeasible": json.dumps(infeasible)}
+    write_atomic(to_table(rows, sch, meta), out)
+    result = read_sweep(out)
+    result.attrs["path"] = str(out)
+    result.attrs["computed"] = computed
+    return result
+
+
+def read_sweep(path: str | Path) -> pd.DataFrame:
+    """Read a results file; for a sweep, ``attrs['sweep_params']`` and ``attrs['infeasible']`` are parsed."""
+    df = read_results(path)
+    for key in ("sweep_params", "infeasible"):
+        if isinstance(df.attrs.get(key), str):
+            df.attrs[key] = json.loads(df.attrs[key])
+    return df
+
+
+# --------------------------------------------------------------------------------------- job files
+
+
+def sweep_from_table(table: dict, p: Path, **overrides) -> tuple[Sweep, str | None]:
+    """Build a :class:`Sweep` from a ``[sweep]`` table (errors name the file and field)."""
+    rest = {k: v for k, v in table.items() if k not in ("grid", "points")}
+    unknown = sorted(set(rest) - ESTIMATE_KEYS)
+    if unknown:
+        raise JobError(f"{p}: unknown field(s) {unknown} in [sweep]; valid: "
+                       f"{', '.join(sorted(ESTIMATE_KEYS | {'grid', 'points'}))}")
+    try:
+        base, figures = estimate_config(rest, p, **overrides)
+    except JobError as exc:  # same keys as [estimate]: name the table this job uses
+        raise JobError(str(exc).replace("[estimate]", "[sweep]").replace("'estimate.", "'sweep.")) from None
+    m = load_plant(base.plant).m
+    try:
+        names, points = expand(table.get("grid"), table.get("points"), m)
+    except JobError as exc:
+        raise JobError(f"{p}: {exc}") from None
+    return Sweep(base, names, points), figures
+
+
+def sweep_job(table: dict, path: Path, jobs: int | None = None, quiet: bool = False, **overrides) -> pd.DataFrame:
+    """``doa run`` for a ``[sweep]`` job: run it, print one line per run and the summary, write figures."""
+    import typer
+
+    from .metrics import summarize
+    from .tables import markdown_table
+
+    overrides = {k: (str(v) if isinstance(v, Path) else v) for k, v in overrides.items()}
+    sweep, figures = sweep_from_table(table, path, jobs=jobs, **overrides)
+
+    def line(k, total, run, info):
+        if quiet:
+            return
+        point = sweep.points[run.point]
+        bad = f", infeasible: {', '.join(f for f, _ in run.infeasible)}" if run.infeasible else ""
+        typer.echo(f"run {k + 1}/{total} {run.controller:8s} {json.dumps(point)}: {info['rows']} rows, "
+                   f"{info['computed']} searched, {info['wall_s']:.1f} s{bad}", err=True)
+
+    t0 = time.perf_counter()
+    df = run_sweep(sweep, on_run=line)
+    wall = time.perf_counter() - t0
+    if not quiet:
+        typer.echo(markdown_table(summarize(df, df.attrs.get("infeasible"))).rstrip())
+    typer.echo(f"wrote {df.attrs['path']} ({len(df)} rows, {df.attrs['computed']} rays searched, {wall:.1f} s)")
+    if figures:
+        from .sweep_figures import write_sweep_figures
+
+        for pth in write_sweep_figures(df, figures):
+            if pth.suffix == ".png":
+                typer.echo(f"wrote {pth}")
+    return df
+
+
+JOB_KINDS["sweep"] = sweep_job
+
+
+def summary_records(table: pd.DataFrame) -> list[dict]:
+    """JSON-ready records of a summary table: NaN as ``None``, infinities as ``"inf"``/``"-inf"``."""
+    def clean(v):
+        if isinstance(v, (float, np.floating)):
+            return None if math.isnan(v) else (str(float(v)) if math.isinf(v) else float(v))
+        return v.item() if isinstance(v, np.generic) else v
+
+    return [{k: clean(v) for k, v in rec.items()} for rec in table.to_dict("records")]
+
+
+def summarize_file(path: str | Path) -> pd.DataFrame:
+    """The :func:`doa.metrics.summarize` table of a results file (sweep or plain estimate)."""
+    from .metrics import summarize
+
+    df = read_sweep(path)
+    return summarize(df, df.attrs.get("infeasible"))
+
+
+__all__ = ["Sweep", "Run", "SWEEP_PARAMS", "expand", "plan", "run_sweep", "read_sweep", "sweep_from_table",
+           "summarize_file", "summary_records"]

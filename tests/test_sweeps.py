@@ -1,0 +1,166 @@
+"""Sweeps: expansion and validation, resume without recomputation, no stale rows, infeasible points, CLI."""
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from doa.cli import app
+from doa.errors import JobError
+from doa.faultparams import apply_fault_params, derive_fault
+from doa.plant import load_plant
+from doa.sweeps import SWEEP_PARAMS, expand, read_sweep, run_sweep, sweep_from_table
+
+
+def test_cartesian_product_in_the_order_written():
+    names, points = expand({"N": [3, 5], "target": ["steady", "zero"]}, None, m=5)
+    assert names == ("N", "target")
+    assert points == ({"N": 3, "target": "steady"}, {"N": 3, "target": "zero"},
+                      {"N": 5, "target": "steady"}, {"N": 5, "target": "zero"})
+    names, points = expand(None, [{"N": 3}, {"Q_scale": 2.0, "N": 4}], m=5)
+    assert names == ("N", "Q_scale") and points[1] == {"Q_scale": 2.0, "N": 4}
+
+
+@pytest.mark.parametrize("grid, points, match", [
+    ({"horizon": [3]}, None, r"unknown sweep parameter 'horizon'; valid: N, Q_scale, R_scale, W_p, target, "
+                             r"stuck_actuator, stuck_position, limit_scale"),
+    ({}, None, "empty sweep.*valid: N, Q_scale"),
+    ({"N": []}, None, "empty sweep: parameter 'N'"),
+    (None, [], "empty sweep.*valid: N"),
+    (None, None, "empty sweep.*valid parameters: N"),
+    ({"N": [3]}, [{"N": 3}], "not both"),
+    ({"N": [0]}, None, "N: got 0, expected a positive integer"),
+    ({"Q_scale": [-1.0]}, None, "Q_scale: got -1.0"),
+    ({"target": ["offset"]}, None, "target: got 'offset', expected one of steady, zero"),
+    ({"W_p": [[1, 1]]}, None, "W_p: got .*expected 5 positive diagonal weights"),
+    ({"stuck_actuator": [6]}, None, r"stuck_actuator: got 6, expected an actuator index in 1..5"),
+    ({"limit_scale": [0.0]}, None, "limit_scale: got 0.0"),
+    ({"N": [3, 3]}, None, "appears twice"),
+])
+def test_bad_sweeps_are_clear_errors(grid, points, match):
+    with pytest.raises(JobError, match=match):
+        expand(grid, points, m=5)
+
+
+def test_fault_parameters_derive_the_fault(mimo):
+    stuck = mimo.fault("stuck")
+    f = derive_fault(stuck, stuck_position=-0.25)
+    assert f.stuck == ((1, -0.25),) and f.name == "stuck"
+    f = derive_fault(mimo.fault("none"), stuck_actuator=4, stuck_position=0.5, limit_scale=0.5)
+    assert f.stuck == ((3, 0.5),)
+    np.testing.assert_array_equal(f.hi, 0.5 * mimo.fault("none").hi)
+    derived = apply_fault_params(mimo, {"stuck_position": -0.25}, ("stuck",))
+    assert derived.fault("stuck").stuck == ((1, -0.25),) and derived.content_hash != mimo.content_hash
+    assert apply_fault_params(mimo, {}) is mimo
+    with pytest.raises(JobError, match="valid: stuck_actuator, stuck_position, limit_scale"):
+        apply_fault_params(mimo, {"position": 1.0})
+
+
+@pytest.fixture
+def scalar_sweep(tmp_path, scalar_plant_file):
+    """A sweep table over the scalar anti-stable plant (two rays: +1 and -1)."""
+    plant = scalar_plant_file(lam=1.5, N=5, Q=10.0)
+    dirs = tmp_path / "dirs.csv"
+    dirs.write_text("1\n-1\n")
+
+    def make(grid=None, points=None, **kw):
+        table = {"plant": str(plant), "faults": ["none"], "directions": str(dirs), "tol": 1e-3, "jobs": 1,
+                 "out": str(tmp_path / "sweep.parquet"), **kw}
+        if grid is not None:
+            table["grid"] = grid
+        if points is not None:
+            table["points"] = points
+        return sweep_from_table(table, tmp_path / "job.toml")[0]
+
+    return make
+
+
+def test_resume_recomputes_nothing_and_a_changed_value_reuses_no_stale_row(scalar_sweep):
+    one = run_sweep(scalar_sweep(grid={"N": [2]}))
+    assert one.attrs["computed"] == 4 and len(one) == 4  # 2 rays x 2 controllers
+    two = run_sweep(scalar_sweep(grid={"N": [2, 8]}))
+    assert two.attrs["computed"] == 4  # only the new point's rays
+    np.testing.assert_array_equal(two[two.N == 2].r_lo.to_numpy(), one.r_lo.to_numpy())
+    again = run_sweep(scalar_sweep(grid={"N": [2, 8]}))
+    assert again.attrs["computed"] == 0
+    assert again.drop(columns="wall_s").equals(two.drop(columns="wall_s"))
+    changed = run_sweep(scalar_sweep(grid={"N": [2, 3]}))
+    assert changed.attrs["computed"] == 4  # N = 3 is searched afresh
+    assert sorted(changed.N.unique()) == [2, 3] and (changed[changed.N == 3].n_sims > 0).all()
+    assert changed.attrs["config_hash"] != two.attrs["config_hash"]
+    stored = read_sweep(changed.attrs["path"])
+    assert stored.attrs["sweep_params"] == ["N"] and stored.N.dtype == np.int64
+    assert set(stored.columns) >= {"N", "r_lo", "ray", "controller"}
+
+
+def test_w_p_reaches_fca_only_and_standard_rows_are_shared(scalar_sweep):
+    df = run_sweep(scalar_sweep(grid={"W_p": [[1, 1, 1], [1, 1, 4]]}))
+    assert df.attrs["computed"] == 2 * 2 + 2  # fca twice, standard once (W_p does not reach it)
+    std = df[df.controller == "standard"]
+    assert std.W_p.nunique() == 2
+    np.testing.assert_array_equal(std[std.W_p == "[1, 1, 1]"].r_lo.to_numpy(), std[std.W_p == "[1, 1, 4]"].r_lo)
+
+
+def test_infeasible_points_are_recorded_not_simulated(scalar_sweep):
+    # stuck actuator 3 at +0.5 with the others in [-0.2, 0.2]: u1 + u2 = -0.5 is out of reach
+    sweep = scalar_sweep(grid={"limit_scale": [1.0, 0.2]}, faults=["stuck"])
+    df = run_sweep(sweep)
+    assert sorted(df.limit_scale.unique()) == [1.0]
+    bad = read_sweep(df.attrs["path"]).attrs["infeasible"]
+    assert {(b["limit_scale"], b["controller"]) for b in bad} == {(0.2, "fca"), (0.2, "standard")}
+    assert all("not" in b["reason"] for b in bad)
+
+
+def test_unknown_job_field_names_the_sweep_table(scalar_sweep):
+    with pytest.raises(JobError, match=r"unknown field\(s\) \['horizon'\] in \[sweep\]"):
+        scalar_sweep(grid={"N": [2]}, horizon=3)
+    with pytest.raises(JobError, match=r"field 'sweep.tol'"):
+        scalar_sweep(grid={"N": [2]}, tol="small")
+
+
+def test_cli_run_summarize_and_plot_a_sweep(tmp_path, scalar_plant_file):
+    plant = scalar_plant_file(lam=1.5, N=5, Q=10.0)
+    dirs = tmp_path / "dirs.csv"
+    dirs.write_text("1\n-1\n")
+    out = tmp_path / "s.parquet"
+    job = tmp_path / "sweep.toml"
+    job.write_text(f'[sweep]\nplant = "{plant}"\nfaults = ["none", "stuck"]\ndirections = "{dirs}"\njobs = 1\n'
+                   f'tol = 1e-2\nout = "{out}"\n[sweep.grid]\nN = [2, 4]\nlimit_scale = [1.0, 0.2]\n')
+    runner = CliRunner()
+    res = runner.invoke(app, ["run", str(job)])
+    assert res.exit_code == 0, res.output
+    assert "infeasible: stuck" in res.output and "24 rays searched" in res.output  # 2 N x (8 + 4) rows
+    res = runner.invoke(app, ["summarize", str(out), "--json"])
+    assert res.exit_code == 0, res.output
+    recs = json.loads(res.output)
+    assert len(recs) == 2 * 2 * 2 * 2  # 4 points x 2 faults x 2 controllers, 4 of them infeasible
+    assert sum(1 for r in recs if (r.get("note") or "").startswith("infeasible")) == 4
+    assert {r["N"] for r in recs} == {2, 4}
+    res = runner.invoke(app, ["plot", str(out), "--out-dir", str(tmp_path / "fig")])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "fig" / "sweep-scalar-N-limit_scale-vs-N.png").is_file()
+    assert (tmp_path / "fig" / "sweep-scalar-N-limit_scale-summary.md").is_file()
+    res = runner.invoke(app, ["summarize", str(out)])
+    assert res.exit_code == 0 and res.output.startswith("| N | limit_scale | fault | controller |")
+
+
+def test_every_sweep_parameter_has_a_column_type():
+    from doa.sweeps import COLUMN_TYPES
+
+    assert set(COLUMN_TYPES) == set(SWEEP_PARAMS)
+
+
+def test_plain_estimate_is_summarized_too(tmp_path, scalar_plant_file):
+    from doa import EstimateConfig, estimate
+    from doa.sweeps import summarize_file
+
+    plant = scalar_plant_file(lam=1.5, N=5, Q=1000.0)
+    dirs = tmp_path / "dirs.csv"
+    dirs.write_text("1\n-1\n")
+    df = estimate(EstimateConfig(plant=str(plant), faults=("none",), rays="grid:2", directions=str(dirs),
+                                 jobs=1, out=str(tmp_path / "e.parquet")))
+    table = summarize_file(df.attrs["path"])
+    assert list(table.controller) == ["fca", "standard"]
+    assert table.mean_r_over_ncr.between(0.999, 1.0).all()  # aggressive MPC reaches the NCR (oracle test)
+    assert load_plant(str(plant)).n == 1
