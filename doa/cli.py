@@ -313,6 +313,18 @@ def report_cmd(out: Path = typer.Option(Path("reports/REPORT.md"), help="Report 
     typer.echo(f"wrote {build_report(out, figures, jobs=jobs)}")
 
 
+@app.command("bench")
+def bench_cmd(short: bool = typer.Option(False, "--short", help="CI mode: fewer states, the smoke job, no 1024-ray run."),
+              as_json: bool = typer.Option(False, "--json", help="Print the figures as one JSON object."),
+              memory_rays: Optional[int] = typer.Option(None, help="Rays of the peak-memory estimate (0: skip)."),
+              walls: bool = typer.Option(True, "--walls/--no-walls", help="Run the estimate wall-time runs.")):
+    """Benchmarks: step times (vs piqp and cvxpy), estimate wall times with 1 and 2 jobs, peak memory."""
+    from .bench import format_table, run_bench
+
+    res = run_bench(short, memory_rays, walls)
+    typer.echo(json.dumps(res, indent=1) if as_json else format_table(res))
+
+
 def main():
     """Console-script entry point."""
     app()

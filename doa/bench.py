@@ -1,0 +1,299 @@
+"""Benchmarks: MPC step times, the straightforward piqp and cvxpy steps on the same states, estimate wall
+times with 1 and 2 workers, throughput and peak memory (``doa bench``, ``python -m doa.bench``).
+
+Step times are measured on the states an estimate really visits: the bisection of a few rays is run once
+step by step and its states recorded; then each method solves that sequence in order (the active-set
+cache sees what it would see in an estimate), one ``perf_counter_ns`` per step.  Wall times run the CLI in
+a fresh process (imports and worker start-up included).  No thresholds are asserted: the figures are
+printed (``--json``: one JSON object, keys in the README's "Benchmarks" section).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .bisection import ClosedLoop, search_ray
+from .controllers import controller_names, make_controller
+from .plant import load_plant
+from .rays import make_rays
+
+REPO = Path(__file__).resolve().parent.parent
+PLANTS = ("mimo2x5", "admire", "planar_robot")
+
+
+class _Recorder:
+    """Stands in for a controller and records the states it is asked about."""
+
+    def __init__(self, ctl, states: list):
+        self.ctl, self.states = ctl, states
+
+    def step(self, x, u_prev=None, ref=None):
+        self.states.append(np.array(x, dtype=float))
+        return self.ctl.step(x, u_prev, ref)
+
+
+def estimate_states(loop: ClosedLoop, rays: np.ndarray, limit: int) -> np.ndarray:
+    """The states (in order) at which the bisection of ``rays`` calls the controller, at most ``limit``."""
+    states: list = []
+    ctl, fused = loop.ctl, loop.fused
+    loop.ctl, loop.fused = _Recorder(ctl, states), None
+    try:
+        for d in rays:
+            search_ray(loop, d)
+            if len(states) >= limit:
+                break
+    finally:
+        loop.ctl, loop.fused = ctl, fused
+    return np.array(states[:limit])
+
+
+def _time_steps(fn, states: np.ndarray) -> np.ndarray:
+    """Per-call wall time (µs) of ``fn(x)`` over ``states`` in order."""
+    out = np.empty(len(states))
+    clock = time.perf_counter_ns
+    for i, x in enumerate(states):
+        t0 = clock()
+        fn(x)
+        out[i] = clock() - t0
+    return out / 1e3
+
+
+def _summary(us: np.ndarray) -> dict:
+    return {"n": int(us.size), "median_us": round(float(np.median(us)), 2),
+            "p95_us": round(float(np.percentile(us, 95)), 2)}
+
+
+def _cvxpy_step(ctl):
+    """A cvxpy Parameter-based formulation of ``ctl``'s condensed QP; None when cvxpy is missing."""
+    try:
+        import cvxpy as cp
+    except ImportError:
+        return None, "cvxpy not installed"
+    qp = ctl.qp
+    G, lo, hi = qp.constraint_rows()
+    z = cp.Variable(qp.P.shape[0])
+    c = cp.Parameter(qp.P.shape[0])
+    prob = cp.Problem(cp.Minimize(0.5 * cp.quad_form(z, cp.psd_wrap(qp.P)) + c @ z),
+                      [G @ z <= hi, G @ z >= lo])
+    solver = "PIQP" if "PIQP" in cp.installed_solvers() else "CLARABEL"
+
+    def step(x):
+        c.value = qp.Lx @ x + qp.c0
+        prob.solve(solver=solver, warm_start=True)
+        return ctl.E @ z.value + ctl.e0
+
+    return step, solver
+
+
+def step_benchmarks(n_states: int, n_rays: int, cvxpy_states: int, plants=PLANTS) -> dict:
+    """Per-step times of every controller and of the piqp/cvxpy baselines on estimate states."""
+    rows, ratios = [], []
+    for name in plants:
+        plant = load_plant(name)
+        fault = "stuck" if "stuck" in plant.faults else next(iter(plant.faults))
+        rays = make_rays(f"grid:{max(n_rays, 2)}", plant.C, 0, (0, 1), None).D
+        fca_states = None
+        for c in sorted(controller_names(), key=lambda c: c != "fca"):
+            try:
+                loop = ClosedLoop(plant, fault, c)
+                states = estimate_states(loop, rays, n_states)
+                fresh = ClosedLoop(plant, fault, c).ctl  # an empty cache, as a worker starts
+            except Exception as exc:  # noqa: BLE001  (no estimate for it: time it on fca's states)
+                try:
+                    fresh = make_controller(c, plant, plant.fault(fault))
+                except Exception as exc2:  # noqa: BLE001  (a comparator may not apply to this plant)
+                    rows.append({"plant": name, "fault": fault, "controller": c, "method": "step",
+                                 "error": f"{type(exc2).__name__}: {exc2}"})
+                    continue
+                if fca_states is None:
+                    rows.append({"plant": name, "fault": fault, "controller": c, "method": "step",
+                                 "error": f"{type(exc).__name__}: {exc}"})
+                    continue
+                t = _time_steps(fresh.step, fca_states)
+                rows.append({"plant": name, "fault": fault, "controller": c, "method": "step (fca states)",
+                             **_summary(t)})
+                continue
+            if c == "fca":
+                fca_states = states
+            t_step = _time_steps(fresh.step, states)
+            rows.append({"plant": name, "fault": fault, "controller": c, "method": "step", **_summary(t_step)})
+            qp = getattr(ctl := loop.ctl, "qp", None)
+            if qp is None or not hasattr(qp, "solve_piqp"):
+                continue
+
+            def piqp_step(x, ctl=ctl, qp=qp):
+                z, _ = qp.solve_piqp(x)
+                return ctl.E @ z + ctl.e0
+
+            t_piqp = _time_steps(piqp_step, states)
+            rows.append({"plant": name, "fault": fault, "controller": c, "method": "piqp", **_summary(t_piqp)})
+            ratio = {"plant": name, "controller": c,
+                     "piqp_over_step": round(float(np.median(t_piqp) / np.median(t_step)), 1)}
+            if cvxpy_states:
+                cstep, solver = _cvxpy_step(ctl)
+                if cstep is None:
+                    rows.append({"plant": name, "fault": fault, "controller": c, "method": "cvxpy",
+                                 "error": solver})
+                else:
+                    sub = states[:: max(1, len(states) // cvxpy_states)][:cvxpy_states]
+                    cstep(sub[0])  # the first solve compiles the problem
+                    t_cvx = _time_steps(cstep, sub)
+                    rows.append({"plant": name, "fault": fault, "controller": c, "method": f"cvxpy-{solver}",
+                                 **_summary(t_cvx)})
+                    ratio["cvxpy_over_step"] = round(float(np.median(t_cvx) / np.median(t_step)), 1)
+            ratios.append(ratio)
+    return {"steps": rows, "ratios": ratios}
+
+
+def throughput(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = "grid:32") -> list[dict]:
+    """Steps and piqp solves per second over a whole (single-process) estimate, per controller."""
+    plant = load_plant(plant_name)
+    D = make_rays(rays, plant.C, 0, (0, 1), None).D
+    out = []
+    for c in ("fca", "standard"):
+        loop = ClosedLoop(plant, fault, c)
+        t0 = time.perf_counter()
+        steps = sum(search_ray(loop, d).n_steps for d in D)
+        wall = time.perf_counter() - t0
+        st = loop.ctl.qp.cache.stats()
+        out.append({"plant": plant_name, "fault": fault, "rays": rays, "controller": c, "wall_s": round(wall, 3),
+                    "steps": steps, "steps_per_s": round(steps / wall), "us_per_step": round(wall / steps * 1e6, 2),
+                    "piqp_solves": st["misses"], "piqp_solves_per_s": round(st["misses"] / wall, 1),
+                    "cache": st})
+    return out
+
+
+def _peak_tree_rss(proc: subprocess.Popen) -> tuple[float, float]:
+    """Wait for ``proc``; return (peak summed RSS of its process tree, peak RSS of one process), MB."""
+    try:
+        import psutil
+    except ImportError:
+        proc.wait()
+        return float("nan"), float("nan")
+    root = psutil.Process(proc.pid)
+    peak_sum = peak_one = 0.0
+    while proc.poll() is None:
+        try:
+            procs = [root] + root.children(recursive=True)
+            rss = []
+            for p in procs:
+                try:
+                    rss.append(p.memory_info().rss)
+                except psutil.Error:
+                    pass
+            peak_sum = max(peak_sum, sum(rss))
+            peak_one = max(peak_one, max(rss, default=0))
+        except psutil.Error:
+            pass
+        time.sleep(0.1)
+    return peak_sum / 2**20, peak_one / 2**20
+
+
+def _run_cli(args: list[str], cwd: str) -> dict:
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-m", "doa.cli", *args], cwd=cwd, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, env={**os.environ, "PYTHONHASHSEED": "0"})
+    peak_sum, peak_one = _peak_tree_rss(proc)
+    wall = time.perf_counter() - t0
+    err = proc.stderr.read().decode() if proc.stderr else ""
+    row = {"wall_s": round(wall, 2), "peak_rss_mb": round(peak_sum, 1), "peak_rss_one_process_mb": round(peak_one, 1)}
+    if proc.returncode != 0:
+        row["error"] = err.strip().splitlines()[-1] if err.strip() else f"exit {proc.returncode}"
+    return row
+
+
+def wall_benchmarks(short: bool, memory_rays: int) -> list[dict]:
+    """Wall times (fresh process) of the default estimate and a job file with 1 and 2 workers."""
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        job = REPO / "jobs" / ("smoke.toml" if short else "figs10-12.toml")
+        cases = [("estimate mimo2x5 stuck grid:32", ["estimate", "--plant", "mimo2x5", "--fault", "stuck"]),
+                 (f"run jobs/{job.name}", ["run", str(job), "--quiet"])]
+        for label, args in cases:
+            row = {"what": label}
+            for jobs in (1, 2):
+                out = str(Path(tmp) / f"{len(runs)}-{jobs}.parquet")
+                r = _run_cli([*args, "--jobs", str(jobs), "--out", out], tmp)
+                row[f"jobs{jobs}"] = r
+            if "error" not in row["jobs1"] and "error" not in row["jobs2"]:
+                row["speedup_2_over_1"] = round(row["jobs1"]["wall_s"] / row["jobs2"]["wall_s"], 2)
+            runs.append(row)
+        if memory_rays:
+            out = str(Path(tmp) / "memory.parquet")
+            r = _run_cli(["estimate", "--plant", "mimo2x5", "--fault", "stuck", "--rays", f"grid:{memory_rays}",
+                          "--jobs", "2", "--out", out], tmp)
+            runs.append({"what": f"estimate mimo2x5 stuck grid:{memory_rays}", "jobs2": r})
+    return runs
+
+
+def run_bench(short: bool = False, memory_rays: int | None = None, walls: bool = True) -> dict:
+    """All benchmarks; ``short`` is the CI mode (fewer states, the smoke job, no large estimate)."""
+    import piqp
+
+    t0 = time.perf_counter()
+    n_states, n_rays, n_cvx = (300, 2, 30) if short else (5000, 8, 300)
+    memory_rays = (0 if short else 1024) if memory_rays is None else memory_rays
+    res = {"mode": "short" if short else "full",
+           "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
+                       "piqp": getattr(piqp, "__version__", "?"), "platform": platform.platform(),
+                       "load_avg": [round(v, 2) for v in os.getloadavg()]}}
+    res.update(step_benchmarks(n_states, n_rays, n_cvx, PLANTS[:1] if short else PLANTS))
+    res["throughput"] = throughput(rays="grid:4" if short else "grid:32")
+    res["walls"] = wall_benchmarks(short, memory_rays) if walls else []
+    res["bench_wall_s"] = round(time.perf_counter() - t0, 1)
+    return res
+
+
+def format_table(res: dict) -> str:
+    """The figures as Markdown tables (what the README's Benchmarks section shows)."""
+    lines = ["| plant | controller | method | n | median µs | p95 µs |", "|---|---|---|---|---|---|"]
+    for r in res["steps"]:
+        if "error" in r:
+            lines.append(f"| {r['plant']} | {r['controller']} | {r['method']} | – | {r['error']} | |")
+        else:
+            lines.append(f"| {r['plant']} | {r['controller']} | {r['method']} | {r['n']} | {r['median_us']} | "
+                         f"{r['p95_us']} |")
+    lines += ["", "| plant | controller | piqp / step | cvxpy / step |", "|---|---|---|---|"]
+    for r in res["ratios"]:
+        lines.append(f"| {r['plant']} | {r['controller']} | {r['piqp_over_step']}× | "
+                     f"{str(r['cvxpy_over_step']) + '×' if 'cvxpy_over_step' in r else '–'} |")
+    lines += ["", "| estimate (one process) | controller | steps | steps/s | µs/step | piqp solves | piqp/s |",
+              "|---|---|---|---|---|---|---|"]
+    for r in res["throughput"]:
+        lines.append(f"| {r['plant']} {r['fault']} {r['rays']} | {r['controller']} | {r['steps']} | "
+                     f"{r['steps_per_s']} | {r['us_per_step']} | {r['piqp_solves']} | {r['piqp_solves_per_s']} |")
+    if res["walls"]:
+        lines += ["", "| run | --jobs 1 s | --jobs 2 s | speed-up | peak RSS MB (tree, jobs 2) |",
+                  "|---|---|---|---|---|"]
+        for r in res["walls"]:
+            j1, j2 = r.get("jobs1", {}), r["jobs2"]
+            lines.append(f"| {r['what']} | {j1.get('wall_s', '–')} | {j2['wall_s']} | "
+                         f"{r.get('speedup_2_over_1', '–')} | {j2['peak_rss_mb']} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m doa.bench [--short] [--json] [--memory-rays K] [--no-walls]``."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m doa.bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--short", action="store_true", help="CI mode: fewer states, the smoke job, no 1024-ray run")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--memory-rays", type=int, default=None, help="rays of the peak-memory estimate (0: skip)")
+    ap.add_argument("--no-walls", action="store_true", help="skip the estimate wall-time runs")
+    a = ap.parse_args(argv)
+    res = run_bench(a.short, a.memory_rays, not a.no_walls)
+    print(json.dumps(res, indent=1) if a.json else format_table(res))
+
+
+if __name__ == "__main__":
+    main()
