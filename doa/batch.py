@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -34,7 +35,7 @@ from .results import KEY, read_metadata, read_results, schema, to_table, write_a
 
 CONTROLLER_CHOICES = ("fca", "standard")
 PART_ROWS = 64  # rows per part file (also flushed every PART_SECONDS)
-PART_SECONDS = 2.0
+PART_SECONDS = float(os.environ.get("DOA_FLUSH_SECONDS", "2.0"))  # at most this long between part files
 
 
 @dataclass(frozen=True)

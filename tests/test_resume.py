@@ -20,7 +20,7 @@ JOB = """
 plant = "mimo2x5"
 faults = ["none", "tighter", "stuck"]
 controllers = ["fca", "standard"]
-rays = "grid:6"
+rays = "grid:8"
 tol = 1e-3
 jobs = 1
 out = "results/kill.parquet"
@@ -31,10 +31,11 @@ out = "results/kill.parquet"
 def test_kill_and_resume_equals_uninterrupted(tmp_path):
     (tmp_path / "job.toml").write_text(JOB)
     parts = tmp_path / "results" / "kill.parquet.parts"
-    proc = subprocess.Popen([sys.executable, "-m", "doa", "run", "job.toml", "--quiet"], cwd=tmp_path,
+    env = {**os.environ, "DOA_FLUSH_SECONDS": "0.1"}  # a part file every tenth of a second
+    proc = subprocess.Popen([sys.executable, "-m", "doa", "run", "job.toml", "--quiet"], cwd=tmp_path, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not list(parts.rglob("part-*.parquet")):
+    while time.monotonic() < deadline and len(list(parts.rglob("part-*.parquet"))) < 2:
         assert proc.poll() is None, proc.stderr.read().decode()
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)  # the run and its workers, mid-way
@@ -43,16 +44,16 @@ def test_kill_and_resume_equals_uninterrupted(tmp_path):
     assert written, "the run was killed before it wrote anything"
     assert not (tmp_path / "results" / "kill.parquet").exists()
     done_before = sum(pq.read_metadata(p).num_rows for p in written)  # every part file is readable
-    assert 0 < done_before < 36
+    assert 0 < done_before < 48
 
     res = subprocess.run([sys.executable, "-m", "doa", "run", "job.toml", "--quiet"], cwd=tmp_path,
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
-    assert f"{36 - done_before} rays computed" in res.stdout
+    assert f"{48 - done_before} rays computed" in res.stdout
     assert not parts.exists()  # merged and cleaned up
     resumed = read_results(tmp_path / "results" / "kill.parquet")
 
-    fresh = estimate(EstimateConfig(plant="mimo2x5", faults=("none", "tighter", "stuck"), rays="grid:6",
+    fresh = estimate(EstimateConfig(plant="mimo2x5", faults=("none", "tighter", "stuck"), rays="grid:8",
                                     tol=1e-3, jobs=2, out=str(tmp_path / "fresh.parquet")))
     pd.testing.assert_frame_equal(resumed.drop(columns="wall_s"), fresh.drop(columns="wall_s"))
     assert resumed.attrs["config_hash"] == fresh.attrs["config_hash"]
