@@ -25,7 +25,7 @@ PANELS = [
     ("vol_over_ncr", ("vol_over_ncr_lo", "vol_over_ncr_hi"), "volume / NCR volume (sphere rays)", True),
     ("fca_over_standard", ("fca_over_standard_lo", "fca_over_standard_hi"),
      "volume FCA-MPC / standard MPC", True),
-    ("area", None, "projected area (grid rays)", False),
+    ("area_common", None, "projected area, rays bounded for every controller", True),
     ("area_over_ncr", None, "projected area / NCR area", False),
     ("area_fca_over_standard", None, "area FCA-MPC / standard MPC", False),
     ("mean_r_over_ncr", None, "mean r_lo / r_ncr per ray", False),
