@@ -70,13 +70,14 @@ def test_report_end_to_end_on_short_runs(tmp_path, monkeypatch):
     ex2 = [("to_s = 60.0", "to_s = 3.0")]
     jobs = (_shorten(REPO / "jobs" / "example1-admire.toml", tmp_path / "e1.toml", 3.0, ex1),
             _shorten(REPO / "jobs" / "example2-robot.toml", tmp_path / "e2.toml", 3.0, ex2),
-            _shorten(REPO / "jobs" / "example2-robot-slow.toml", tmp_path / "e3.toml", 3.0, ex2))
+            _shorten(REPO / "jobs" / "example2-robot-slow.toml", tmp_path / "e3.toml", 3.0, ex2),
+            _shorten(REPO / "jobs" / "example1-admire-stuck5.toml", tmp_path / "e4.toml", 3.0, ex1))
     monkeypatch.setattr(report, "SCENARIO_JOBS", tuple(str(j) for j in jobs))
     monkeypatch.setattr(report, "DOA_JOB", str(REPO / "jobs" / "smoke.toml"))
     res = CliRunner().invoke(app, ["report", "--out", str(tmp_path / "rep" / "REPORT.md")])
     assert res.exit_code == 0, res.output
     text = (tmp_path / "rep" / "REPORT.md").read_text()
-    for needle in ("Table 1", "Table 2", "Table 3", "## Claims", "Fig. 9", "Fig. 10", "Fig. 12",
+    for needle in ("Table 1", "Table 2", "Table 3", "## Claims", "stuck at −5°", "Fig. 9", "Fig. 10", "Fig. 12",
                    "vol(P)/vol(AMS)", "| where | choice | why |"):
         assert needle in text, needle
     for img in re.findall(r"!\[[^]]*\]\(([^)]+)\)", text):
