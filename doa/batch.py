@@ -29,7 +29,6 @@ from .bisection import ClosedLoop, search_ray
 from .controllers import controller_names
 from .errors import JobError, ResultsError, unknown_name
 from .faultparams import apply_fault_params
-from .faultparams import apply_fault_params
 from .plant import Plant, load_plant
 from .rays import Rays, make_rays
 from .results import KEY, read_metadata, read_results, schema, to_table, write_atomic
