@@ -200,7 +200,7 @@ def _peak_tree_rss(proc: subprocess.Popen) -> tuple[float, float]:
 
 def _run_cli(args: list[str], cwd: str) -> dict:
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "doa.cli", *args], cwd=cwd, stdout=subprocess.DEVNULL,
+    proc = subprocess.Popen([sys.executable, "-c", "from doa.cli import main; main()", *args], cwd=cwd, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, env={**os.environ, "PYTHONHASHSEED": "0"})
     peak_sum, peak_one = _peak_tree_rss(proc)
     wall = time.perf_counter() - t0
