@@ -1,8 +1,21 @@
-"""doa: domain-of-attraction estimation for feasible-control-allocation MPC on over-actuated systems."""
+"""doa: domain-of-attraction estimation for feasible-control-allocation MPC on over-actuated systems.
+
+``from doa import EstimateConfig, estimate, load_plant`` — loaded on first use, so that a worker process
+importing ``doa.worker`` does not pay for pandas, pyarrow and joblib.
+"""
 
 __version__ = "0.1.0"
 
-from .batch import EstimateConfig, estimate  # noqa: E402
-from .plant import load_plant  # noqa: E402
-
 __all__ = ["EstimateConfig", "estimate", "load_plant", "__version__"]
+
+
+def __getattr__(name):
+    if name in ("EstimateConfig", "estimate"):
+        from . import batch
+
+        return getattr(batch, name)
+    if name == "load_plant":
+        from .plant import load_plant
+
+        return load_plant
+    raise AttributeError(f"module 'doa' has no attribute {name!r}")

@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import linprog
-from scipy.spatial import ConvexHull, HalfspaceIntersection
 
 from .errors import DoaError, FaultError
 from .plant import Fault
@@ -84,6 +83,8 @@ class Polytope:
 
     def vertices(self) -> np.ndarray:
         """Vertices, shape (q, d), in counter-clockwise order when d = 2 (HalfspaceIntersection)."""
+        from scipy.spatial import ConvexHull, HalfspaceIntersection
+
         centre, radius = self.chebyshev_center()
         if radius <= 1e-12:
             raise DoaError("polytope has an empty interior")
@@ -94,6 +95,8 @@ class Polytope:
 
     def volume(self) -> float:
         """Area (d = 2) or volume (d = 3)."""
+        from scipy.spatial import ConvexHull
+
         return float(ConvexHull(self.vertices()).volume)
 
 
@@ -141,11 +144,15 @@ class Allocator:
 
     def volume_ratio(self) -> float:
         """vol(feasible region) / vol(attainable set), QCAT's ``vview`` figure (d = 2 or 3)."""
+        from scipy.spatial import ConvexHull
+
         return self.region().volume() / ConvexHull(self.attainable_vertices()).volume
 
 
 def attainable_vertices(B, lo, hi, healthy, v_st) -> np.ndarray:
     """Vertices of the zonotope ``{B_sa u + v_st : lo_sa <= u <= hi_sa}`` from its box corners."""
+    from scipy.spatial import ConvexHull
+
     idx = np.flatnonzero(healthy)
     corners = np.array(list(itertools.product(*[(lo[i], hi[i]) for i in idx])))
     pts = corners @ B[:, idx].T + v_st

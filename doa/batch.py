@@ -25,13 +25,14 @@ import pyarrow.parquet as pq
 from joblib import Parallel, delayed, parallel_config
 
 from . import __version__
-from .bisection import ClosedLoop, search_ray
+from .bisection import ClosedLoop
 from .controllers import controller_names
 from .errors import JobError, ResultsError, unknown_name
 from .faultparams import apply_fault_params
 from .plant import Plant, load_plant
 from .rays import Rays, make_rays
 from .results import KEY, read_metadata, read_results, schema, to_table, write_atomic
+from .worker import check_params, params_for, ray_row
 
 CONTROLLER_CHOICES = ("fca", "standard")
 PART_ROWS = 64  # rows per part file (also flushed every PART_SECONDS)
@@ -126,59 +127,6 @@ def prepare(config: EstimateConfig) -> Prepared:
     digest = hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()[:16]
     tasks = [(f, c, i) for f in faults for c in config.controllers for i in range(len(rays.D))]
     return Prepared(config, plant, rays, faults, record, digest, tasks)
-
-
-def _accepted(controller: str) -> list[str]:
-    import inspect
-
-    from .controllers.base import _REGISTRY
-
-    sig = inspect.signature(_REGISTRY[controller].__init__)
-    return [n for n in sig.parameters if n not in ("self", "plant", "fault")]
-
-
-def check_params(controllers, params: dict) -> None:
-    """A parameter no listed controller accepts is an error listing the valid ones."""
-    valid = sorted({n for c in controllers for n in _accepted(c)})
-    unknown = sorted(set(params) - set(valid))
-    if unknown:
-        raise JobError(f"unknown controller parameter(s) {unknown} for {', '.join(controllers)}; "
-                       f"valid: {', '.join(valid)}")
-
-
-def params_for(controller: str, params: dict) -> dict:
-    """The parameters ``controller`` accepts (e.g. ``target`` reaches ``standard`` only, ``W_p`` ``fca`` only)."""
-    names = set(_accepted(controller))
-    return {k: v for k, v in params.items() if k in names}
-
-
-_LOOPS: dict = {}  # per-process cache of built closed loops
-
-
-def _loop(plant: Plant, fault: str, controller: str, params: dict, max_steps: int) -> ClosedLoop:
-    key = (plant.content_hash, fault, controller, json.dumps(params, sort_keys=True, default=str), max_steps)
-    if key not in _LOOPS:
-        _LOOPS[key] = ClosedLoop(plant, fault, controller, params, max_steps)
-    return _LOOPS[key]
-
-
-def ray_row(plant: Plant, fault: str, controller: str, ray: int, d: np.ndarray, theta: float,
-            params: dict, tol: float, max_steps: int, r_cap: float) -> dict:
-    """Search one ray and return its row (the unit of work a worker does)."""
-    loop = _loop(plant, fault, controller, params_for(controller, params), max_steps)
-    res = search_ray(loop, d, tol=tol, r_cap=r_cap)
-    x = res.r_lo * d
-    y = plant.C @ x
-    yncr = plant.C @ (res.r_ncr * d) if np.isfinite(res.r_ncr) else np.full(plant.k, np.nan)
-    row = {"plant": plant.name, "fault": fault, "controller": controller, "ray": ray, "theta": theta,
-           "r_lo": res.r_lo, "r_hi": res.r_hi, "r_ncr": res.r_ncr, "status": res.status,
-           "n_sims": res.n_sims, "n_steps": res.n_steps, "n_bisect": res.n_bisect, "wall_s": res.wall_s,
-           "r_undecided": res.r_undecided}
-    row.update({f"d_{i}": v for i, v in enumerate(d)})
-    row.update({f"x_{i}": v for i, v in enumerate(x)})
-    row.update({f"y_{i}": v for i, v in enumerate(y)})
-    row.update({f"yncr_{i}": v for i, v in enumerate(yncr)})
-    return row
 
 
 def _parts_dir(out: Path, digest: str) -> Path:

@@ -56,8 +56,9 @@ class FusedLoop:
         self.rollout = Rollout(cert)
 
     def fused(self, e: Entry) -> tuple:
-        """``(F, a, b, f)`` for entry ``e``: ``v = F [x; 1]``; ``v[:n+1]`` is ``[x+; 1]``, ``v[n+1:a]`` must be
-        > 0 (NCR, QP, clip margins), ``v[a:b]`` are the QP and clip margins, ``v[b:]`` the X_free margins."""
+        """``(F, a, q0, a)`` for entry ``e``: ``v = F [x; 1]``; ``v[:n+1]`` is ``[x+; 1]``, ``v[n+1:a]`` must be
+        > 0 (NCR, QP, clip margins), ``v[q0:a]`` are the QP and clip margins.  The X_free margins, the same
+        for every entry, stay in ``self.free_rows`` (kept out of the per-entry matrices to bound memory)."""
         if e.aux is not None:
             return e.aux
         n = self.n
@@ -70,8 +71,7 @@ class FusedLoop:
         i = self.clip_idx
         clip_rows = np.vstack([np.hstack([Ux[i], (u0[i] - self.lo[i] + CLIP_TOL)[:, None]]),
                                np.hstack([-Ux[i], (self.hi[i] - u0[i] + CLIP_TOL)[:, None]])])
-        F = np.ascontiguousarray(np.vstack([x_rows, self.last_row, self.ncr_rows, qp_rows, clip_rows,
-                                            self.free_rows]))
+        F = np.ascontiguousarray(np.vstack([x_rows, self.last_row, self.ncr_rows, qp_rows, clip_rows]))
         b = n + 1 + self.n_ncr + qp_rows.shape[0] + clip_rows.shape[0]
         e.aux = (F, b, n + 1 + self.n_ncr, b)
         return e.aux
@@ -84,6 +84,7 @@ class FusedLoop:
         xa = np.append(np.asarray(x0, dtype=float), 1.0)
         e = cache.last
         F, a, q0, b = self.fused(e)
+        free_rows = self.free_rows
         mn = np.minimum.reduce
         dot = np.dot
         witness = 0  # index of an X_free margin found negative last time (in_free is false while it is)
@@ -93,8 +94,8 @@ class FusedLoop:
             fast = mn(v[n1:a]) > 0.0
             if not fast and mn(v[n1:ncr_lo]) <= 0.0:
                 return DIVERGED, t
-            if t >= next_try and v[b + witness] >= 0.0:
-                fm = v[b:]
+            if t >= next_try and dot(free_rows[witness], xa) >= 0.0:
+                fm = dot(free_rows, xa)
                 j = int(fm.argmin())
                 if fm[j] >= 0.0:
                     ok = self.rollout.certifies(xa[:n])

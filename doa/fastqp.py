@@ -34,7 +34,7 @@ from scipy.linalg.lapack import dpotrf, dpotrs
 
 PRIMAL_TOL = 1e-10  # accepted violation of an inactive row (absolute; the bounds are O(1))
 DUAL_TOL = 1e-10  # accepted wrong-signed multiplier of an active row
-MAX_SETS = 4096  # cached active sets per QP (least recently used evicted); ~10 kB each on mimo2x5
+MAX_SETS = 1024  # cached active sets per QP (least recently used evicted); ~10 kB each on mimo2x5
 SUCCESSORS = 3  # successors remembered per active set
 PDAS_STEPS = 3  # primal-dual active-set steps tried before asking piqp
 RANK_TOL = 1e-10  # active sets whose M = G_A P⁻¹ G_A' has a Cholesky pivot below this are not used

@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import cont2discrete
 
 
 @dataclass(frozen=True, eq=False)
@@ -84,6 +83,8 @@ def transfer_matrix_ss(gain, pole, delay) -> StateSpace:
 
 def zoh(A, B, Ts: float) -> tuple[np.ndarray, np.ndarray]:
     """Zero-order-hold discretisation of ``dx/dt = A x + B v`` at sampling time ``Ts`` (s)."""
+    from scipy.signal import cont2discrete  # imported here: scipy.signal costs ~1 s, only ZOH plants need it
+
     n = A.shape[0]
     Ad, Bd, *_ = cont2discrete((A, B, np.eye(n), np.zeros((n, B.shape[1]))), Ts, method="zoh")
     return np.asarray(Ad), np.asarray(Bd)

@@ -15,9 +15,9 @@ distributed = pytest.importorskip("distributed")  # part of the test extra; skip
 
 
 def _built_loops() -> int:
-    from doa import batch
+    from doa import worker
 
-    return len(batch._LOOPS)
+    return len(worker._LOOPS)
 
 
 def test_smoke_job_on_a_local_dask_cluster_equals_local(tmp_path, monkeypatch):
