@@ -172,6 +172,69 @@ def throughput(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = "g
     return out
 
 
+def plain_loop(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = "grid:32", n_rays: int = 2,
+               steps: int = 2000, tol: float = 1e-3) -> list[dict]:
+    """The estimate the plain way, beside ours on the same rays: seconds per ray.
+
+    Plain: piqp on every step (:meth:`CondensedMPC.solve_piqp`), fixed-length simulations of ``steps``
+    samples with no certificate (converged when ``|x_T| <= 1e-6 |x_0|``; a run stops early only when
+    ``|x|`` passes 1e12), the same bisection from ``[0, r_ncr]`` (doubling where ``r_ncr`` is infinite).
+    Ours: :func:`search_ray`.  ``n_rays`` rays spread over the grid; per-ray seconds extrapolate to the
+    whole estimate (``x rays``).
+    """
+    plant = load_plant(plant_name)
+    D = make_rays(rays, plant.C, 0, (0, 1), None).D
+    pick = D[len(D) // 4:: max(1, len(D) // n_rays)][:n_rays]  # from θ = π/2 on: rays with a finite r_ncr
+    out = []
+    for c in ("fca", "standard"):
+        loop = ClosedLoop(plant, fault, c)
+        ctl, A, ABv, lo, hi = loop.ctl, plant.A, loop.ABv, loop.lo, loop.hi
+
+        def converges(x0):
+            x = x0.copy()
+            for _ in range(steps):
+                z, st = ctl.qp.solve_piqp(x)
+                if st != "solved":
+                    return False
+                x = A @ x + ABv @ np.clip(ctl.E @ z + ctl.e0, lo, hi)
+                if not np.linalg.norm(x) < 1e12:
+                    return False
+            return np.linalg.norm(x) <= 1e-6 * np.linalg.norm(x0)
+
+        t0 = time.perf_counter()
+        sims = 0
+        plain_r = []
+        for d in pick:
+            r_lo, r_hi = 0.0, loop.ncr.radius(d)
+            if not np.isfinite(r_hi):
+                r = 1.0
+                while r < 1e6 and converges(r * d):
+                    r_lo, r, sims = r, 2 * r, sims + 1
+                r_hi, sims = r, sims + 1
+            for _ in range(60):  # a bracket that never closes (no run ever converged) stops here
+                if r_hi - r_lo <= tol * r_hi:
+                    break
+                r = 0.5 * (r_lo + r_hi)
+                sims += 1
+                if converges(r * d):
+                    r_lo = r
+                else:
+                    r_hi = r
+            plain_r.append(r_lo)
+        plain = (time.perf_counter() - t0) / len(pick)
+        fresh = ClosedLoop(plant, fault, c)
+        t0 = time.perf_counter()
+        ours_r = [search_ray(fresh, d, tol=tol).r_lo for d in pick]
+        ours = (time.perf_counter() - t0) / len(pick)
+        out.append({"plant": plant_name, "fault": fault, "controller": c, "rays_timed": len(pick),
+                    "steps_per_sim": steps, "plain_s_per_ray": round(plain, 3), "ours_s_per_ray": round(ours, 4),
+                    "ratio": round(plain / ours, 1),
+                    "max_rel_diff_r_lo": float(np.max(np.abs(np.subtract(plain_r, ours_r)) / np.maximum(ours_r, 1e-300))),
+                    f"plain_s_extrapolated_{rays}": round(plain * len(D), 1),
+                    f"ours_s_extrapolated_{rays}": round(ours * len(D), 2)})
+    return out
+
+
 def _peak_tree_rss(proc: subprocess.Popen) -> tuple[float, float]:
     """Wait for ``proc``; return (peak summed RSS of its process tree, peak RSS of one process), MB."""
     try:
@@ -248,6 +311,7 @@ def run_bench(short: bool = False, memory_rays: int | None = None, walls: bool =
                        "load_avg": [round(v, 2) for v in os.getloadavg()]}}
     res.update(step_benchmarks(n_states, n_rays, n_cvx, PLANTS[:1] if short else PLANTS))
     res["throughput"] = throughput(rays="grid:4" if short else "grid:32")
+    res["plain_loop"] = plain_loop(n_rays=1, steps=400, tol=1e-2) if short else plain_loop()
     res["walls"] = wall_benchmarks(short, memory_rays) if walls else []
     res["bench_wall_s"] = round(time.perf_counter() - t0, 1)
     return res
@@ -271,6 +335,11 @@ def format_table(res: dict) -> str:
     for r in res["throughput"]:
         lines.append(f"| {r['plant']} {r['fault']} {r['rays']} | {r['controller']} | {r['steps']} | "
                      f"{r['steps_per_s']} | {r['us_per_step']} | {r['piqp_solves']} | {r['piqp_solves_per_s']} |")
+    if res.get("plain_loop"):
+        lines += ["", "| plain loop vs ours | controller | plain s/ray | ours s/ray | ratio |", "|---|---|---|---|---|"]
+        for r in res["plain_loop"]:
+            lines.append(f"| {r['plant']} {r['fault']} ({r['rays_timed']} rays, {r['steps_per_sim']} steps/sim) | "
+                         f"{r['controller']} | {r['plain_s_per_ray']} | {r['ours_s_per_ray']} | {r['ratio']}× |")
     if res["walls"]:
         lines += ["", "| run | --jobs 1 s | --jobs 2 s | speed-up | peak RSS MB (tree, jobs 2) |",
                   "|---|---|---|---|---|"]

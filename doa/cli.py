@@ -269,7 +269,9 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
                                               backend=backend, scheduler=scheduler)
         _run_estimate(cfg, Path(figures) if figures else None, quiet)
     else:
-        jobmod.JOB_KINDS[kind](table, path, jobs=jobs, quiet=quiet)
+        overrides = {k: v for k, v in (("out", str(out) if out else None), ("backend", backend),
+                                       ("scheduler", scheduler)) if v is not None}
+        jobmod.JOB_KINDS[kind](table, path, jobs=jobs, quiet=quiet, **overrides)
 
 
 @app.command("plot")

@@ -450,13 +450,25 @@ def scenario_figures(df: pd.DataFrame, sc: Scenario, out_dir: str | Path) -> lis
 # ------------------------------------------------------------------------------------------ job kind
 
 
-def run_scenario_job(table: dict, path: Path, jobs=None, quiet: bool = False) -> Path:
-    """``doa run`` entry for ``[scenario]`` jobs: simulate, write the records, print the tables."""
+def run_scenario_job(table: dict, path: Path, jobs=None, quiet: bool = False, out: str | None = None,
+                     **unsupported) -> Path:
+    """``doa run`` entry for ``[scenario]`` jobs: simulate, write the records, print the tables.
+
+    ``out`` overrides the job's results path; a scenario runs in one process, so ``backend`` and
+    ``scheduler`` are errors rather than silently ignored.
+    """
+    import dataclasses
+
     import typer
 
     from .tables import markdown_table
 
+    if unsupported:
+        raise JobError(f"{path}: {', '.join('--' + k for k in sorted(unsupported))} does not apply to scenario "
+                       "jobs (they run in one process)")
     sc = parse_scenario(table, Path(path))
+    if out is not None:
+        sc = dataclasses.replace(sc, out=str(out))
     df = run_scenario(sc)
     out = write_scenario(df, sc)
     if not quiet:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import inspect
 import json
+from collections import OrderedDict
 
 import numpy as np
 
@@ -38,13 +39,18 @@ def params_for(controller: str, params: dict) -> dict:
     return {k: v for k, v in params.items() if k in names}
 
 
-_LOOPS: dict = {}  # per-process cache of built closed loops
+_LOOPS: OrderedDict = OrderedDict()  # per-process cache of built closed loops (least recently used evicted)
+MAX_LOOPS = 8  # a sweep visits many (point, fault, controller) loops: keep memory bounded
 
 
 def _loop(plant: Plant, fault: str, controller: str, params: dict, max_steps: int) -> ClosedLoop:
     key = (plant.content_hash, fault, controller, json.dumps(params, sort_keys=True, default=str), max_steps)
-    if key not in _LOOPS:
+    if key in _LOOPS:
+        _LOOPS.move_to_end(key)
+    else:
         _LOOPS[key] = ClosedLoop(plant, fault, controller, params, max_steps)
+        while len(_LOOPS) > MAX_LOOPS:
+            _LOOPS.popitem(last=False)
     return _LOOPS[key]
 
 
