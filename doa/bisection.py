@@ -22,6 +22,7 @@ from .certificates import NullControllableRegion, TerminalCertificate, null_cont
 from .controllers import SOLVED, make_controller
 from .controllers.base import CondensedMPC
 from .controllers.mpc import MPCController
+from .errors import FaultError
 from .fastloop import FusedLoop
 from .plant import Plant
 
@@ -30,6 +31,7 @@ CONVERGED, DIVERGED, UNDECIDED = "converged", "diverged", "undecided"
 OK, CAPPED, NOT_STAR = "ok", "capped", "not_star_shaped"
 RAY_STATUSES = (OK, CAPPED, UNDECIDED, NOT_STAR, "solver_failed")
 
+EQUILIBRIUM_TOL = 1e-10  # largest |x+| at x = 0 of the unconstrained law for the origin to count as equilibrium
 STAR_CHECK = (0.25, 0.5, 0.75)  # fractions of r_lo re-simulated to catch non-star-shaped rays
 RETRY_BUDGET = 4  # an undecided run is retried once with this many times the budget
 
@@ -64,6 +66,14 @@ class ClosedLoop:
         fault = plant.fault(fault_name)
         self.plant = plant
         self.ctl = make_controller(controller, plant, fault, **(params or {}))
+        a_cl = getattr(self.ctl, "a_cl", None)
+        if a_cl is not None and np.abs(a_cl).max() > EQUILIBRIUM_TOL:
+            # x+ = A_cl x + a_cl near the origin: the loop settles at an offset, nothing reaches the origin,
+            # and a terminal set for x+ = A_cl x would certify convergence falsely
+            raise FaultError(f"controller {controller!r} under fault {fault_name!r} does not have the origin as "
+                             f"an equilibrium (its unconstrained move at x = 0 pushes the state by "
+                             f"{np.abs(a_cl).max():.3g}; e.g. the naive u'Ru target with a stuck actuator): "
+                             "its domain of attraction of the origin is empty")
         self.ncr: NullControllableRegion = null_controllable_region(plant.A, plant.Bv, self.ctl.v_range)
         self.cert = TerminalCertificate(self.ctl.A_cl, *self.ctl.free_region())
         self.max_steps = max_steps

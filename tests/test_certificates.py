@@ -74,3 +74,14 @@ def test_run_outcomes_are_certified(mimo):
     assert loop.run(0.1 * d)[0] == CONVERGED
     assert loop.run(10 * loop.ncr.radius(d) * d)[0] == DIVERGED
     assert loop.run(0.5 * loop.ncr.radius(d) * d, budget=1)[0] == "undecided"
+
+
+def test_no_certificate_when_the_origin_is_not_an_equilibrium(mimo):
+    """The naive u'Ru standard MPC with a stuck actuator settles at an offset: its domain of the origin is
+    empty, and a terminal set of x+ = A_cl x (ignoring the offset) would certify convergence falsely."""
+    from doa.errors import FaultError
+
+    with pytest.raises(FaultError, match="does not have the origin as an equilibrium"):
+        ClosedLoop(mimo, "stuck", "standard", {"target": "zero"})
+    loop = ClosedLoop(mimo, "none", "standard", {"target": "zero"})  # no stuck actuator: u* = 0 anyway
+    assert np.abs(loop.ctl.a_cl).max() == 0.0
