@@ -233,7 +233,8 @@ def build_report(out: str | Path = REPO / "reports" / "REPORT.md", figures: str 
     """Write the report (running missing results first); returns its path."""
     from .figures import plot_doa, plt, summary
     from .results import read_results
-    from .scenarios import read_records, read_scenario, scenario_figures, scenario_tables
+    from .scenario_figures import scenario_figures
+    from .scenarios import read_records, read_scenario, scenario_tables
 
     out = Path(out)
     figdir = Path(figures) if figures else out.parent / "figures"

@@ -9,8 +9,8 @@ from typer.testing import CliRunner
 
 from doa.cli import app
 from doa.errors import DoaError
-from doa.scenarios import (classify, parse_scenario, read_records, region_polygons, run_scenario,
-                           scenario_tables)
+from doa.scenario_figures import region_polygons
+from doa.scenarios import classify, parse_scenario, read_records, run_scenario, scenario_tables
 from doa.simulation import cost_js
 
 from .conftest import REPO
