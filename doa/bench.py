@@ -235,40 +235,46 @@ def plain_loop(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = "g
     return out
 
 
-def _peak_tree_rss(proc: subprocess.Popen) -> tuple[float, float]:
-    """Wait for ``proc``; return (peak summed RSS of its process tree, peak RSS of one process), MB."""
+def _peak_tree_rss(proc: subprocess.Popen) -> tuple[float, float, float]:
+    """Wait for ``proc``; return peak summed RSS and summed PSS of its process tree and peak RSS of one
+    process, MB.  RSS counts the shared libraries (numpy, scipy, ...) once per process; PSS shares them
+    out, so the PSS sum is the tree's real footprint (Linux; NaN where the platform has no PSS)."""
     try:
         import psutil
     except ImportError:
         proc.wait()
-        return float("nan"), float("nan")
+        return float("nan"), float("nan"), float("nan")
     root = psutil.Process(proc.pid)
-    peak_sum = peak_one = 0.0
+    peak_sum = peak_pss = peak_one = 0.0
     while proc.poll() is None:
         try:
             procs = [root] + root.children(recursive=True)
-            rss = []
+            rss, pss = [], []
             for p in procs:
                 try:
-                    rss.append(p.memory_info().rss)
+                    info = p.memory_full_info()
+                    rss.append(info.rss)
+                    pss.append(getattr(info, "pss", float("nan")))
                 except psutil.Error:
                     pass
             peak_sum = max(peak_sum, sum(rss))
+            peak_pss = max(peak_pss, sum(pss))
             peak_one = max(peak_one, max(rss, default=0))
         except psutil.Error:
             pass
         time.sleep(0.1)
-    return peak_sum / 2**20, peak_one / 2**20
+    return peak_sum / 2**20, peak_pss / 2**20, peak_one / 2**20
 
 
 def _run_cli(args: list[str], cwd: str) -> dict:
     t0 = time.perf_counter()
     proc = subprocess.Popen([sys.executable, "-c", "from doa.cli import main; main()", *args], cwd=cwd, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, env={**os.environ, "PYTHONHASHSEED": "0"})
-    peak_sum, peak_one = _peak_tree_rss(proc)
+    peak_sum, peak_pss, peak_one = _peak_tree_rss(proc)
     wall = time.perf_counter() - t0
     err = proc.stderr.read().decode() if proc.stderr else ""
-    row = {"wall_s": round(wall, 2), "peak_rss_mb": round(peak_sum, 1), "peak_rss_one_process_mb": round(peak_one, 1)}
+    row = {"wall_s": round(wall, 2), "peak_rss_mb": round(peak_sum, 1), "peak_pss_mb": round(peak_pss, 1),
+           "peak_rss_one_process_mb": round(peak_one, 1)}
     if proc.returncode != 0:
         row["error"] = err.strip().splitlines()[-1] if err.strip() else f"exit {proc.returncode}"
     return row
@@ -341,12 +347,12 @@ def format_table(res: dict) -> str:
             lines.append(f"| {r['plant']} {r['fault']} ({r['rays_timed']} rays, {r['steps_per_sim']} steps/sim) | "
                          f"{r['controller']} | {r['plain_s_per_ray']} | {r['ours_s_per_ray']} | {r['ratio']}× |")
     if res["walls"]:
-        lines += ["", "| run | --jobs 1 s | --jobs 2 s | speed-up | peak RSS MB (tree, jobs 2) |",
-                  "|---|---|---|---|---|"]
+        lines += ["", "| run | --jobs 1 s | --jobs 2 s | speed-up | peak RSS MB (tree, jobs 2) | peak PSS MB (tree, jobs 2) |",
+                  "|---|---|---|---|---|---|"]
         for r in res["walls"]:
             j1, j2 = r.get("jobs1", {}), r["jobs2"]
             lines.append(f"| {r['what']} | {j1.get('wall_s', '–')} | {j2['wall_s']} | "
-                         f"{r.get('speedup_2_over_1', '–')} | {j2['peak_rss_mb']} |")
+                         f"{r.get('speedup_2_over_1', '–')} | {j2['peak_rss_mb']} | {j2.get('peak_pss_mb', '–')} |")
     return "\n".join(lines)
 
 

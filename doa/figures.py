@@ -9,15 +9,20 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+import pandas as pd
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from scipy.spatial import ConvexHull, QhullError  # noqa: E402
+from .tables import markdown_table
 
-from .tables import markdown_table  # noqa: E402
+
+def pyplot():
+    """matplotlib's pyplot on the Agg backend, imported on first use (summaries do not need it)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 COLORS = {"fca": "tab:blue", "standard": "tab:red", "unconstrained": "tab:green"}
 LABELS = {"fca": "FCA-MPC", "standard": "standard MPC"}
@@ -41,8 +46,10 @@ def _is_grid(part: pd.DataFrame) -> bool:
 
 def plot_doa(df: pd.DataFrame, fault: str, ax=None, title: str | None = None):
     """Projected domains of every controller in ``df`` for ``fault``; returns the figure."""
+    from scipy.spatial import ConvexHull, QhullError
+
     if ax is None:
-        fig, ax = plt.subplots(figsize=(6, 5))
+        fig, ax = pyplot().subplots(figsize=(6, 5))
     else:
         fig = ax.figure
     i, j = _outputs(df)
@@ -142,7 +149,7 @@ def write_figures(df: pd.DataFrame, out_dir: str | Path, stem: str | None = None
             p = out_dir / f"{stem}-{fault}.{ext}"
             fig.savefig(p, dpi=130, bbox_inches="tight")
             paths.append(p)
-        plt.close(fig)
+        pyplot().close(fig)
     table = summary(df)
     p = out_dir / f"{stem}-summary.md"
     p.write_text(markdown_table(table))

@@ -29,6 +29,8 @@ import pandas as pd
 from scipy.special import gammaln, logsumexp
 from scipy.stats import norm
 
+from .figures import shoelace  # noqa: F401  (the one shoelace; metrics re-exports it)
+
 N_BOOT = 2000  # bootstrap resamples
 LEVEL = 0.95  # confidence level of every interval
 
@@ -120,12 +122,6 @@ def volume_ratio(r_a: np.ndarray, r_b: np.ndarray, n: int, seed: int = 0, n_boot
     boot = boot[np.isfinite(boot)]
     lo, hi = _interval(boot) if boot.size else (np.nan, np.nan)
     return Estimate(value, lo, hi, int(la.size), n_inf)
-
-
-def shoelace(points: np.ndarray) -> float:
-    """Area of the polygon through ``points`` (shape (q, 2)) in the given order (absolute value)."""
-    x, y = points[:, 0], points[:, 1]
-    return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
 
 
 def wilson(k: int, n: int) -> tuple[float, float]:

@@ -12,7 +12,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.stats import norm, qmc
 
 from .errors import JobError
 
@@ -55,6 +54,8 @@ def grid_rays(C: np.ndarray, K: int, outputs: tuple[int, int] = (0, 1)) -> Rays:
 
 def sphere_rays(n: int, K: int, seed: int) -> Rays:
     """``K`` quasi-uniform unit directions in ``R^n`` from a scrambled Sobol' sequence (seed ``seed``)."""
+    from scipy.stats import norm, qmc  # imported here: scipy.stats costs ~0.5 s, grid rays do not need it
+
     u = qmc.Sobol(d=n, scramble=True, seed=seed).random(K)
     u = np.clip(u, 1e-12, 1 - 1e-12)
     D = norm.ppf(u)

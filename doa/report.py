@@ -231,7 +231,7 @@ def claims(tabs1: dict, tab2: pd.DataFrame, slow: pd.DataFrame, doa: pd.DataFram
 def build_report(out: str | Path = REPO / "reports" / "REPORT.md", figures: str | Path | None = None,
                  jobs: int = 2) -> Path:
     """Write the report (running missing results first); returns its path."""
-    from .figures import plot_doa, plt, summary
+    from .figures import plot_doa, pyplot, summary
     from .results import read_results
     from .scenario_figures import scenario_figures
     from .scenarios import read_records, read_scenario, scenario_tables
@@ -251,7 +251,7 @@ def build_report(out: str | Path = REPO / "reports" / "REPORT.md", figures: str 
         fig = plot_doa(est, fault)
         doa_paths.append(figdir / f"doa-{est.plant.iloc[0]}-{fault}.png")
         fig.savefig(doa_paths[-1], dpi=110, bbox_inches="tight")
-        plt.close(fig)
+        pyplot().close(fig)
     doa_sum = summary(est)
     rel = lambda p: Path(p).relative_to(out.parent).as_posix() if Path(p).is_relative_to(out.parent) else str(p)  # noqa: E731
     L = ["# Reproduction report: FCA-MPC (Examples 1-3)", "",
