@@ -105,7 +105,9 @@ def summary(df: pd.DataFrame) -> pd.DataFrame:
     recs = []
     for fault, fpart in df.groupby("fault", sort=False):
         bad = set(fpart.ray[fpart.status == "capped"])
-        wide = fpart.pivot_table(index="ray", columns="controller", values="r_lo")
+        # rays whose search ended not_star_shaped/undecided/solver_failed give no radius to compare
+        wide = fpart[fpart.status.isin(("ok", "capped"))].pivot_table(index="ray", columns="controller",
+                                                                       values="r_lo").dropna()
         wins = float((wide["fca"] > wide["standard"]).mean()) if {"fca", "standard"} <= set(wide) else np.nan
         for ctl, part in fpart.groupby("controller", sort=False):
             area = area_common = np.nan

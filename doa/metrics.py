@@ -94,6 +94,7 @@ def radial_volume(r: np.ndarray, n: int, seed: int = 0, n_boot: int = N_BOOT) ->
         ``V_n mean(r^n)`` with a percentile-bootstrap interval over the rays; all ``inf`` when a radius is.
     """
     r = np.asarray(r, dtype=float)
+    r = r[~np.isnan(r)]  # rays without a radial value (see :func:`radius`)
     if r.size == 0:
         return Estimate(np.nan, np.nan, np.nan, 0)
     if np.any(np.isinf(r)):
@@ -180,9 +181,16 @@ METRIC_COLUMNS = ["rays", "ok", "capped", "other", "log10_volume", "vol_over_ncr
                   "area_fca_over_standard", "frac_fca_gt_standard", "frac_lo", "frac_hi", "frac_certified", "note"]
 
 
+RELIABLE = ("ok", "capped")  # statuses whose r_lo is a radius of a star-shaped domain along the ray
+
+
 def radius(part: pd.DataFrame) -> np.ndarray:
-    """Radii of the domain along the rays: ``r_lo``, or ``inf`` where the ray was capped."""
-    return np.where(part.status.to_numpy() == "capped", np.inf, part.r_lo.to_numpy(float))
+    """Radii of the domain along the rays: ``r_lo``, ``inf`` where the ray was capped, NaN where the search
+    ended ``not_star_shaped``, ``undecided`` or ``solver_failed`` (no radial value: left out of volumes,
+    ratios and win fractions)."""
+    st = part.status.to_numpy()
+    r = np.where(st == "capped", np.inf, part.r_lo.to_numpy(float))
+    return np.where(np.isin(st, RELIABLE), r, np.nan)
 
 
 def _controller_metrics(part: pd.DataFrame, kind: str, n: int, outputs: tuple[int, int], seed: int,
@@ -218,14 +226,16 @@ def _comparison(fca: pd.DataFrame, std: pd.DataFrame, kind: str, n: int, outputs
         cols = [f"y_{outputs[0]}", f"y_{outputs[1]}"]
         a_f, a_s = (_area(p[p.ray.isin(bounded)], cols) for p in (fca, std))
         rec["area_fca_over_standard"] = a_f / a_s if a_s > 0 else np.nan
+    ok = pair.status_f.isin(RELIABLE).to_numpy() & pair.status_s.isin(RELIABLE).to_numpy()
     if kind == "sphere":
-        r_f = np.where(pair.status_f == "capped", np.inf, pair.r_lo_f)
-        r_s = np.where(pair.status_s == "capped", np.inf, pair.r_lo_s)
+        r_f = np.where(ok, np.where(pair.status_f == "capped", np.inf, pair.r_lo_f), np.nan)
+        r_s = np.where(ok, np.where(pair.status_s == "capped", np.inf, pair.r_lo_s), np.nan)
         ratio = volume_ratio(r_f, r_s, n, seed)
         rec.update(fca_over_standard=ratio.value, fca_over_standard_lo=ratio.lo, fca_over_standard_hi=ratio.hi,
                    n_inf_pair=ratio.n_inf)
-    frac = fraction_greater(pair.r_lo_f.to_numpy(), pair.r_lo_s.to_numpy(), rel=tol)
-    cert = fraction_greater(pair.r_lo_f.to_numpy(), pair.r_hi_s.to_numpy())
+    r_lo_f = np.where(ok, pair.r_lo_f.to_numpy(float), np.nan)  # pairs with a non-star ray are left out
+    frac = fraction_greater(r_lo_f, pair.r_lo_s.to_numpy(), rel=tol)
+    cert = fraction_greater(r_lo_f, pair.r_hi_s.to_numpy())
     rec.update(frac_fca_gt_standard=frac.value, frac_lo=frac.lo, frac_hi=frac.hi, frac_certified=cert.value)
     return rec
 

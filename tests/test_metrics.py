@@ -146,3 +146,17 @@ def test_capped_rays_give_lower_bounds_and_ratios_on_the_common_rays():
     assert table.loc["fca", "area_common"] == pytest.approx(common)
     assert table.loc["fca", "area_fca_over_standard"] == pytest.approx(9 / 4)
     assert table.loc["fca", "frac_fca_gt_standard"] == 1.0  # by r_lo, per ray
+
+
+def test_rays_without_a_radial_value_are_left_out():
+    """not_star_shaped / undecided rays give no radius: NaN, dropped from the volume (a ball stays a ball)."""
+    import pandas as pd
+
+    from doa.metrics import radial_volume, radius
+
+    part = pd.DataFrame({"status": ["ok", "capped", "not_star_shaped", "undecided", "ok"],
+                         "r_lo": [1.0, 5.0, 9.0, 9.0, 1.0]})
+    r = radius(part)
+    assert r[0] == 1.0 and np.isinf(r[1]) and np.isnan(r[2]) and np.isnan(r[3])
+    est = radial_volume(np.array([1.0, 1.0, np.nan]), 3)
+    assert est.value == pytest.approx(4 / 3 * np.pi) and est.n == 2
