@@ -20,6 +20,7 @@ REPO = Path(__file__).resolve().parent.parent
 SCENARIO_JOBS = ("jobs/example1-admire.toml", "jobs/example2-robot.toml", "jobs/example2-robot-slow.toml",
                  "jobs/example1-admire-stuck5.toml")
 DOA_JOB = "jobs/figs10-12.toml"
+SWEEP_JOBS = ("jobs/horizon-sweep.toml", "jobs/stuck-sweep.toml")  # beyond the paper (about 2 min in all)
 
 # what the paper says each figure shows (the paper's figures are not available as images)
 PAPER_FIGURES = {
@@ -80,7 +81,53 @@ def ensure_results(jobs: int = 2, quiet: bool = True) -> dict[str, Path]:
 
         estimate(cfg)
     paths["figs10-12"] = out
+    from .sweeps import run_sweep, sweep_from_table
+
+    for job in SWEEP_JOBS:
+        kind, table, p = read_job(REPO / job)
+        sweep, _ = sweep_from_table(table, p, jobs=jobs)
+        out = Path(sweep.base.out)
+        if not out.is_file():
+            run_sweep(sweep)
+        paths[Path(job).stem] = out
     return paths
+
+
+def sweep_section(paths: dict, figdir: Path, rel) -> list[str]:
+    """Beyond the paper: FCA-MPC versus standard MPC across horizons and stuck positions."""
+    from .metrics import summarize
+    from .sweep_figures import write_sweep_figures
+    from .sweeps import read_sweep
+
+    L = ["## Beyond the paper: horizon and stuck-position sweeps", "",
+         "The paper compares the controllers at one setting.  `jobs/horizon-sweep.toml` repeats Figs. 10-12 for "
+         "N ∈ {3, 5, 8, 10, 15, 20} (grid:32); `jobs/stuck-sweep.toml` sticks actuator 2 at −1 … 1 (step 0.25) "
+         "with 64 quasi-uniform rays over the whole 14-D state space.  FCA wins: rays where FCA-MPC's r_lo exceeds "
+         "standard MPC's by more than the tolerance (rays whose search ended not star-shaped are left out).", ""]
+    for key, cols in (("horizon-sweep", ["N", "fault", "area_fca_over_standard", "frac_fca_gt_standard",
+                                         "frac_certified", "mean_r_over_ncr"]),
+                      ("stuck-sweep", ["stuck_position", "fca_over_standard", "fca_over_standard_lo",
+                                       "fca_over_standard_hi", "frac_fca_gt_standard", "frac_certified",
+                                       "mean_r_over_ncr"])):
+        if key not in paths:
+            continue
+        df = read_sweep(paths[key])
+        table = summarize(df, df.attrs.get("infeasible"))
+        fca = table[table.controller == "fca"][[c for c in cols if c in table.columns]]
+        L += [f"**{key}** (`{paths[key]}`; FCA rows; ratios FCA / standard):", "", markdown_table(fca)]
+        wins = fca.frac_fca_gt_standard.astype(float)
+        measured = (f"FCA-MPC's r_lo exceeds standard MPC's on at most {100 * wins.max():.3g} % of the rays "
+                    f"at any point (mean {100 * wins.mean():.3g} %)")
+        if "area_fca_over_standard" in fca:
+            a = fca.area_fca_over_standard.astype(float)
+            measured += f"; projected-area ratio FCA / standard {a.min():.3g} to {a.max():.3g}"
+        L += [f"Measured: {measured}.", ""]
+        for p in write_sweep_figures(df, figdir):
+            if p.suffix == ".png":
+                L += [f"![{key}]({rel(p)})", ""]
+    L += ["In 14 dimensions mean(r¹⁴) is dominated by the largest radius among 64 rays, so the volume ratios and "
+          "their bootstrap intervals are wide; the per-ray win fractions are the robust comparison.", ""]
+    return L
 
 
 def assumptions_table(readme: Path = REPO / "README.md") -> str:
@@ -299,6 +346,7 @@ def build_report(out: str | Path = REPO / "reports" / "REPORT.md", figures: str 
         if png is not None:
             L += [f"**Fig. {fig_no}** (fault `{fault}`). Paper: FCA-MPC's domain larger than standard MPC's.", "",
                   f"![Fig. {fig_no}]({rel(png)})", ""]
+    L += sweep_section(paths, figdir, rel)
     L += ["## Feasible region versus attainable set", "",
           "vol(P)/vol(AMS) of the static pseudo-inverse allocator (QCAT's `vview` figure) at the nominal B and the "
           "plant's W_p; P ⊆ AMS always, so the ratio is ≤ 1.", "", markdown_table(volume_ratios())]

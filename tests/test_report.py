@@ -74,10 +74,16 @@ def test_report_end_to_end_on_short_runs(tmp_path, monkeypatch):
             _shorten(REPO / "jobs" / "example1-admire-stuck5.toml", tmp_path / "e4.toml", 3.0, ex1))
     monkeypatch.setattr(report, "SCENARIO_JOBS", tuple(str(j) for j in jobs))
     monkeypatch.setattr(report, "DOA_JOB", str(REPO / "jobs" / "smoke.toml"))
+    sweep = (REPO / "jobs" / "horizon-sweep.toml").read_text()
+    sweep = sweep.replace('rays = "grid:32"', 'rays = "grid:4"').replace('tol = 1e-3', 'tol = 1e-2')
+    sweep = sweep.replace('faults = ["none", "tighter", "stuck"]', 'faults = ["stuck"]')
+    sweep = sweep.replace("N = [3, 5, 8, 10, 15, 20]", "N = [5, 10]").replace('figures = "reports/figures"', "")
+    (tmp_path / "sweep.toml").write_text(sweep)
+    monkeypatch.setattr(report, "SWEEP_JOBS", (str(tmp_path / "sweep.toml"),))
     res = CliRunner().invoke(app, ["report", "--out", str(tmp_path / "rep" / "REPORT.md")])
     assert res.exit_code == 0, res.output
     text = (tmp_path / "rep" / "REPORT.md").read_text()
-    for needle in ("Table 1", "Table 2", "Table 3", "## Claims", "stuck at −5°", "Fig. 9", "Fig. 10", "Fig. 12",
+    for needle in ("Table 1", "Table 2", "Table 3", "## Claims", "stuck at −5°", "horizon and stuck-position sweeps", "Fig. 9", "Fig. 10", "Fig. 12",
                    "vol(P)/vol(AMS)", "| where | choice | why |"):
         assert needle in text, needle
     for img in re.findall(r"!\[[^]]*\]\(([^)]+)\)", text):
