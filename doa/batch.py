@@ -203,7 +203,9 @@ def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None
         calls = (delayed(ray_row)(plant, f, c, i, rays.D[i], float(rays.theta[i]), config.params,
                                   config.tol, config.max_steps, config.r_cap) for f, c, i in todo)
         with _backend(config):
-            runner = Parallel(n_jobs=config.jobs, return_as="generator_unordered", batch_size=1)
+            # consecutive rays share the worker's active-set cache: batches of up to 16, at least 4 per worker
+            batch = max(1, min(16, len(todo) // (4 * config.jobs)))
+            runner = Parallel(n_jobs=config.jobs, return_as="generator_unordered", batch_size=batch)
             finished = total - len(todo)
             for row in runner(calls):
                 buffer.append(row)
