@@ -35,6 +35,7 @@ from scipy.linalg.lapack import dpotrf, dpotrs
 PRIMAL_TOL = 1e-10  # accepted violation of an inactive row (absolute; the bounds are O(1))
 DUAL_TOL = 1e-10  # accepted wrong-signed multiplier of an active row
 MAX_SETS = 1024  # cached active sets per QP (least recently used evicted); ~10 kB each on mimo2x5
+MAX_BYTES = 24e6  # and at most this many bytes per cache (an entry counted twice: its fused matrix, aux)
 SUCCESSORS = 3  # successors remembered per active set
 PDAS_STEPS = 3  # primal-dual active-set steps tried before asking piqp
 RANK_TOL = 1e-10  # active sets whose M = G_A P⁻¹ G_A' has a Cholesky pivot below this are not used
@@ -93,6 +94,7 @@ class ActiveSetCache:
         self.max_sets = max_sets
         self.primal_tol, self.dual_tol = primal_tol, dual_tol
         self.sets: OrderedDict[bytes, Entry] = OrderedDict()
+        self.nbytes = 0
         self.n_hit = self.n_succ = self.n_pdas = self.n_miss = self.n_learned = self.n_rejected = 0
         self.unconstrained = self.build(np.zeros(self.q, dtype=np.int8))
         self.last: Entry = self.unconstrained
@@ -138,8 +140,10 @@ class ActiveSetCache:
         out[nz + 2 * nf:, -1] += self.dual_tol
         e = Entry(key, np.ascontiguousarray(out[:, :-1]), out[:, -1].copy(), nz, nf)
         self.sets[key] = e
-        if len(self.sets) > self.max_sets:
+        self.nbytes += 2 * (e.Mx.nbytes + e.m0.nbytes)
+        while len(self.sets) > self.max_sets or (self.nbytes > MAX_BYTES and len(self.sets) > 1):
             _, old = self.sets.popitem(last=False)
+            self.nbytes -= 2 * (old.Mx.nbytes + old.m0.nbytes)
             old.succ = []  # an evicted entry may stay a successor of a live one, but holds no others
             old.aux = None
         return e

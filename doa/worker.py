@@ -40,7 +40,7 @@ def params_for(controller: str, params: dict) -> dict:
 
 
 _LOOPS: OrderedDict = OrderedDict()  # per-process cache of built closed loops (least recently used evicted)
-MAX_LOOPS = 8  # a sweep visits many (point, fault, controller) loops: keep memory bounded
+MAX_LOOPS = 4  # a sweep visits many (point, fault, controller) loops; 4 keeps a worker well under loky's 300 MB leak guard
 
 
 def _loop(plant: Plant, fault: str, controller: str, params: dict, max_steps: int) -> ClosedLoop:

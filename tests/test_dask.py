@@ -30,7 +30,7 @@ def test_smoke_job_on_a_local_dask_cluster_equals_local(tmp_path, monkeypatch):
         assert res.exit_code == 0, res.output
         with distributed.Client(cluster) as client:  # the rays really ran on the workers
             cached = client.run(_built_loops)
-            assert len(cached) == 2 and sum(cached.values()) >= 6  # 3 faults x 2 controllers, spread
+            assert len(cached) == 2 and all(v >= 1 for v in cached.values())  # both workers searched rays
     res = CliRunner().invoke(app, ["run", job, "--quiet", "--out", "local.parquet", "--jobs", "2"])
     assert res.exit_code == 0, res.output
     on_dask, local = read_results("dask.parquet"), read_results("local.parquet")
