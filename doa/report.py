@@ -234,7 +234,9 @@ def claims(tabs1: dict, tab2: pd.DataFrame, slow: pd.DataFrame, doa: pd.DataFram
                      "yes" if all(faster) else ("partly" if any(faster) else "no"),
                      ", ".join(f"{n}: {_fmt(float(_row(t, 'fca').median_us), 3)} vs "
                                f"{_fmt(float(_row(t, 'standard').median_us), 3)} µs" for n, t in segs.items()),
-                     "medians of the controller step on this machine; both QPs on piqp"))
+                     "medians of the controller step on this machine (both QPs on piqp with the exact active-set cache); "
+                     "the margin is a few per cent: both steps are dominated by the same Python overhead, not by the "
+                     "QP dimension (2N vs 5N variables)"))
     r = {k: tab2[tab2.key == k].iloc[0] for k in tab2.key}
     out.append(Claim("§4.2, Fig. 6(b)", "Dynamic QP allocation: discrepancy between desired and actual v (eq. 32)",
                      "yes" if float(r["dqp-eq32"].max_v_discrepancy) > 1e-6 else "no",
