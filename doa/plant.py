@@ -212,7 +212,8 @@ class _Reader:
         try:
             arr = np.array(value, dtype=float)
         except (TypeError, ValueError):
-            self.fail(fieldname, value, f"a numeric {'matrix' if ndim == 2 else 'vector'}")
+            self.fail(fieldname, value, "a numeric matrix with rows of equal length" if ndim == 2
+                      else "a numeric vector")
         if arr.ndim != ndim:
             self.fail(fieldname, value, f"a {ndim}-D array")
         if shape is not None and arr.shape != tuple(shape):

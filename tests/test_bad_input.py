@@ -68,7 +68,12 @@ CASES = {
     "unknown job kind": (lambda t: ["run", job_file(t, '[estimat]\nplant = "mimo2x5"\n')], "expected exactly one job table"),
     "inconsistent shapes": (lambda t: EST + ["--plant", plant_variant(t, "B = [[2.0, -0.5, -3.0, 1.0, 2.0],",
                                                                       "B = [[2.0, -0.5, -3.0, 1.0, 2.0, 1.0],")],
-                            "field 'effectiveness.B'"),
+                            "field 'effectiveness.B': got [[2.0, -0.5, -3.0, 1.0, 2.0, 1.0], [0.5, 1.0, -2.0, -0.5, -1.0]], "
+                            "expected a numeric matrix with rows of equal length"),
+    "effectiveness rows against virtual controls": (
+        lambda t: EST + ["--plant", plant_variant(t, "[0.5, 1.0, -2.0, -0.5, -1.0]]",
+                                                  "[0.5, 1.0, -2.0, -0.5, -1.0], [1.0, 1.0, 1.0, 1.0, 1.0]]")],
+        "field 'effectiveness.B': got 'shape (3, 5)', expected 2 rows (the virtual controls of the model)"),
     "limits of the wrong length": (lambda t: EST + ["--plant", plant_variant(t, "lo = [-1.0, -1.0, -1.0, -1.0, -1.0]",
                                                                              "lo = [-1.0, -1.0]")],
                                    "field 'limits.lo': got 'shape (2,)', expected shape (5,)"),
