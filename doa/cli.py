@@ -208,7 +208,8 @@ def _run_estimate(cfg, figures: Optional[Path], quiet: bool):
     typer.echo(f"wrote {df.attrs['path']} ({len(df)} rows, {df.attrs.get('computed', 0)} rays computed, "
                f"{wall:.1f} s)")
     if figures is not None:
-        for pth in write_figures(df, figures):
+        # named after the results file, so estimates sharing a folder do not overwrite each other's figures
+        for pth in write_figures(df, figures, stem=f"doa-{Path(df.attrs['path']).stem}"):
             if pth.suffix == ".png":
                 typer.echo(f"wrote {pth}")
     return df

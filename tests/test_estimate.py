@@ -146,3 +146,14 @@ def test_summary_compares_controllers_on_common_rays():
     assert s.loc["fca", "area_ratio_fca_over_standard"] == pytest.approx(0.25)
     assert s.loc["fca", "fca_wins"] == pytest.approx(0.0)
     assert s.loc["fca", "mean_r_lo_over_r_ncr"] == pytest.approx(0.25)
+
+
+def test_estimate_cli_writes_figures_named_after_the_results(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for rays in ("grid:4", "sphere:4"):
+        out = f"results/{rays.replace(':', '')}.parquet"
+        res = CliRunner().invoke(app, ["estimate", "--fault", "stuck", "--rays", rays, "--tol", "0.1", "--jobs", "1",
+                                       "--out", out, "--quiet"])
+        assert res.exit_code == 0, res.output
+    for stem in ("grid4", "sphere4"):  # two estimates in one folder keep their own figures
+        assert (tmp_path / "results" / f"doa-{stem}-stuck.png").stat().st_size > 0
