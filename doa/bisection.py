@@ -22,7 +22,7 @@ from .certificates import NullControllableRegion, TerminalCertificate, null_cont
 from .controllers import SOLVED, make_controller
 from .controllers.base import CondensedMPC
 from .controllers.mpc import MPCController
-from .errors import FaultError
+from .errors import DoaError, FaultError
 from .fastloop import FusedLoop
 from .plant import Plant
 
@@ -31,6 +31,8 @@ CONVERGED, DIVERGED, UNDECIDED = "converged", "diverged", "undecided"
 OK, CAPPED, NOT_STAR = "ok", "capped", "not_star_shaped"
 RAY_STATUSES = (OK, CAPPED, UNDECIDED, NOT_STAR, "solver_failed")
 
+ESTIMATOR_METHODS = ("v_range", "free_region")  # what a controller class must offer to be estimated
+ESTIMATOR_NEEDS = (*ESTIMATOR_METHODS, "A_cl")  # ... and its instances (A_cl: the unconstrained closed loop)
 EQUILIBRIUM_TOL = 1e-10  # largest |x+| at x = 0 of the unconstrained law for the origin to count as equilibrium
 STAR_CHECK = (0.25, 0.5, 0.75)  # fractions of r_lo re-simulated to catch non-star-shaped rays
 RETRY_BUDGET = 4  # an undecided run is retried once with this many times the budget
@@ -51,6 +53,13 @@ class RayResult:
     r_undecided: float = np.nan
 
 
+def estimable_controllers() -> list[str]:
+    """Registered controllers the estimator can use (they offer :data:`ESTIMATOR_NEEDS`)."""
+    from .controllers.base import _REGISTRY
+
+    return sorted(n for n, cls in _REGISTRY.items() if all(hasattr(cls, a) for a in ESTIMATOR_METHODS))
+
+
 class ClosedLoop:
     """A controller on its plant with the certificates that end a run early.
 
@@ -66,6 +75,11 @@ class ClosedLoop:
         fault = plant.fault(fault_name)
         self.plant = plant
         self.ctl = make_controller(controller, plant, fault, **(params or {}))
+        missing = [a for a in ESTIMATOR_NEEDS if not hasattr(self.ctl, a)]
+        if missing:
+            raise DoaError(f"controller {controller!r} cannot be used by the estimator: it has no "
+                           f"{', '.join(missing)} (no fixed admissible set of virtual controls, or no linear law "
+                           f"near the origin); estimable controllers: {', '.join(estimable_controllers())}")
         a_cl = getattr(self.ctl, "a_cl", None)
         if a_cl is not None and np.abs(a_cl).max() > EQUILIBRIUM_TOL:
             # x+ = A_cl x + a_cl near the origin: the loop settles at an offset, nothing reaches the origin,
