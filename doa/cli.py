@@ -118,7 +118,7 @@ def simulate_cmd(
     fault: Optional[str] = typer.Option(None, help="Fault scenario (default: the plant's first)."),
     controller: str = typer.Option("fca", help="Controller name (fca, standard, ...)."),
     x0: Optional[str] = typer.Option(None, help="Initial state, comma-separated (n values)."),
-    y0: Optional[str] = typer.Option(None, help="Initial output instead: x0 = C⁺ y0 (default 0.5 on each output)."),
+    y0: Optional[str] = typer.Option(None, help="Initial output instead: x0 = C⁺ y0 (default 0.1 on each output)."),
     steps: int = typer.Option(200, min=1, help="Number of samples."),
     target: Optional[str] = typer.Option(None, help="standard MPC input target: steady (default) or zero."),
     out: Path = typer.Option(Path("results/simulate.parquet"), help="Trajectory Parquet file."),
@@ -135,7 +135,7 @@ def simulate_cmd(
         if x.size != p.n:
             raise DoaError(f"--x0: got {x.size} values, expected {p.n} (the states of {p.name})")
     else:
-        y = _floats(y0, "--y0") if y0 is not None else np.full(p.k, 0.5)
+        y = _floats(y0, "--y0") if y0 is not None else np.full(p.k, 0.1)
         if y.size != p.k:
             raise DoaError(f"--y0: got {y.size} values, expected {p.k} (the outputs of {p.name})")
         x = np.linalg.pinv(p.C) @ y

@@ -158,7 +158,8 @@ class Plant:
 def cable_effectiveness(motors: np.ndarray, position: np.ndarray) -> np.ndarray:
     """Columns ``(p_i - X) / |p_i - X|`` of the planar robot's effectiveness (paper eq. 31), shape (2, m)."""
     diff = motors - position[None, :]
-    return (diff / np.linalg.norm(diff, axis=1, keepdims=True)).T
+    with np.errstate(invalid="ignore", divide="ignore"):  # on a motor: NaN columns, caught by the caller
+        return (diff / np.linalg.norm(diff, axis=1, keepdims=True)).T
 
 
 # --------------------------------------------------------------------------------------------- loading

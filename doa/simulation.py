@@ -83,6 +83,9 @@ def simulate(spec: SimulationSpec) -> pd.DataFrame:
     x = np.asarray(spec.x0, dtype=float).copy()
     if x.shape != (n,):
         raise DoaError(f"x0 has {x.size} entries, expected {n} (the states of plant {plant.name!r})")
+    if not np.all(np.isfinite(plant.B_at(x))):
+        raise DoaError(f"x0 = {x.tolist()}: the effectiveness B(x) of plant {plant.name!r} is undefined there "
+                       "(the end effector on a motor, eq. 31)")
     u_prev = np.clip(np.zeros(m), fault.lo, fault.hi)
     for i, p in fault.stuck:
         u_prev[i] = p
@@ -102,6 +105,10 @@ def simulate(spec: SimulationSpec) -> pd.DataFrame:
                 x = np.asarray(ev.x if ev.x is not None else spec.x0, dtype=float).copy()
             if ev.kind in ("fault", "stick"):
                 ctl = make_controller(spec.controller, plant, fault, **spec.params)
+        B = plant.B_at(x)
+        if not np.all(np.isfinite(B)):  # e.g. the cable robot's end effector on a motor (eq. 31 undefined)
+            status = "effectiveness_undefined"
+            break
         ref = None
         if spec.reference is not None:
             ref = spec.reference[t + 1:t + 1 + N].reshape(-1)
@@ -110,7 +117,6 @@ def simulate(spec: SimulationSpec) -> pd.DataFrame:
         solve_us = (time.perf_counter() - t0) * 1e6
         lo, hi = current_bounds(fault, u_prev, plant.Ts, spec.enforce_rates)
         u = np.clip(mv.u, lo, hi)
-        B = plant.B_at(x)
         v = B @ u
         y = plant.C @ x
         rows.append((t, t * plant.Ts, *x, *y, *mv.v_d, *v, *mv.u, *u, *lo, *hi, mv.status, solve_us))

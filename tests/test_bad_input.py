@@ -119,6 +119,8 @@ CASES = {
     "non-parquet to plot": (lambda t: ["plot", not_parquet(t)], "not a Parquet file"),
     "missing results to plot": (lambda t: ["plot", str(t / "none.parquet")], "results file not found"),
     "bad --x0": (lambda t: ["simulate", "--x0", "1,nan"], "--x0: got '1,nan', expected finite numbers"),
+    "start on a motor of the cable robot": (lambda t: ["simulate", "--plant", "planar_robot", "--y0", "0.5,0.5"],
+                                           "the effectiveness B(x) of plant 'planar_robot' is undefined there"),
 }
 
 
