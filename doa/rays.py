@@ -56,7 +56,8 @@ def sphere_rays(n: int, K: int, seed: int) -> Rays:
     """``K`` quasi-uniform unit directions in ``R^n`` from a scrambled Sobol' sequence (seed ``seed``)."""
     from scipy.stats import norm, qmc  # imported here: scipy.stats costs ~0.5 s, grid rays do not need it
 
-    u = qmc.Sobol(d=n, scramble=True, seed=seed).random(K)
+    m = max(0, (K - 1).bit_length())  # the first K points of a 2^m scrambled Sobol' sequence
+    u = qmc.Sobol(d=n, scramble=True, seed=seed).random_base2(m)[:K]
     u = np.clip(u, 1e-12, 1 - 1e-12)
     D = norm.ppf(u)
     D /= np.linalg.norm(D, axis=1, keepdims=True)
