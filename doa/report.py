@@ -183,7 +183,7 @@ def _row(tab: pd.DataFrame, key: str) -> pd.Series:
 
 
 def claims(tabs1: dict, tab2: pd.DataFrame, slow: pd.DataFrame, doa: pd.DataFrame,
-           stuck5: pd.DataFrame | None = None) -> list[Claim]:
+           stuck5: pd.DataFrame | None = None, est: pd.DataFrame | None = None) -> list[Claim]:
     """The paper's §4 claims, each judged from the measured tables (``stuck5``: Table 3 of the -5° run)."""
     out = []
     t1, t2, t3 = tabs1["1"], tabs1["2"], tabs1["3"]
@@ -266,14 +266,27 @@ def claims(tabs1: dict, tab2: pd.DataFrame, slow: pd.DataFrame, doa: pd.DataFram
                                                                          else "no"),
                      "projected area ratio FCA/standard: " + ", ".join(f"{f} {_fmt(v, 3)}" for f, v in ratios.items()),
                      "P ⊆ AMS, so FCA's null-controllable region is inside standard MPC's (THEORY.md §3)"))
-    red = []
-    for ctl, part in (("fca", fca), ("standard", std)):
-        a0 = float(part.loc["none", "area_common"])
-        red.append((ctl, {f: float(part.loc[f, "area_common"]) / a0 for f in part.index if f != "none"}))
-    ok = all(v < 1 for _, d in red for v in d.values())
-    out.append(Claim("§4.3", "Actuator faults reduce the domain of attraction", "yes" if ok else "no",
-                     "; ".join(f"{c}: " + ", ".join(f"{f}/none {_fmt(v, 3)}" for f, v in d.items()) for c, d in red),
-                     "areas over the rays bounded for both controllers (`area_common`)"))
+    if est is not None:  # compare faults on the rays bounded under every fault and controller
+        from .figures import shoelace
+
+        bounded = est.groupby("ray").status.apply(lambda s: bool((s == "ok").all()))
+        rays = set(bounded[bounded].index)
+        area = {}
+        for (f, c), part in est[est.ray.isin(rays)].groupby(["fault", "controller"]):
+            part = part.sort_values("theta")
+            area[(f, c)] = shoelace(part[["y_0", "y_1"]].to_numpy())
+        red = [(c, {f: area[(f, c)] / area[("none", c)] for f in ("tighter", "stuck") if (f, c) in area})
+               for c in ("fca", "standard") if ("none", c) in area]
+        smaller = {c: float((est[est.controller == c].pivot_table(index="ray", columns="fault", values="r_lo")
+                             .pipe(lambda w: (w["stuck"] < w["none"])[w.index.isin(rays)])).mean())
+                   for c in ("fca", "standard")}
+        ok = all(v < 1 for _, d in red for v in d.values())
+        out.append(Claim("§4.3", "Actuator faults reduce the domain of attraction", "yes" if ok else "no",
+                         "; ".join(f"{c}: " + ", ".join(f"{f}/none {_fmt(v, 3)}" for f, v in d.items()) for c, d in red)
+                         + "; rays where the stuck domain is smaller: "
+                         + ", ".join(f"{c} {100 * v:.0f} %" for c, v in smaller.items()),
+                         f"projected areas over the {len(rays)} of {est.ray.nunique()} rays bounded under every fault "
+                         "and controller"))
     return out
 
 
@@ -311,7 +324,7 @@ def build_report(out: str | Path = REPO / "reports" / "REPORT.md", figures: str 
          "quoted from its Tables 1-3 and text.  The paper's figures are not available as images: each of ours is "
          "shown beside what the paper says it shows.", ""]
     L += ["## Claims of the paper's §4", "", "| where | claim | reproduced | measured | note |", "|---|---|---|---|---|"]
-    for c in claims(tabs1, tabs2["E2"], tabs3["E2"], doa_sum, tabs4["3"]):
+    for c in claims(tabs1, tabs2["E2"], tabs3["E2"], doa_sum, tabs4["3"], est):
         L.append(f"| {c.where} | {c.claim} | **{c.reproduced}** | {c.measured} | {c.note} |")
     L += ["", "## Example 1: ADMIRE (§4.1)", "",
           f"Scenario `{sc1.name}`: x0 = {np.round(np.rad2deg(sc1.x0), 3).tolist()} (deg, deg/s), Ts = "

@@ -83,7 +83,7 @@ def test_report_end_to_end_on_short_runs(tmp_path, monkeypatch):
     res = CliRunner().invoke(app, ["report", "--out", str(tmp_path / "rep" / "REPORT.md")])
     assert res.exit_code == 0, res.output
     text = (tmp_path / "rep" / "REPORT.md").read_text()
-    for needle in ("Table 1", "Table 2", "Table 3", "## Claims", "stuck at −5°", "horizon and stuck-position sweeps", "Fig. 9", "Fig. 10", "Fig. 12",
+    for needle in ("Table 1", "Table 2", "Table 3", "## Claims", "stuck at −5°", "rays bounded under every fault", "horizon and stuck-position sweeps", "Fig. 9", "Fig. 10", "Fig. 12",
                    "vol(P)/vol(AMS)", "| where | choice | why |"):
         assert needle in text, needle
     for img in re.findall(r"!\[[^]]*\]\(([^)]+)\)", text):
