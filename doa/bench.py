@@ -27,7 +27,7 @@ from .plant import load_plant
 from .rays import make_rays
 
 REPO = Path(__file__).resolve().parent.parent
-PLANTS = ("mimo2x5", "admire", "planar_robot")
+PLANTS = ("mimo2x5", "admire")  # constant-B plants: the estimator (and so its states) needs one
 
 
 class _Recorder:

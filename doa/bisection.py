@@ -73,6 +73,9 @@ class ClosedLoop:
     def __init__(self, plant: Plant, fault_name: str, controller: str, params: dict | None = None,
                  max_steps: int = 2000):
         fault = plant.fault(fault_name)
+        if plant.motors is not None:
+            raise DoaError(f"plant {plant.name!r} has a position-dependent effectiveness B(x) (eq. 31): the estimator's "
+                           "certificates assume a constant B; use a plant with a constant effectiveness")
         self.plant = plant
         self.ctl = make_controller(controller, plant, fault, **(params or {}))
         missing = [a for a in ESTIMATOR_NEEDS if not hasattr(self.ctl, a)]

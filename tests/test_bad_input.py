@@ -65,6 +65,8 @@ CASES = {
     "controller the estimator cannot use": (
         lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\ncontrollers = ["unconstrained"]\n')],
         "controller 'unconstrained' cannot be used by the estimator: it has no v_range, free_region"),
+    "position-dependent plant to the estimator": (lambda t: EST + ["--plant", "planar_robot"],
+                                                  "position-dependent effectiveness B(x)"),
     "unknown ray spec": (lambda t: EST + ["--rays", "cube:4"], "unknown ray spec 'cube:4'; valid: grid:K, sphere:K"),
     "unknown job field": (lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\nrayz = "grid:4"\n')],
                           "unknown field(s) ['rayz'] in [estimate]; valid:"),
