@@ -379,7 +379,8 @@ def _fig_section(sc, figs, rel) -> list[str]:
         p = next((f for f in figs if f.name == f"fig{mt.figure}-{mt.key}.png"), None)
         if p is None:
             continue
-        lines += [f"**Fig. {mt.figure}** — {mt.label}, fault `{mt.fault}`.  Paper: {PAPER_FIGURES.get(mt.figure, '')}",
+        lines += [f"**Fig. {mt.figure}** — {mt.label}, starting from fault `{mt.fault}`"
+                  + (" (then the scenario's events)" if sc.events else "") + f".  Paper: {PAPER_FIGURES.get(mt.figure, '')}",
                   "", f"![Fig. {mt.figure}]({rel(p)})", ""]
     if sc.region:
         no = str(sc.region.get("figure", "9"))

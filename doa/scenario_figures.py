@@ -100,7 +100,8 @@ def scenario_figures(df: pd.DataFrame, sc: Scenario, out_dir: str | Path) -> lis
     for mt in sc.methods:
         if mt.figure is None:
             continue
-        fig = plot_method(df, sc, mt.key, f"Fig. {mt.figure} ({sc.name}): {mt.label}, fault {mt.fault}")
+        fig = plot_method(df, sc, mt.key, f"Fig. {mt.figure} ({sc.name}): {mt.label}, from fault {mt.fault}"
+                         + (" (then the event schedule)" if sc.events else ""))
         p = out_dir / f"fig{mt.figure}-{mt.key}.png"
         fig.savefig(p, dpi=110)
         plt.close(fig)
