@@ -190,7 +190,7 @@ def plain_loop(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = "g
         loop = ClosedLoop(plant, fault, c)
         ctl, A, ABv, lo, hi = loop.ctl, plant.A, loop.ABv, loop.lo, loop.hi
 
-        def converges(x0):
+        def converges(x0, ctl=ctl, A=A, ABv=ABv, lo=lo, hi=hi):
             x = x0.copy()
             for _ in range(steps):
                 z, st = ctl.qp.solve_piqp(x)

@@ -259,7 +259,6 @@ def claims(tabs1: dict, tab2: pd.DataFrame, slow: pd.DataFrame, doa: pd.DataFram
                      "both schemes fail together on the 20 s circle and succeed together on the 80 s one: "
                      "the rate limits of eq. 33 (≤ 0.0005 N per sample) decide, not the allocator"))
     fca = doa[doa.controller == "fca"].set_index("fault")
-    std = doa[doa.controller == "standard"].set_index("fault")
     ratios = {f: float(fca.loc[f, "area_ratio_fca_over_standard"]) for f in fca.index}
     out.append(Claim("§3.3, §4.3, Figs. 10-12", "FCA enlarges the domain of attraction compared with standard MPC",
                      "yes" if all(v > 1 for v in ratios.values()) else ("partly" if any(v > 1 for v in ratios.values())

@@ -51,7 +51,10 @@ from .faultparams import FAULT_PARAMS, apply_fault_params, check_fault_params
 from .jobs import JOB_KINDS, ESTIMATE_KEYS, estimate_config
 from .plant import load_plant
 from .results import read_results, schema, to_table, write_atomic
+from .worker import params_for
 
+# sweepable controller parameters and the controllers that take them (the README's table); which ones a
+# controller really receives is read from its signature (doa.worker.params_for)
 BOTH = ("fca", "standard")
 CONTROLLER_PARAMS = {"N": BOTH, "Q_scale": BOTH, "R_scale": BOTH, "W_p": ("fca",), "target": ("standard",)}
 SWEEP_PARAMS = (*CONTROLLER_PARAMS, *FAULT_PARAMS)
@@ -145,7 +148,7 @@ def expand(grid: dict | None, points: list | None, m: int) -> tuple[tuple[str, .
 def _controller_params(point: dict, base: dict, controller: str) -> dict:
     """What ``controller`` accepts of the base parameters and the point (the point wins)."""
     merged = {**base, **{k: v for k, v in point.items() if k in CONTROLLER_PARAMS}}
-    out = {k: v for k, v in merged.items() if controller in CONTROLLER_PARAMS.get(k, (controller,))}
+    out = params_for(controller, merged)  # from the controller's signature, as a plain estimate does
     if "W_p" in out and np.ndim(out["W_p"]) == 1:
         out["W_p"] = np.diag(np.asarray(out["W_p"], dtype=float)).tolist()
     return out
