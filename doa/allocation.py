@@ -18,7 +18,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 from .errors import DoaError, FaultError
-from .plant import Fault
+from .actuators import ActuatorCondition
 
 COND_MAX = 1e10  # largest admissible condition number of B_sa W^-1 B_sa' before inverting
 
@@ -159,7 +159,7 @@ def attainable_vertices(B, lo, hi, healthy, v_st) -> np.ndarray:
     return pts[ConvexHull(pts).vertices]
 
 
-def build_allocator(B: np.ndarray, fault: Fault, W: np.ndarray | None = None,
+def build_allocator(B: np.ndarray, fault: ActuatorCondition, W: np.ndarray | None = None,
                     u_d: np.ndarray | None = None, lo: np.ndarray | None = None,
                     hi: np.ndarray | None = None, check_origin: bool = True) -> Allocator:
     """Pseudo-inverse allocator for ``fault`` (eq. 11, 21-23), repeated over every stuck actuator.
@@ -167,8 +167,9 @@ def build_allocator(B: np.ndarray, fault: Fault, W: np.ndarray | None = None,
     Parameters
     ----------
     B : ndarray, shape (d, m)
-    fault : Fault
-        Limits and stuck actuators.
+        Nominal effectiveness; the allocator uses ``fault.B_eff(B)``.
+    fault : ActuatorCondition
+        Limits, stuck actuators and effectiveness gains the allocator is designed for.
     W : ndarray, shape (m, m), optional
         Allocation weight ``W_p`` (identity by default); only its healthy block is used.
     u_d : ndarray, shape (m,), optional
@@ -179,15 +180,20 @@ def build_allocator(B: np.ndarray, fault: Fault, W: np.ndarray | None = None,
         Raise :class:`FaultError` when ``v = 0`` is outside the feasible region (the origin is then not
         an admissible equilibrium).
     """
+    B = fault.B_eff(B)
     d, m = B.shape
     W = np.eye(m) if W is None else W
-    lo = fault.lo.copy() if lo is None else np.asarray(lo, dtype=float).copy()
-    hi = fault.hi.copy() if hi is None else np.asarray(hi, dtype=float).copy()
+    if lo is None and hi is None:
+        lo, hi = fault.pinned()
+    else:
+        lo = fault.lo.copy() if lo is None else np.asarray(lo, dtype=float).copy()
+        hi = fault.hi.copy() if hi is None else np.asarray(hi, dtype=float).copy()
+        for i, p in fault.stuck:
+            lo[i] = hi[i] = p
     healthy = fault.healthy
     u_st = fault.u_stuck
-    lo[~healthy] = u_st[~healthy]
-    hi[~healthy] = u_st[~healthy]
-    v_st = B[:, ~healthy] @ u_st[~healthy]
+    s = fault.stuck_mask
+    v_st = B[:, s] @ u_st[s]  # B is already effective: B_eff[:, stuck] u_stuck (eq. 21)
     Bsa = B[:, healthy]
     Fsa = pseudo_inverse(Bsa, W[np.ix_(healthy, healthy)])
     F = np.zeros((m, d))

@@ -94,11 +94,8 @@ class ClosedLoop:
         self.ncr: NullControllableRegion = null_controllable_region(plant.A, plant.Bv, self.ctl.v_range)
         self.cert = TerminalCertificate(self.ctl.A_cl, *self.ctl.free_region())
         self.max_steps = max_steps
-        self.lo = fault.lo.astype(float).copy()
-        self.hi = fault.hi.astype(float).copy()
-        for i, p in fault.stuck:
-            self.lo[i] = self.hi[i] = p
-        self.ABv = plant.Bv @ plant.B
+        self.lo, self.hi = fault.pinned()
+        self.ABv = plant.Bv @ fault.B_eff(plant.B)
         self.fused = None
         if _fusable(self.ctl):  # the MPC step as one mat-vec per active set (doa.fastloop)
             self.fused = FusedLoop(plant.A, self.ABv, self.lo, self.hi, self.ctl, self.ncr, self.cert)

@@ -62,7 +62,7 @@ def derive_fault(fault: Fault, stuck_actuator: int | None = None, stuck_position
                                f"fault {fault.name!r} has {len(fault.stuck)}")
             stuck_actuator = fault.stuck[0][0] + 1
         stuck = ((int(stuck_actuator) - 1, float(stuck_position)),)
-    return Fault(fault.name, lo, hi, fault.rate, stuck, fault.description)
+    return fault.replace(lo=lo, hi=hi, stuck=stuck)
 
 
 def apply_fault_params(plant: Plant, fault_params: dict | None, faults: tuple[str, ...] = ()) -> Plant:

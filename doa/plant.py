@@ -24,52 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .actuators import ActuatorCondition, Fault
 from .errors import PlantError, unknown_name
 from .realization import transfer_matrix_ss, zoh
-
-
-@dataclass(frozen=True, eq=False)
-class Fault:
-    """An actuator condition: position and rate limits and stuck actuators.
-
-    Attributes
-    ----------
-    name : str
-    lo, hi : ndarray, shape (m,)
-        Position limits of every actuator (a stuck actuator's entries are ignored).
-    rate : ndarray, shape (m,) or None
-        Rate limits (units per second); ``None`` means static actuators.
-    stuck : tuple of (int, float)
-        0-based actuator index and the position it is stuck at.
-    """
-
-    name: str
-    lo: np.ndarray
-    hi: np.ndarray
-    rate: np.ndarray | None = None
-    stuck: tuple[tuple[int, float], ...] = ()
-    description: str = ""
-
-    @property
-    def healthy(self) -> np.ndarray:
-        """Boolean mask, shape (m,), of actuators that are not stuck."""
-        mask = np.ones(self.lo.size, dtype=bool)
-        for i, _ in self.stuck:
-            mask[i] = False
-        return mask
-
-    @property
-    def u_stuck(self) -> np.ndarray:
-        """Positions, shape (m,), with the stuck positions and zeros elsewhere."""
-        u = np.zeros(self.lo.size)
-        for i, p in self.stuck:
-            u[i] = p
-        return u
-
-    def with_stuck(self, index: int, position: float) -> "Fault":
-        """Return this fault with one more actuator stuck at ``position``."""
-        stuck = tuple(s for s in self.stuck if s[0] != index) + ((int(index), float(position)),)
-        return Fault(self.name, self.lo, self.hi, self.rate, stuck, self.description)
 
 
 @dataclass(frozen=True, eq=False)
@@ -375,7 +332,8 @@ def _fault(rd: _Reader, fname: str, ft: dict, lo, hi, rate, m: int, d: int, B) -
         if isinstance(pos, bool) or not isinstance(pos, (int, float)) or not math.isfinite(pos):
             rd.fail(prefix + "stuck.position", pos, "a finite position")
         stuck.append((idx - 1, float(pos)))
-    fault = Fault(fname, flo, fhi, frate, tuple(stuck), str(ft.get("description", "")))
+    fault = ActuatorCondition(name=fname, lo=flo, hi=fhi, rate=frate, stuck=tuple(stuck),
+                              description=str(ft.get("description", "")))
     healthy = fault.healthy
     if np.linalg.matrix_rank(B[:, healthy]) < d:
         rd.fail(prefix + "stuck", [i + 1 for i, _ in stuck],

@@ -16,7 +16,7 @@ import pandas as pd
 
 from .controllers import SOLVED, make_controller
 from .errors import DoaError
-from .plant import Fault, Plant
+from .plant import Plant
 
 EVENT_KINDS = ("fault", "stick", "reset")
 
@@ -56,18 +56,6 @@ class SimulationSpec:
     blowup: float = 1e8
 
 
-def current_bounds(fault: Fault, u_prev: np.ndarray | None, Ts: float, enforce_rates: bool = True):
-    """Instantaneous bounds of eq. 9 (stuck actuators pinned), shapes (m,)."""
-    lo = fault.lo.astype(float).copy()
-    hi = fault.hi.astype(float).copy()
-    if enforce_rates and fault.rate is not None and u_prev is not None:
-        lo = np.maximum(lo, u_prev - fault.rate * Ts)
-        hi = np.minimum(hi, u_prev + fault.rate * Ts)
-    for i, p in fault.stuck:
-        lo[i] = hi[i] = p
-    return lo, hi
-
-
 def simulate(spec: SimulationSpec) -> pd.DataFrame:
     """Run ``spec`` and return the record (one row per sample; columns documented in the README).
 
@@ -86,9 +74,7 @@ def simulate(spec: SimulationSpec) -> pd.DataFrame:
     if not np.all(np.isfinite(plant.B_at(x))):
         raise DoaError(f"x0 = {x.tolist()}: the effectiveness B(x) of plant {plant.name!r} is undefined there "
                        "(the end effector on a motor, eq. 31)")
-    u_prev = np.clip(np.zeros(m), fault.lo, fault.hi)
-    for i, p in fault.stuck:
-        u_prev[i] = p
+    u_prev = fault.origin_command()
     N = getattr(ctl, "N", 1)
     rows = []
     status = SOLVED
@@ -105,7 +91,7 @@ def simulate(spec: SimulationSpec) -> pd.DataFrame:
                 x = np.asarray(ev.x if ev.x is not None else spec.x0, dtype=float).copy()
             if ev.kind in ("fault", "stick"):
                 ctl = make_controller(spec.controller, plant, fault, **spec.params)
-        B = plant.B_at(x)
+        B = fault.B_eff(plant.B_at(x))
         if not np.all(np.isfinite(B)):  # e.g. the cable robot's end effector on a motor (eq. 31 undefined)
             status = "effectiveness_undefined"
             break
@@ -115,7 +101,7 @@ def simulate(spec: SimulationSpec) -> pd.DataFrame:
         t0 = time.perf_counter()
         mv = ctl.step(x, u_prev, ref)
         solve_us = (time.perf_counter() - t0) * 1e6
-        lo, hi = current_bounds(fault, u_prev, plant.Ts, spec.enforce_rates)
+        lo, hi = fault.bounds(u_prev, plant.Ts, spec.enforce_rates)
         u = np.clip(mv.u, lo, hi)
         v = B @ u
         y = plant.C @ x

@@ -40,12 +40,6 @@ def _condensed(plant: Plant, N: int, Q: np.ndarray, R: np.ndarray):
     return (P + P.T) / 2, SQ @ H, -SQ
 
 
-def _bounds(fault: Fault, u_prev: np.ndarray | None, Ts: float, rates: bool):
-    from ..simulation import current_bounds  # late import: simulation imports the controller registry
-
-    return current_bounds(fault, u_prev, Ts, rates)
-
-
 def dynamic_allocator(plant: Plant, fault: Fault, x: np.ndarray, u_prev: np.ndarray, lo: np.ndarray,
                       hi: np.ndarray, W_p: np.ndarray) -> Allocator:
     """The dynamic-FCA allocator at one sample (eq. 11, 24, 25): ``u = (I - F B) u(t-1) + F v``.
@@ -101,8 +95,8 @@ class UnconstrainedMPC:
         v_d = self.K @ x
         if ref is not None:
             v_d = v_d + self.Kw @ ref
-        lo, hi = _bounds(self.fault, u_prev, self.plant.Ts, self.rates)
-        u, status = self.allocator.allocate(self.plant.B_at(x), v_d, lo, hi, u_prev)
+        lo, hi = self.fault.bounds(u_prev, self.plant.Ts, self.rates)
+        u, status = self.allocator.allocate(self.fault.B_eff(self.plant.B_at(x)), v_d, lo, hi, u_prev)
         return Move(v_d, u, status)
 
 
@@ -152,7 +146,7 @@ class DynamicFCAMPC:
         plant, fault = self.plant, self.fault
         if u_prev is None:
             u_prev = np.clip(np.zeros(plant.m), fault.lo, fault.hi)
-        lo, hi = _bounds(fault, u_prev, plant.Ts, True)
+        lo, hi = fault.bounds(u_prev, plant.Ts, True)
         alloc = dynamic_allocator(plant, fault, x, u_prev, lo, hi, self.W_p)
         self.alloc = alloc
         h = alloc.healthy

@@ -17,7 +17,8 @@ import numpy as np
 
 from ..allocation import Polytope, build_allocator, pseudo_inverse
 from ..errors import DoaError, FaultError
-from ..plant import Fault, Plant
+from ..actuators import ActuatorCondition as Fault
+from ..plant import Plant
 from .base import SOLVED, Move, condense, register
 
 
@@ -84,7 +85,7 @@ class FCAMPC(MPCController):
                                f"matrix or a positive vector of {plant.m} diagonal entries")
         self.N = df.N if N is None else int(N)
         self.alloc = build_allocator(plant.B, fault, df.W_p if W_p is None else W_p)
-        self.B = plant.B
+        self.B = fault.B_eff(plant.B)
         region = self.alloc.region()
         self.region = region
         d = plant.d
@@ -126,16 +127,15 @@ class StandardMPC(MPCController):
         check_mpc_params(N, Q_scale, R_scale)
         df = plant.defaults
         self.N = df.N if N is None else int(N)
-        self.B = plant.B
+        self.B = fault.B_eff(plant.B)
         self.target = target
         h = fault.healthy
         self.healthy = h
         m = plant.m
         mh = int(h.sum())
         u_st = fault.u_stuck
-        u_st[h] = 0.0
-        self.v_st = plant.B[:, ~h] @ u_st[~h]
-        Bsa = plant.B[:, h]
+        self.v_st = fault.v_st(plant.B)
+        Bsa = self.B[:, h]
         Q = df.Q if Q is None else np.asarray(Q, dtype=float)
         R = df.R_u if R is None else np.asarray(R, dtype=float)
         Rh = R_scale * R[np.ix_(h, h)]
