@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linprog
 
-from .errors import DoaError, FaultError
 from .actuators import ActuatorCondition
+from .errors import DoaError, FaultError
 
 COND_MAX = 1e10  # largest admissible condition number of B_sa W^-1 B_sa' before inverting
 

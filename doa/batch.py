@@ -24,7 +24,7 @@ import pyarrow.parquet as pq
 from joblib import Parallel, delayed, parallel_config
 
 from . import __version__
-from .bisection import ClosedLoop
+from .closedloop import ClosedLoop
 from .controllers import controller_names
 from .errors import JobError, ResultsError, unknown_name
 from .faultparams import apply_fault_params

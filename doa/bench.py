@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .bisection import ClosedLoop, search_ray
+from .bisection import search_ray
+from .closedloop import ClosedLoop
 from .controllers import controller_names, make_controller
 from .plant import load_plant
 from .rays import make_rays

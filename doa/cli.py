@@ -261,8 +261,10 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
             quiet: bool = typer.Option(False, "--quiet", help="No progress and no summary table.")):
     """Run a batch job file; a rerun computes only the rows not yet stored."""
     from . import jobs as jobmod
-    from . import sweeps  # noqa: F401  (registers the [sweep] job kind)
-    from . import scenarios  # noqa: F401  (registers the [scenario] job kind)
+    from . import (
+        scenarios,  # noqa: F401  (registers the [scenario] job kind)
+        sweeps,  # noqa: F401  (registers the [sweep] job kind)
+    )
 
     kind, table, path = jobmod.read_job(job)
     if kind == "estimate":

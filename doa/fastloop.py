@@ -1,7 +1,7 @@
 """The closed loop of an MPC controller as one mat-vec per step (the estimator's hot loop).
 
 Within one active set ``A`` of the condensed QP (:mod:`doa.fastqp`) everything a step of
-:meth:`doa.bisection.ClosedLoop.run` computes is affine in the state: the first move ``u = E Zx x + ...``,
+:meth:`doa.closedloop.ClosedLoop.run` computes is affine in the state: the first move ``u = E Zx x + ...``,
 the next state ``x+ = A x + A B_v u``, the QP's feasibility margins, the null-controllable-region margins and
 the terminal certificate's ``X_free`` margins.  :class:`FusedLoop` stacks them, per active set, into one
 matrix acting on ``[x; 1]``; a step is one mat-vec and one ``min`` over the margins that must be positive.
@@ -77,7 +77,7 @@ class FusedLoop:
         return e.aux
 
     def run(self, x0: np.ndarray, budget: int) -> tuple[str, int]:
-        """As :meth:`doa.bisection.ClosedLoop.run_steps`: ``(outcome, QP steps taken)``."""
+        """As :meth:`doa.closedloop.ClosedLoop.run_steps`: ``(outcome, QP steps taken)``."""
         n, n1 = self.n, self.n + 1
         ncr_lo = n1 + self.n_ncr
         cache, qp = self.cache, self.qp

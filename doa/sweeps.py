@@ -45,10 +45,10 @@ import pyarrow as pa
 
 from . import __version__
 from .batch import EstimateConfig, estimate
-from .bisection import ClosedLoop
+from .closedloop import ClosedLoop
 from .errors import FaultError, JobError
 from .faultparams import FAULT_PARAMS, apply_fault_params, check_fault_params
-from .jobs import JOB_KINDS, ESTIMATE_KEYS, estimate_config
+from .jobs import ESTIMATE_KEYS, JOB_KINDS, estimate_config
 from .plant import load_plant
 from .results import read_results, schema, to_table, write_atomic
 from .worker import params_for

@@ -12,7 +12,8 @@ from collections import OrderedDict
 
 import numpy as np
 
-from .bisection import ClosedLoop, search_ray
+from .bisection import search_ray
+from .closedloop import ClosedLoop
 from .errors import JobError
 from .plant import Plant
 

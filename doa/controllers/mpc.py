@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..actuators import ActuatorCondition as Fault
 from ..allocation import Polytope, build_allocator, pseudo_inverse
 from ..errors import DoaError, FaultError
-from ..actuators import ActuatorCondition as Fault
 from ..plant import Plant
 from .base import SOLVED, Move, condense, register
 

@@ -1,0 +1,114 @@
+"""A controller on its plant, with the certificates that end a run as soon as its outcome is certain.
+
+:class:`ClosedLoop` simulates the unperturbed closed loop from ``x0`` (the estimator's unit of simulation):
+
+* ``converged`` — certified by :class:`~doa.certificates.TerminalCertificate`;
+* ``diverged`` — a modal coordinate left its null-controllable interval;
+* ``undecided`` — the step budget ran out (never counted as converged);
+* ``solver_failed:<status>`` — a QP solve failed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .certificates import NullControllableRegion, TerminalCertificate, null_controllable_region
+from .controllers import SOLVED, make_controller
+from .controllers.base import CondensedMPC
+from .controllers.mpc import MPCController
+from .errors import DoaError, FaultError
+from .fastloop import FusedLoop
+from .plant import Plant
+
+CONVERGED, DIVERGED, UNDECIDED = "converged", "diverged", "undecided"
+ESTIMATOR_METHODS = ("v_range", "free_region")  # what a controller class must offer to be estimated
+ESTIMATOR_NEEDS = (*ESTIMATOR_METHODS, "A_cl")  # ... and its instances (A_cl: the unconstrained closed loop)
+EQUILIBRIUM_TOL = 1e-10  # largest |x+| at x = 0 of the unconstrained law for the origin to count as equilibrium
+
+
+def estimable_controllers() -> list[str]:
+    """Registered controllers the estimator can use (they offer :data:`ESTIMATOR_NEEDS`)."""
+    from .controllers.base import _REGISTRY
+
+    return sorted(n for n, cls in _REGISTRY.items() if all(hasattr(cls, a) for a in ESTIMATOR_METHODS))
+
+
+class ClosedLoop:
+    """A controller on its plant with the certificates that end a run early.
+
+    Parameters
+    ----------
+    plant, fault_name, controller : what to simulate
+    params : controller parameters (horizon, weights, ...)
+    max_steps : step budget of one run
+    """
+
+    def __init__(self, plant: Plant, fault_name: str, controller: str, params: dict | None = None,
+                 max_steps: int = 2000):
+        fault = plant.fault(fault_name)
+        if plant.motors is not None:
+            raise DoaError(f"plant {plant.name!r} has a position-dependent effectiveness B(x) (eq. 31): the estimator's "
+                           "certificates assume a constant B; use a plant with a constant effectiveness")
+        self.plant = plant
+        self.ctl = make_controller(controller, plant, fault, **(params or {}))
+        missing = [a for a in ESTIMATOR_NEEDS if not hasattr(self.ctl, a)]
+        if missing:
+            raise DoaError(f"controller {controller!r} cannot be used by the estimator: it has no "
+                           f"{', '.join(missing)} (no fixed admissible set of virtual controls, or no linear law "
+                           f"near the origin); estimable controllers: {', '.join(estimable_controllers())}")
+        a_cl = getattr(self.ctl, "a_cl", None)
+        if a_cl is not None and np.abs(a_cl).max() > EQUILIBRIUM_TOL:
+            # x+ = A_cl x + a_cl near the origin: the loop settles at an offset, nothing reaches the origin,
+            # and a terminal set for x+ = A_cl x would certify convergence falsely
+            raise FaultError(f"controller {controller!r} under fault {fault_name!r} does not have the origin as "
+                             f"an equilibrium (its unconstrained move at x = 0 pushes the state by "
+                             f"{np.abs(a_cl).max():.3g}; e.g. the naive u'Ru target with a stuck actuator): "
+                             "its domain of attraction of the origin is empty")
+        self.ncr: NullControllableRegion = null_controllable_region(plant.A, plant.Bv, self.ctl.v_range)
+        self.cert = TerminalCertificate(self.ctl.A_cl, *self.ctl.free_region())
+        self.max_steps = max_steps
+        self.lo, self.hi = fault.pinned()
+        self.ABv = plant.Bv @ fault.B_eff(plant.B)
+        self.fused = None
+        if _fusable(self.ctl):  # the MPC step as one mat-vec per active set (doa.fastloop)
+            self.fused = FusedLoop(plant.A, self.ABv, self.lo, self.hi, self.ctl, self.ncr, self.cert)
+
+    def run(self, x0: np.ndarray, budget: int | None = None) -> tuple[str, int]:
+        """Simulate from ``x0`` until certain; return ``(outcome, QP steps taken)``."""
+        budget = self.max_steps if budget is None else budget
+        if self.fused is not None:
+            return self.fused.run(x0, budget)
+        return self.run_steps(x0, budget)
+
+    def run_steps(self, x0: np.ndarray, budget: int | None = None) -> tuple[str, int]:
+        """:meth:`run` one ``controller.step`` at a time (any controller; the reference for the fused loop)."""
+        A, ABv, ctl, cert, ncr = self.plant.A, self.ABv, self.ctl, self.cert, self.ncr
+        lo, hi = self.lo, self.hi
+        x = np.array(x0, dtype=float)
+        budget = self.max_steps if budget is None else budget
+        next_try = 0  # roll-out attempts back off after a failure
+        wait = 1
+        for t in range(budget):
+            if ncr.left(x):
+                return DIVERGED, t
+            if t >= next_try and cert.in_free(x):
+                ok, _ = cert.certifies(x)
+                if ok:
+                    return CONVERGED, t
+                next_try, wait = t + wait, wait * 2
+            mv = ctl.step(x)
+            if mv.status != SOLVED:
+                return mv.status, t + 1
+            u = np.minimum(np.maximum(mv.u, lo), hi)
+            x = A @ x + ABv @ u
+        if ncr.left(x):
+            return DIVERGED, budget
+        return UNDECIDED, budget
+
+
+def _fusable(ctl) -> bool:
+    """Whether ``ctl`` is an MPC whose step is exactly ``u = E z + e0`` of its condensed QP."""
+    return (isinstance(ctl, MPCController) and type(ctl).step is MPCController.step
+            and isinstance(getattr(ctl, "qp", None), CondensedMPC) and hasattr(ctl.qp, "cache"))
+
+
