@@ -27,6 +27,43 @@ def test_lq_equivalence_unconstrained(mimo):
     np.testing.assert_allclose(fca.step(x).u, std.step(x).u, atol=1e-8)
 
 
+@pytest.mark.parametrize("W_p", ["R_u", "plant"])
+@pytest.mark.parametrize("fault", ["none", "stuck"])
+def test_lq_equivalence_closed_loop(mimo, W_p, fault):
+    """LQ equivalence (docs/theory.md §2): FCA-MPC with R_v = (B_sa R_u^-1 B_sa')^-1 has standard MPC's law.
+
+    Whatever the allocator's weight W_p (the R_u-weighted pseudo-inverse or the plant's identity), B F = I,
+    so both controllers produce the same v = B u: the same closed loop A_cl (to 1e-9), and from a small x0
+    where no constraint is active the same trajectory of v.  With a stuck actuator the same holds on the
+    healthy actuators: standard MPC's target u* makes u - u* the deviation that produces v.
+    """
+    Ru = np.diag([1.0, 2.0, 0.5, 3.0, 1.5])
+    cond = mimo.fault(fault)
+    h = cond.healthy
+    Bsa = mimo.B[:, h]
+    Rv = np.linalg.inv(Bsa @ np.linalg.solve(Ru[np.ix_(h, h)], Bsa.T))
+    std = make_controller("standard", mimo, cond, R=Ru)
+    fca = make_controller("fca", mimo, cond, R=Rv, **({"W_p": Ru} if W_p == "R_u" else {}))
+    np.testing.assert_allclose(fca.A_cl, std.A_cl, rtol=0, atol=1e-9)
+    assert np.abs(std.A_cl - mimo.A).max() > 1e-3  # the law does act
+    x0 = small_state(mimo, 1.0)
+    lo, hi = cond.pinned()
+    B = mimo.B
+    traj = {}
+    for name, ctl in (("fca", fca), ("standard", std)):
+        Gx, glo, ghi = ctl.free_region()
+        assert np.all((Gx @ x0 > glo) & (Gx @ x0 < ghi))  # no constraint active along the whole plan
+        x, vs = x0.copy(), []
+        for _ in range(200):
+            u = ctl.step(x).u
+            assert np.all(u[h] > lo[h]) and np.all(u[h] < hi[h])  # no healthy actuator at a limit
+            vs.append(B @ u)
+            x = mimo.A @ x + mimo.Bv @ (B @ u)
+        traj[name] = np.array(vs)
+    scale = np.abs(traj["standard"]).max()
+    np.testing.assert_allclose(traj["fca"], traj["standard"], rtol=0, atol=1e-9 * scale)
+
+
 def _qp_scipy(ctl, x):
     """The condensed QP of ``ctl`` at ``x`` solved by scipy's SLSQP (an independent solver)."""
     qp = ctl.qp
