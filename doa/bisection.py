@@ -1,4 +1,4 @@
-"""Per-ray search for the boundary of the domain of attraction (docs/theory.md).
+"""Per-ray search for the boundary of the domain of attraction (docs/theory.md §7).
 
 Each simulation is a :class:`~doa.closedloop.ClosedLoop` run that ends as soon as its outcome is certain.
 :func:`search_ray` bisects on ``[r_lo, r_hi]`` with the invariant *r_lo was seen to converge and r_hi to

@@ -1,4 +1,4 @@
-"""Certificates that end a simulation as soon as its outcome is certain (THEORY.md §3-4).
+"""Certificates that end a simulation as soon as its outcome is certain (docs/theory.md §4, §6).
 
 * :class:`NullControllableRegion` — for each real eigenvalue ``|λ| > 1`` of ``A`` with left eigenvector
   ``w``, the modal coordinate ``z = w'x`` obeys ``z+ = λ z + w'B_v v``; with ``v`` confined to the

@@ -1,4 +1,4 @@
-"""Ray directions in the state space (THEORY.md §6).
+"""Ray directions in the state space (docs/theory.md §9).
 
 * ``grid:K`` — K equally spaced angles in the plane of two outputs, ``d(θ) = C⁺[cos θ, sin θ]`` normalised.
 * ``sphere:K`` — K directions spread quasi-uniformly over the unit sphere of the state space: a scrambled

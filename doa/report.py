@@ -264,7 +264,7 @@ def claims(tabs1: dict, tab2: pd.DataFrame, slow: pd.DataFrame, doa: pd.DataFram
                      "yes" if all(v > 1 for v in ratios.values()) else ("partly" if any(v > 1 for v in ratios.values())
                                                                          else "no"),
                      "projected area ratio FCA/standard: " + ", ".join(f"{f} {_fmt(v, 3)}" for f, v in ratios.items()),
-                     "P ⊆ AMS, so FCA's null-controllable region is inside standard MPC's (THEORY.md §3)"))
+                     "P ⊆ AMS: FCA's null-controllable region is inside standard MPC's (docs/theory.md §4)"))
     if est is not None:  # compare faults on the rays bounded under every fault and controller
         from .figures import shoelace
 

@@ -1,4 +1,4 @@
-"""Soundness of the certificates that end simulations early (THEORY.md §3-4)."""
+"""Soundness of the certificates that end simulations early (docs/theory.md §4, §6)."""
 
 import numpy as np
 import pytest

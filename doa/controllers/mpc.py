@@ -3,8 +3,8 @@
 * ``fca`` — FCA-MPC (eq. 16-20, 22-23): MPC over the d virtual controls with the allocator's feasible
   region as the constraint on every one of the N predicted moves, then the pseudo-inverse allocator.
 * ``standard`` — MPC over the m actuators with box constraints (stuck actuators fixed at their position),
-  input cost on ``u - u*`` with the steady-state target of THEORY.md §2 (``target="steady"``) or the naive
-  ``u'Ru`` of the paper's comparison (``target="zero"``).
+  input cost on ``u - u*`` with the steady-state target of docs/theory.md §3 (``target="steady"``) or the
+  naive ``u'Ru`` of the paper's comparison (``target="zero"``).
 
 Both expose the affine first move ``u = E z + e0`` and the unconstrained law ``u = Ku x + ku`` used for
 the terminal-set certificate, and ``v_range(c)``: the range of ``c'v`` over the virtual controls they can
@@ -115,7 +115,7 @@ class StandardMPC(MPCController):
 
     Parameters
     ----------
-    target : ``"steady"`` (input cost on ``u - u*``, offset-free, THEORY.md §2) or ``"zero"`` (``u'Ru``)
+    target : ``"steady"`` (input cost on ``u - u*``, offset-free, docs/theory.md §3) or ``"zero"`` (``u'Ru``)
     N, Q_scale, R_scale, Q (k, k), R (m, m) : horizon and weights as for ``fca`` (R overrides R_u)
     """
 
