@@ -34,16 +34,17 @@ def _progress(quiet: bool):
 
 
 def print_margins(df) -> None:
-    """The rows along x0 or of a scenario; the extra directions as per-condition minimum and median."""
+    """Print the rows along x0 or of a scenario; the extra directions as per-condition minimum and median."""
     from .tables import markdown_table
 
-    main = df[df.direction.isna() | (df.direction == "x0")]
-    typer.echo(markdown_table(main[TABLE_COLUMNS].astype(object).where(main[TABLE_COLUMNS].notna(), "–")).rstrip())
+    main = df[df.direction.isna() | (df.direction == "x0")][TABLE_COLUMNS]
+    typer.echo(markdown_table(main.astype(object).where(main.notna(), "–")).rstrip())
     extra = df[df.direction.notna() & (df.direction != "x0")]
     if len(extra):
         agg = (extra.groupby(["margin", "condition", "method"], sort=False)
                .agg(directions=("threshold", "size"), min_threshold=("threshold", "min"),
-                    median_threshold=("threshold", "median"), not_ok=("status", lambda s: int((s != "ok").sum())),
+                    median_threshold=("threshold", "median"),
+                    not_ok=("status", lambda s: int((s != "ok").sum())),
                     fragile=("fragile", "sum"))
                .reset_index())
         typer.echo("other directions (scale relative to |x0|):")
@@ -74,7 +75,9 @@ def margin_job(table: dict, path: Path, jobs: int | None = None, quiet: bool = F
         print_margins(df)
     res = Path(df.attrs["path"])
     figs = Path(job.figures) if job.figures else res.parent
-    for p in write_margin_figures(df, figs, res.stem, {s.name: s.title for s in job.scans}):
+    labels = {s.name: {m.key: m.label for m in s.scenario.methods}
+              for s in job.scans if s.scenario is not None}
+    for p in write_margin_figures(df, figs, res.stem, {s.name: s.title for s in job.scans}, labels):
         typer.echo(f"wrote {p}")
     typer.echo(f"wrote {res} ({len(df)} rows, {wall:.1f} s)")
     return res

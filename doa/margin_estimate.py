@@ -26,7 +26,7 @@ from .margin_table import row_template
 
 
 def slug(text: str) -> str:
-    """A file-name-safe form of a label."""
+    """Return a file-name-safe form of a label."""
     return re.sub(r"[^A-Za-z0-9.]+", "-", text).strip("-") or "x"
 
 
@@ -69,7 +69,8 @@ def x0_rows(job: MarginJob, scan: Scan, cond: Condition, out: Path) -> list[dict
     for c in scan.controllers:
         if status[c][0] != "ok":
             if status[c][0] != "infeasible" and job.fallback == "simulated":
-                rows.append({**bisect_row(job, scan, (cond, c), "largest"), "direction": "x0", "d": d0.tolist()})
+                row = bisect_row(job, scan, (cond, c), "largest")
+                rows.append({**row, "direction": "x0", "d": d0.tolist()})
                 continue
             row = row_template(scan, job.plant.name, cond.label, c, c, "largest")
             rows.append({**row, "status": status[c][0], "note": status[c][1], "decided_by": "certified",

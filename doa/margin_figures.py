@@ -9,6 +9,7 @@ has the widest margin in how many bands, and which verdicts at the paper's point
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -16,19 +17,22 @@ import pandas as pd
 
 from .figures import COLORS, LABELS, pyplot
 
-SCALAR_LABELS = {"x0_scale": "scale of x0 (|x| / |x0| along the ray)", "stuck_position": "stuck position",
+SCALAR_LABELS = {"x0_scale": "scale s of the start (x0 → s x0)", "stuck_position": "stuck position",
                  "limit_scale": "scale of the position limits", "event_time": "event time",
                  "ref_period": "reference period", "ref_radius": "reference radius"}
 PALETTE = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown")
 MARKERS = {"largest": "o", "smallest": "s"}
 
 
+_NAMES: dict[str, str] = {}  # method key -> label of the figure being drawn (scenario methods)
+
+
 def _label(method: str) -> str:
-    return LABELS.get(method, method)
+    return _NAMES.get(method) or LABELS.get(method, method)
 
 
 def _leader(g: pd.DataFrame, seek: str) -> str | None:
-    """The method whose bracket lies wholly beyond every other's (None: brackets overlap, a tie)."""
+    """Return the method whose bracket lies wholly beyond every other's (None: they overlap, a tie)."""
     g = g.sort_values("threshold", ascending=seek != "largest")
     best, rest = g.iloc[0], g.iloc[1:]
     clear = (best.lo >= rest.hi).all() if seek == "largest" else (best.hi <= rest.lo).all()
@@ -65,12 +69,15 @@ def finding(part: pd.DataFrame) -> str:
         else:
             lead[who] = lead.get(who, 0) + 1
     parts = []
-    if lead:
+    if len(decided) and (decided.status == "beyond_range").all():
+        parts.append("every method holds up to the end of the range")
+    elif lead:
         who = max(lead, key=lead.get)
         what = "widest holding interval" if set(main.seek) == {"largest", "smallest"} else "widest margin"
-        parts.append(f"{_label(who)} has the {what} in {lead[who]}/{bands}" + (f" ({ties} tied)" if ties else ""))
+        tied = f" ({ties} tied)" if ties else ""
+        parts.append(f"{_label(who)} has the {what} in {lead[who]}/{bands}{tied}")
     elif bands:
-        parts.append(f"the methods tie in {ties}/{bands}")
+        parts.append(f"the methods tie in {ties}/{bands} (overlapping brackets)")
     frag = main[main.fragile.fillna(False).astype(bool)]
     if len(frag):
         items = [f"{_label(m)} ({c})" for m, c in zip(frag.method, frag.condition, strict=True)]
@@ -81,64 +88,76 @@ def finding(part: pd.DataFrame) -> str:
 
 
 def _colors(methods) -> dict:
-    out, spare = {}, iter(PALETTE)
+    out = {m: COLORS[m] for m in methods if m in COLORS}
+    spare = iter([c for c in PALETTE if c not in out.values()])
     for m in methods:
-        out[m] = COLORS.get(m) or next(spare, "tab:gray")
+        out.setdefault(m, next(spare, "tab:gray"))
     return out
 
 
-def plot_margin(part: pd.DataFrame, title: str | None = None):
-    """The figure of one scan's rows (see the module doc); returns the figure."""
+def _x_axis(part: pd.DataFrame) -> tuple[bool, tuple[float, float]]:
+    """Log scale (scales spanning more than 4×) and limits covering every finite value with a margin."""
+    vals = np.concatenate([part[c].to_numpy(float) for c in ("threshold", "lo", "hi", "point")])
+    vals = vals[np.isfinite(vals)]
+    scale_like = part.scalar.iloc[0] in ("x0_scale", "limit_scale")
+    if scale_like:
+        vals = vals[vals > 0]  # a zero r_lo (nothing seen to converge) is drawn at the frame
+    log = bool(scale_like and len(vals) and vals.max() > 4 * vals.min())
+    lo_v, hi_v = (vals.min(), vals.max()) if len(vals) else (0.0, 1.0)
+    pad = (hi_v / lo_v) ** 0.08 if log else 0.08 * (hi_v - lo_v or 1.0)
+    return log, ((lo_v / pad, hi_v * pad) if log else (lo_v - pad, hi_v + pad))
+
+
+def _draw_method(ax, g: pd.DataFrame, y: float, m: str, color: str, xlim, seen: set) -> None:
+    """One method in one band: extra directions, the holding interval, each threshold with its bracket."""
+    extra = g[g.direction.notna() & (g.direction != "x0") & np.isfinite(g.threshold)]
+    for ok, kind in ((True, "dirs"), (False, "dirs-open")):
+        sel = extra[(extra.status == "ok") == ok]
+        if len(sel):
+            lab = "other directions" if ok else "other directions, search not ok (r_lo shown)"
+            ax.scatter(np.clip(sel.threshold, *xlim), np.full(len(sel), y), s=12 if ok else 16, color=color,
+                       alpha=0.4 if ok else 0.8, marker="o" if ok else "x",
+                       label=lab if kind not in seen else None, zorder=2)
+            seen.add(kind)
+    rows = g[g.direction.isna() | (g.direction == "x0")]
+    decided = rows[np.isfinite(rows.threshold)]
+    if set(decided.seek) == {"largest", "smallest"}:  # the holding interval
+        ax.plot(sorted(np.clip(decided.threshold, *xlim)), [y, y], color=color, lw=6, alpha=0.25,
+                solid_capstyle="butt", label="holding interval" if "band" not in seen else None)
+        seen.add("band")
+    for r in rows.itertuples(index=False):
+        if not np.isfinite(r.threshold):
+            ax.text(xlim[0], y, f"  {_label(m)}: {r.status.replace('_', ' ')}", va="center", fontsize=7,
+                    color=color)
+            continue
+        lo, hi = (float(np.clip(v, *xlim)) for v in (r.lo, r.hi))
+        ax.plot([lo, hi], [y, y], color=color, lw=2, zorder=3)
+        for end, v in ((lo, r.lo), (hi, r.hi)):
+            if not np.isfinite(v):
+                ax.plot(end, y, marker=">" if v > 0 else "<", color=color, ms=6, zorder=3)
+        key = (m, r.seek)
+        name = f"{_label(m)} along x0" if r.direction == "x0" else f"{_label(m)}: {r.seek} holding value"
+        ax.plot(r.threshold, y, marker=MARKERS.get(r.seek, "o"), color=color, ms=7, zorder=4,
+                mec="black" if r.fragile else color, label=None if key in seen else name)
+        seen.add(key)
+
+
+def plot_margin(part: pd.DataFrame, title: str | None = None, labels: dict | None = None):
+    """Draw one scan's rows (see the module doc; ``labels``: method key -> legend label)."""
     plt = pyplot()
+    _NAMES.clear()
+    _NAMES.update(labels or {})
     conds = list(dict.fromkeys(part.condition))
     methods = list(dict.fromkeys(part.method))
     colors = _colors(methods)
     fig, ax = plt.subplots(figsize=(8.5, 1.6 + 0.3 * len(conds) * max(1, len(methods)) ** 0.5))
-    vals = np.concatenate([part[c].to_numpy(float) for c in ("threshold", "lo", "hi")] + [part.point.to_numpy(float)])
-    vals = vals[np.isfinite(vals)]
-    if part.scalar.iloc[0] in ("x0_scale", "limit_scale"):
-        vals = vals[vals > 0]  # a zero r_lo (nothing seen to converge) is drawn at the frame
-    log = bool(part.scalar.iloc[0] in ("x0_scale", "limit_scale") and len(vals) and (vals > 0).all()
-               and vals.max() > 4 * vals.min())
-    lo_v, hi_v = (vals.min(), vals.max()) if len(vals) else (0.0, 1.0)
-    pad = (hi_v / lo_v) ** 0.08 if log else 0.08 * (hi_v - lo_v or 1.0)
-    xlim = (lo_v / pad, hi_v * pad) if log else (lo_v - pad, hi_v + pad)
+    log, xlim = _x_axis(part)
     step = 0.7 / max(1, len(methods))
-    seen = set()
+    seen: set = set()
     for ci, cond in enumerate(conds):
         for mi, m in enumerate(methods):
-            y = ci - 0.35 + step * (mi + 0.5)
             g = part[(part.condition == cond) & (part.method == m)]
-            extra = g[g.direction.notna() & (g.direction != "x0") & np.isfinite(g.threshold)]
-            for ok, kind in ((True, "dirs"), (False, "dirs-open")):
-                sel = extra[(extra.status == "ok") == ok]
-                if len(sel):
-                    lab = "other directions" if ok else "other directions, search not ok (r_lo shown)"
-                    ax.scatter(np.clip(sel.threshold, *xlim), np.full(len(sel), y), s=12 if ok else 16,
-                               color=colors[m], alpha=0.4 if ok else 0.8, marker="o" if ok else "x",
-                               label=lab if kind not in seen else None, zorder=2)
-                    seen.add(kind)
-            main = g[(g.direction.isna() | (g.direction == "x0")) & np.isfinite(g.threshold)]
-            if set(main.seek) == {"largest", "smallest"}:  # the holding interval
-                ax.plot(sorted(np.clip(main.threshold, *xlim)), [y, y], color=colors[m], lw=6, alpha=0.25,
-                        solid_capstyle="butt", label="holding interval" if "band" not in seen else None)
-                seen.add("band")
-            for r in g[g.direction.isna() | (g.direction == "x0")].itertuples(index=False):
-                if not np.isfinite(r.threshold):
-                    ax.text(xlim[0], y, f"  {_label(m)}: {r.status.replace('_', ' ')}", va="center", fontsize=7,
-                            color=colors[m])
-                    continue
-                lo, hi = (float(np.clip(v, *xlim)) for v in (r.lo, r.hi))
-                ax.plot([lo, hi], [y, y], color=colors[m], lw=2, zorder=3)
-                for end, v in ((lo, r.lo), (hi, r.hi)):
-                    if not np.isfinite(v):
-                        ax.plot(end, y, marker=">" if v > 0 else "<", color=colors[m], ms=6, zorder=3)
-                key = (m, r.seek)
-                ax.plot(r.threshold, y, marker=MARKERS.get(r.seek, "o"), color=colors[m], ms=7, zorder=4,
-                        mec="black" if r.fragile else colors[m],
-                        label=(f"{_label(m)} along x0" if r.direction == "x0" else f"{_label(m)}: {r.seek} holding value")
-                        if key not in seen else None)
-                seen.add(key)
+            _draw_method(ax, g, ci - 0.35 + step * (mi + 0.5), m, colors[m], xlim, seen)
     p = float(part.point.iloc[0])
     ax.axvline(p, color="black", ls="--", lw=1, label="paper's point", zorder=1)
     if p != 0:
@@ -156,17 +175,19 @@ def plot_margin(part: pd.DataFrame, title: str | None = None):
     ax.set_ylim(len(conds) - 0.5, -0.5)
     unit = part.unit.iloc[0]
     ax.set_xlabel(f"{SCALAR_LABELS.get(part.scalar.iloc[0], part.scalar.iloc[0])} [{unit or 'plant units'}]")
-    ax.set_ylabel("condition" if part.decided_by.str.contains("certified").any() else "segments judged")
+    ax.set_ylabel("condition" if part.direction.notna().any() else "segments judged")
     decided = ", ".join(sorted(set(part.decided_by.dropna())))
-    ax.set_title(f"{title or part.margin.iloc[0]} ({decided})\n{finding(part)}", fontsize=9, loc="left")
+    text = textwrap.fill(finding(part), 110)
+    ax.set_title(f"{title or part.margin.iloc[0]} ({decided})\n{text}", fontsize=9, loc="left")
     ax.grid(axis="x", alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     fig.tight_layout()
     return fig
 
 
-def write_margin_figures(df: pd.DataFrame, out_dir: str | Path, stem: str, titles: dict | None = None) -> list[Path]:
-    """One PNG per scan (``<stem>-<scan>.png``) in ``out_dir``; returns the paths."""
+def write_margin_figures(df: pd.DataFrame, out_dir: str | Path, stem: str, titles: dict | None = None,
+                         labels: dict | None = None) -> list[Path]:
+    """One PNG per scan (``<stem>-<scan>.png``) in ``out_dir``; ``titles`` and method ``labels`` per scan."""
     from .margin_estimate import slug
 
     plt = pyplot()
@@ -174,7 +195,7 @@ def write_margin_figures(df: pd.DataFrame, out_dir: str | Path, stem: str, title
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for name, part in df.groupby("margin", sort=False):
-        fig = plot_margin(part, (titles or {}).get(name))
+        fig = plot_margin(part, (titles or {}).get(name), (labels or {}).get(name))
         path = out_dir / f"{stem}-{slug(str(name))}.png"
         fig.savefig(path, dpi=130, bbox_inches="tight")
         plt.close(fig)

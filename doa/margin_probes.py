@@ -118,7 +118,7 @@ def factor2(scan: Scan, probe: Callable[[float], str], holds: Callable[[str], bo
 
 
 def refusal(controller: str) -> str:
-    """Why the estimator refuses a loop: ``not_estimable`` (the controller) or ``no_certificate`` (the condition)."""
+    """Name why the estimator refuses: ``not_estimable`` (the controller) or ``no_certificate`` (the case)."""
     return "not_estimable" if controller not in estimable_controllers() else "no_certificate"
 
 
@@ -133,7 +133,7 @@ def fixed_fault_class(plant, fault: str, controller: str, x0: np.ndarray, durati
 
 
 class CertifiedProbe:
-    """Certified runs from x0 under a fixed condition; one scalar varied (the x0 scale, or a fault parameter)."""
+    """Certified runs from x0 under a fixed condition, one scalar varied (x0 scale or a fault parameter)."""
 
     def __init__(self, job: MarginJob, scan: Scan, cond: Condition, controller: str):
         self.job, self.scan, self.cond, self.controller = job, scan, cond, controller
@@ -162,6 +162,7 @@ class CertifiedProbe:
         return self._loops[key]
 
     def __call__(self, value: float) -> str:
+        """Return the verdict at ``value`` (cached)."""
         if value in self.cache:
             return self.cache[value]
         plant, x0 = self._plant_and_x0(value)
@@ -193,7 +194,7 @@ class ScenarioProbe:
         self.cache: dict[float, str] = {}
 
     def scenario(self, value: float):
-        """The modified scenario (only this method)."""
+        """Return the scenario with ``value`` applied, reduced to this method."""
         from .scenarios import Segment, reference_signal
 
         sc, scan = self.scan.scenario, self.scan
@@ -207,12 +208,14 @@ class ScenarioProbe:
             events[scan.event] = dataclasses.replace(events[scan.event], t=sc.sample(v))
             return dataclasses.replace(sc, events=tuple(events))
         if scan.scalar in ("stuck_position", "limit_scale"):
-            return dataclasses.replace(sc, plant=apply_fault_params(sc.plant, {scan.scalar: v}, (scan.fault,)))
+            plant = apply_fault_params(sc.plant, {scan.scalar: v}, (scan.fault,))
+            return dataclasses.replace(sc, plant=plant)
         ref = {**sc.reference, ("period_s" if scan.scalar == "ref_period" else "radius"): v}
         reference_signal(ref, sc.plant, 1)
         return dataclasses.replace(sc, reference=ref)
 
     def __call__(self, value: float) -> str:
+        """Return the worst class over the judged segments at ``value`` (cached)."""
         from .scenarios import run_scenario, segment_rows
 
         if value in self.cache:
@@ -230,7 +233,7 @@ class ScenarioProbe:
         return worst
 
     def holds(self, verdict: str) -> bool:
-        """The verdict is one of the scan's accepted classes."""
+        """Tell whether the verdict is one of the scan's accepted classes."""
         return verdict in self.scan.accept
 
 
@@ -238,7 +241,7 @@ class ScenarioProbe:
 
 
 def bisect_row(job: MarginJob, scan: Scan, key, seek: str) -> dict:
-    """One margin row by :func:`find_flip` (``key``: (condition, controller) for a fixed fault, else a method)."""
+    """Compute one margin row by :func:`find_flip` (``key``: (condition, controller) or a scenario method)."""
     t0 = time.perf_counter()
     if scan.certified:
         cond, ctl = key
@@ -256,7 +259,8 @@ def bisect_row(job: MarginJob, scan: Scan, key, seek: str) -> dict:
             return {**row, "status": "not_estimable", "note": loop[1], "decided_by": "certified",
                     "wall_s": time.perf_counter() - t0}
     flip = find_flip(probe, probe.holds, seek, a, b, scan.point, scan.tol, scan.grid)
-    row.update(threshold=flip.threshold, lo=flip.lo, hi=flip.hi, status=flip.status, verdict_fail=flip.fail_verdict)
+    row.update(threshold=flip.threshold, lo=flip.lo, hi=flip.hi, status=flip.status,
+               verdict_fail=flip.fail_verdict)
     row.update(factor2(scan, probe, probe.holds, flip.lo, flip.hi, flip.status))
     verdicts = probe.cache
     row.update(n_evals=len(verdicts), n_undecided=sum(not _decisive(v) for v in verdicts.values()),

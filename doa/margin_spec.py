@@ -150,8 +150,8 @@ def _x0(p: Path, table: dict, plant: Plant) -> np.ndarray:
     else:
         x0 = np.asarray(_get(p, table, "x0", list, "a list of numbers", _REQUIRED, "margin."), dtype=float)
     if x0.shape != (plant.n,) or not np.all(np.isfinite(x0)) or not np.any(x0):
-        raise MarginError(f"{p}: field 'margin.x0': got {x0.tolist()}, expected {plant.n} finite numbers, not all "
-                          f"zero (the states {', '.join(plant.state_names)})")
+        raise MarginError(f"{p}: field 'margin.x0': got {x0.tolist()}, expected {plant.n} finite numbers, "
+                          f"not all zero (the states {', '.join(plant.state_names)})")
     return x0
 
 
@@ -160,7 +160,8 @@ def _condition(p: Path, c: dict, plant: Plant, pre: str) -> Condition:
         raise MarginError(f"{p}: field '{pre}': got {c!r}, expected a table like {{fault = \"none\"}}")
     unknown = sorted(set(c) - CONDITION_KEYS)
     if unknown:
-        raise MarginError(f"{p}: unknown field(s) {unknown} in {pre}; valid: {', '.join(sorted(CONDITION_KEYS))}")
+        raise MarginError(f"{p}: unknown field(s) {unknown} in {pre}; valid: "
+                          f"{', '.join(sorted(CONDITION_KEYS))}")
     fault = _get(p, c, "fault", str, "a fault name", _REQUIRED, pre + ".")
     plant.fault(fault)
     fp = {k: c[k] for k in FAULT_PARAMS if k in c}
@@ -181,9 +182,10 @@ def _range(p: Path, s: dict, pre: str, required: bool) -> tuple[float, float] | 
     r = _get(p, s, "range", list, "two numbers [lo, hi] with lo < hi", _REQUIRED if required else None, pre)
     if r is None:
         return None
-    if len(r) != 2 or not all(isinstance(v, _NUM) and not isinstance(v, bool) and math.isfinite(v) for v in r) \
-            or not r[0] < r[1]:
-        raise MarginError(f"{p}: field '{pre}range': got {r!r}, expected two finite numbers [lo, hi] with lo < hi")
+    numbers = all(isinstance(v, _NUM) and not isinstance(v, bool) and math.isfinite(v) for v in r)
+    if len(r) != 2 or not numbers or not r[0] < r[1]:
+        raise MarginError(f"{p}: field '{pre}range': got {r!r}, expected two finite numbers [lo, hi] with "
+                          f"lo < hi")
     return float(r[0]), float(r[1])
 
 
@@ -194,7 +196,8 @@ def parse_scan(p: Path, s: dict, i: int, job: dict, plant: Plant | None) -> Scan
         raise MarginError(f"{p}: field 'margin.scan[{i}]': got {s!r}, expected a table")
     unknown = sorted(set(s) - SCAN_KEYS)
     if unknown:
-        raise MarginError(f"{p}: unknown field(s) {unknown} in {pre[:-1]}; valid: {', '.join(sorted(SCAN_KEYS))}")
+        raise MarginError(f"{p}: unknown field(s) {unknown} in {pre[:-1]}; valid: "
+                          f"{', '.join(sorted(SCAN_KEYS))}")
     name = _get(p, s, "name", str, "a name", _REQUIRED, pre)
     scalar = _get(p, s, "scalar", str, "a scalar name", _REQUIRED, pre)
     if scalar not in SCALARS:
@@ -211,27 +214,32 @@ def parse_scan(p: Path, s: dict, i: int, job: dict, plant: Plant | None) -> Scan
         raise MarginError(f"{p}: scan {name!r} is a fixed fault: it needs 'margin.plant' and 'margin.x0'")
     unit = _get(p, s, "unit", str, "deg, or omit for the plant's unit", "", pre)
     if unit not in ("", "deg") or (unit and scalar != "stuck_position"):
-        raise MarginError(f"{p}: field '{pre}unit': got {unit!r}, expected 'deg' (stuck_position only) or no unit")
+        raise MarginError(f"{p}: field '{pre}unit': got {unit!r}, expected 'deg' (stuck_position only) or "
+                          f"no unit")
     seeks = _get(p, s, "seek", (str, list), "largest, smallest or both in a list", "largest", pre)
     seeks = tuple([seeks] if isinstance(seeks, str) else seeks)
     if not seeks or any(k not in SEEKS for k in seeks):
-        raise MarginError(f"{p}: field '{pre}seek': got {s.get('seek')!r}, expected largest, smallest or both")
+        raise MarginError(f"{p}: field '{pre}seek': got {s.get('seek')!r}, expected largest, smallest or "
+                          f"both")
     x0_estimated = scenario is None and scalar == "x0_scale"
     rng = _range(p, s, pre, required=not x0_estimated)
-    point = _get(p, s, "point", _NUM, "a number (the paper's value)", 1.0 if scalar == "x0_scale" else _REQUIRED,
-                 pre)
+    point = _get(p, s, "point", _NUM, "a number (the paper's value)",
+                 1.0 if scalar == "x0_scale" else _REQUIRED, pre)
     if rng is not None and not rng[0] <= point <= rng[1]:
-        raise MarginError(f"{p}: field '{pre}point': got {point!r}, expected a value in the range {list(rng)}")
+        raise MarginError(f"{p}: field '{pre}point': got {point!r}, expected a value in the range "
+                          f"{list(rng)}")
     if rng is not None and scalar in POSITIVE and not rng[0] > 0:
         raise MarginError(f"{p}: field '{pre}range': got {list(rng)}, expected positive values for {scalar}")
     if rng is not None and scalar == "event_time" and not (0 <= rng[0] and rng[1] < scenario.duration_s):
-        raise MarginError(f"{p}: field '{pre}range': got {list(rng)}, expected times in [0, {scenario.duration_s}) s")
+        raise MarginError(f"{p}: field '{pre}range': got {list(rng)}, expected times in [0, "
+                          f"{scenario.duration_s}) s")
     tol = _get(p, s, "tol", _NUM, "a relative tolerance in (0, 1)", job.get("tol", 1e-3), pre)
     if not 0 < tol < 1:
         raise MarginError(f"{p}: field '{pre}tol': got {tol!r}, expected a relative tolerance in (0, 1)")
     grid = _get(p, s, "grid", int, "a non-negative number of scan points", 0, pre)
     if grid < 0:
-        raise MarginError(f"{p}: field '{pre}grid': got {grid!r}, expected a non-negative number of scan points")
+        raise MarginError(f"{p}: field '{pre}grid': got {grid!r}, expected a non-negative number of scan "
+                          f"points")
     kw = dict(name=name, scalar=scalar, title=str(s.get("title", name)), unit=unit or UNITS[scalar],
               point=float(point), range=rng, seeks=seeks, tol=float(tol), grid=grid)
     if scenario is None:
@@ -255,7 +263,8 @@ def _certified_parts(p: Path, s: dict, pre: str, job: dict, plant: Plant, scalar
     if scalar in ("stuck_position", "limit_scale"):
         for c in conditions:
             if scalar in c.fault_params:
-                raise MarginError(f"{p}: field '{pre}conditions': condition {c.label!r} fixes {scalar}, the scalar "
+                raise MarginError(f"{p}: field '{pre}conditions': condition {c.label!r} fixes {scalar}, "
+                                  f"the scalar "
                                   "this scan bisects")
     if scalar in ("stuck_position", "limit_scale"):
         from .faultparams import apply_fault_params
@@ -289,14 +298,17 @@ def _scenario_parts(p: Path, s: dict, pre: str, sc, scalar: str) -> dict:
     seg = _get(p, s, "segment", (str, list), "a segment name or a list of them", names, pre)
     segs = tuple([seg] if isinstance(seg, str) else seg)
     if not segs or any(g not in names for g in segs):
-        raise MarginError(f"{p}: field '{pre}segment': got {seg!r}, expected names of the scenario's segments: "
+        raise MarginError(f"{p}: field '{pre}segment': got {seg!r}, expected names of the scenario's "
+                          f"segments: "
                           f"{', '.join(names)}")
     accept = tuple(_get(p, s, "accept", list, "a list of classes (stable, bounded)", ["stable"], pre))
     if not accept or any(a not in ("stable", "bounded") for a in accept):
-        raise MarginError(f"{p}: field '{pre}accept': got {list(accept)}, expected classes among stable, bounded")
+        raise MarginError(f"{p}: field '{pre}accept': got {list(accept)}, expected classes among stable, "
+                          f"bounded")
     event = None
     if scalar == "event_time":
-        e = _get(p, s, "event", int, f"a 1-based index into the scenario's {len(sc.events)} events", _REQUIRED, pre)
+        e = _get(p, s, "event", int, f"a 1-based index into the scenario's {len(sc.events)} events",
+                 _REQUIRED, pre)
         if not 1 <= e <= len(sc.events):
             raise MarginError(f"{p}: field '{pre}event': got {e!r}, expected an index in 1..{len(sc.events)}")
         event = e - 1
@@ -304,11 +316,13 @@ def _scenario_parts(p: Path, s: dict, pre: str, sc, scalar: str) -> dict:
     if scalar in ("stuck_position", "limit_scale"):
         fault = _get(p, s, "fault", str, "the name of the scenario fault to modify", _REQUIRED, pre)
         if scalar == "stuck_position" and len(sc.plant.fault(fault).stuck) != 1:
-            raise MarginError(f"{p}: field '{pre}fault': got {fault!r} with {len(sc.plant.fault(fault).stuck)} "
+            raise MarginError(f"{p}: field '{pre}fault': got {fault!r} with "
+                              f"{len(sc.plant.fault(fault).stuck)} "
                               "stuck actuators, expected a fault with one stuck actuator")
         sc.plant.fault(fault)
     if scalar in ("ref_period", "ref_radius") and sc.reference.get("kind", "zero") != "circle":
-        raise MarginError(f"{p}: field '{pre}scalar': got {scalar!r} on a scenario without a circle reference")
+        raise MarginError(f"{p}: field '{pre}scalar': got {scalar!r} on a scenario without a circle "
+                          f"reference")
     return dict(scenario=sc, methods=methods, segments=segs, accept=accept, event=event, fault=fault)
 
 
@@ -318,7 +332,8 @@ def parse_margin_job(table: dict, p: Path) -> MarginJob:
 
     unknown = sorted(set(table) - JOB_KEYS)
     if unknown:
-        raise MarginError(f"{p}: unknown field(s) {unknown} in [margin]; valid: {', '.join(sorted(JOB_KEYS))}")
+        raise MarginError(f"{p}: unknown field(s) {unknown} in [margin]; valid: "
+                          f"{', '.join(sorted(JOB_KEYS))}")
     name = _get(p, table, "name", str, "a name", _REQUIRED, "margin.")
     plant = x0 = None
     if "plant" in table:
@@ -326,7 +341,8 @@ def parse_margin_job(table: dict, p: Path) -> MarginJob:
         x0 = _x0(p, table, plant)
     fallback = _get(p, table, "fallback", str, "skip or simulated", "skip", "margin.")
     if fallback not in FALLBACKS:
-        raise MarginError(f"{p}: field 'margin.fallback': got {fallback!r}, expected one of {', '.join(FALLBACKS)}")
+        raise MarginError(f"{p}: field 'margin.fallback': got {fallback!r}, expected one of "
+                          f"{', '.join(FALLBACKS)}")
     max_steps = _get(p, table, "max_steps", int, "a positive integer", 2000, "margin.")
     jobs = _get(p, table, "jobs", int, "a positive integer", 2, "margin.")
     dur = _get(p, table, "sim_duration_s", _NUM, "a positive duration in seconds", 60.0, "margin.")

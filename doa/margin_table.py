@@ -1,4 +1,4 @@
-"""The declared schema of margin results and their Parquet I/O (written like estimates: atomic, with metadata).
+"""The declared schema of margin results and their Parquet I/O (atomic writes with metadata, like estimates).
 
 =================  ========  ===========================================================================
 column             type      meaning
@@ -55,15 +55,16 @@ MARGIN_SCHEMA = pa.schema([
     ("method", _S), ("controller", _S), ("seek", _S), ("direction", _S), ("threshold", _F), ("lo", _F),
     ("hi", _F), ("point", _F), ("verdict_point", _S), ("verdict_half", _S), ("verdict_double", _S),
     ("verdict_fail", _S),
-    ("fragile", pa.bool_()), ("status", _S), ("note", _S), ("n_evals", pa.int32()), ("n_undecided", pa.int32()),
-    ("wall_s", _F), ("d", pa.list_(_F)),
+    ("fragile", pa.bool_()), ("status", _S), ("note", _S), ("n_evals", pa.int32()),
+    ("n_undecided", pa.int32()), ("wall_s", _F), ("d", pa.list_(_F)),
 ])
 
 
 def row_template(scan, plant: str, condition: str, method: str, controller: str, seek: str) -> dict:
-    """A row with every column, the undecided ones empty."""
+    """Return a row with every column, the undecided ones empty."""
     return {"margin": scan.name, "scalar": scan.scalar, "unit": scan.unit, "decided_by": None, "plant": plant,
-            "condition": condition, "method": method, "controller": controller, "seek": seek, "direction": None,
+            "condition": condition, "method": method, "controller": controller, "seek": seek,
+            "direction": None,
             "threshold": np.nan, "lo": np.nan, "hi": np.nan, "point": scan.point, "verdict_point": None,
             "verdict_half": None, "verdict_double": None,
             "verdict_fail": None, "fragile": None, "status": None, "note": None,

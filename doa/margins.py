@@ -46,7 +46,8 @@ def run_margins(job: MarginJob, progress: Callable[[int, int, str], None] | None
         if scan.certified and scan.scalar == "x0_scale":
             groups += [(s, cond) for cond in scan.conditions]
         elif scan.certified:
-            tasks += [(s, (cond, c), seek) for cond in scan.conditions for c in scan.controllers for seek in scan.seeks]
+            tasks += [(s, (cond, c), seek) for cond in scan.conditions for c in scan.controllers
+                      for seek in scan.seeks]
         else:
             tasks += [(s, m, seek) for m in scan.methods for seek in scan.seeks]
     total, done = len(tasks) + len(groups), 0
@@ -60,7 +61,7 @@ def run_margins(job: MarginJob, progress: Callable[[int, int, str], None] | None
     if tasks:
         runner = Parallel(n_jobs=job.jobs, return_as="generator", batch_size=1)
         for (s, _, _), r in zip(tasks, runner(delayed(bisect_row)(job, job.scans[s], k, seek)
-                                              for s, k, seek in tasks)):
+                                              for s, k, seek in tasks), strict=True):
             rows.append((s, r))
             done += 1
             if progress:
