@@ -22,17 +22,13 @@ import math
 from typing import Callable
 
 import numpy as np
-import piqp
 import scipy.linalg
 
-from .errors import DoaError, unknown_name
+from .errors import AllocatorError, unknown_name
+from .outcomes import SOLVED
+from .qpsolver import dense_solver, status_of
 
-SOLVED = "solved"
 FIXED_TOL = 1e-12  # an actuator whose box is narrower than this is fixed at its bound
-
-
-class AllocatorError(DoaError):
-    """An allocator was given an invalid parameter."""
 
 
 def _weight(W, m: int, name: str) -> np.ndarray:
@@ -52,17 +48,6 @@ def _weight(W, m: int, name: str) -> np.ndarray:
     return W
 
 
-def _solver(eps: float) -> piqp.DenseSolver:
-    s = piqp.DenseSolver()
-    st = s.settings
-    st.verbose = False
-    st.compute_timings = False
-    st.eps_abs = eps
-    st.eps_rel = eps * 1e-2
-    st.max_iter = 200
-    return s
-
-
 def _solve(P, c, lo, hi, A=None, b=None, eps=1e-11, cache: dict | None = None, polish: bool = False
            ) -> tuple[np.ndarray, str]:
     """Box (and optionally equality) QP ``min ½u'Pu + c'u`` on piqp; ``cache`` keeps set-up solvers.
@@ -77,7 +62,7 @@ def _solve(P, c, lo, hi, A=None, b=None, eps=1e-11, cache: dict | None = None, p
     key = (P.shape[0], A is not None)
     entry = None if cache is None else cache.get(key)
     if entry is None:
-        s = _solver(eps)
+        s = dense_solver(eps, max_iter=200)
         s.setup(P, c, A, b, None, None, None, lo, hi)
         if cache is not None:
             cache[key] = (s, P.copy(), None if A is None else A.copy())
@@ -88,10 +73,10 @@ def _solve(P, c, lo, hi, A=None, b=None, eps=1e-11, cache: dict | None = None, p
         s.update(P=P if newP else None, c=c, A=A if newA else None, b=b, x_l=lo, x_u=hi)
         if newP or newA:
             cache[key] = (s, P.copy() if newP else P0, A.copy() if newA else A0)
-    st = s.solve()
+    status = status_of(s.solve())
     x = np.clip(s.result.x.copy(), lo, hi)  # interior-point iterate onto the box (moves it by < eps)
-    if st != piqp.PIQP_SOLVED:
-        return x, f"solver_failed:{st.name}"
+    if status != SOLVED:
+        return x, status
     return (_polish(P, c, lo, hi, x) if polish else x), SOLVED
 
 
@@ -122,13 +107,43 @@ def _polish(P, c, lo, hi, x, tol=1e-4, max_iter=20):
     return x
 
 
+def _reduced(B, v, lo, hi, u_d, W_u, W_v):
+    """The WLS problem in the free actuators (a box narrower than ``FIXED_TOL`` fixes an actuator at it).
+
+    Returns ``free`` (m,) mask, ``u`` (m,) with the fixed entries set, ``vf`` what the free actuators must
+    produce, ``Bf``, ``Hu``, ``cu`` (``||W_u(u - u_d)||² = uf'Hu uf + 2 cu'uf + const``), ``WvB`` and the
+    free bounds ``lf``, ``hf``.
+    """
+    if np.any(lo > hi + FIXED_TOL):
+        i = int(np.argmax(lo - hi))
+        raise AllocatorError(f"allocator bounds: lo[{i}] = {lo[i]:.6g} > hi[{i}] = {hi[i]:.6g}, expected lo <= hi")
+    free = hi - lo > FIXED_TOL
+    u = np.where(free, 0.0, (lo + hi) / 2)
+    vf = v - B[:, ~free] @ u[~free]  # what the free actuators must produce
+    Bf = B[:, free]
+    Wf = W_u[:, free]
+    Hu = Wf.T @ Wf
+    cu = Wf.T @ (W_u[:, ~free] @ u[~free] - W_u @ u_d)
+    return free, u, vf, Bf, Hu, cu, W_v @ Bf, lo[free], hi[free]
+
+
+def _defaults(B, u_d, W_u, W_v):
+    d, m = B.shape
+    u_d = np.zeros(m) if u_d is None else np.asarray(u_d, dtype=float)
+    return u_d, np.eye(m) if W_u is None else W_u, np.eye(d) if W_v is None else W_v
+
+
 def wls(B: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray, u_d: np.ndarray | None = None,
         W_u: np.ndarray | None = None, W_v: np.ndarray | None = None, gamma: float = 1e6,
-        cache: dict | None = None) -> tuple[np.ndarray, str]:
+        cache: dict | None = None, fast: bool = True) -> tuple[np.ndarray, str]:
     """QCAT's weighted-least-squares allocation, exactly (piqp).
 
     ``min ||W_u (u - u_d)||² + γ ||W_v (B u - v)||²`` s.t. ``lo <= u <= hi``; ``gamma=inf`` solves the
     sequential problem (least violation first, then ``||W_u (u - u_d)||`` over the least-violation set).
+
+    With finite ``gamma`` and ``fast`` (default), the unconstrained minimiser ``-P⁻¹c`` is tried first: when
+    it is inside the box it *is* the optimum of the strictly convex QP (the value piqp's iterate, polished
+    onto the all-free active set, is computed from), and piqp is not called.
 
     Parameters
     ----------
@@ -139,22 +154,8 @@ def wls(B: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray, u_d: np.nd
     -------
     u : (m,) inside the box; status : ``"solved"`` or ``"solver_failed:<piqp status>"``
     """
-    d, m = B.shape
-    u_d = np.zeros(m) if u_d is None else np.asarray(u_d, dtype=float)
-    W_u = np.eye(m) if W_u is None else W_u
-    W_v = np.eye(d) if W_v is None else W_v
-    if np.any(lo > hi + FIXED_TOL):
-        i = int(np.argmax(lo - hi))
-        raise AllocatorError(f"allocator bounds: lo[{i}] = {lo[i]:.6g} > hi[{i}] = {hi[i]:.6g}, expected lo <= hi")
-    free = hi - lo > FIXED_TOL
-    u = np.where(free, 0.0, (lo + hi) / 2)
-    vf = v - B[:, ~free] @ u[~free]  # what the free actuators must produce
-    Bf = B[:, free]
-    Wf = W_u[:, free]
-    Hu = Wf.T @ Wf  # ||W_u(u - u_d)||² in the free entries: uf'Hu uf + 2 cu'uf + const
-    cu = Wf.T @ (W_u[:, ~free] @ u[~free] - W_u @ u_d)
-    WvB = W_v @ Bf
-    lf, hf = lo[free], hi[free]
+    u_d, W_u, W_v = _defaults(B, u_d, W_u, W_v)
+    free, u, vf, Bf, Hu, cu, WvB, lf, hf = _reduced(B, v, lo, hi, u_d, W_u, W_v)
     if not free.any():
         return u, SOLVED
     if math.isinf(gamma):
@@ -175,9 +176,41 @@ def wls(B: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray, u_d: np.nd
             raise AllocatorError(f"allocator gamma: got {gamma!r}, expected a positive number or inf")
         P = Hu + gamma * WvB.T @ WvB
         c = cu - gamma * WvB.T @ (W_v @ vf)
-        uf, st = _solve(P, c, lf, hf, cache=cache, polish=True)
+        uf = np.linalg.solve(P, -c) if fast else None  # no bound active: the optimum itself
+        if fast and np.all(uf >= lf) and np.all(uf <= hf):
+            st = SOLVED
+        else:
+            uf, st = _solve(P, c, lf, hf, cache=cache, polish=True)
     u[free] = uf
     return u, st
+
+
+def unsaturated_map(B: np.ndarray, lo: np.ndarray, hi: np.ndarray, u_d: np.ndarray | None = None,
+                    W_u: np.ndarray | None = None, W_v: np.ndarray | None = None, gamma: float = 1e6
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The affine map ``u = Mv v + m0`` that :func:`wls` (finite ``gamma``) is wherever no bound is active.
+
+    With ``P = Hu + γ (W_v B_f)'(W_v B_f)`` over the free actuators ``f`` (the others fixed at their bound):
+    ``u_f = P⁻¹ (γ B_f'W_v'W_v (v - B_fix u_fix) - cu)``; it is the optimum exactly when it is inside the box.
+    For ``W_u = I``, ``u_d = 0`` and no fixed actuator, ``Mv = (I/γ + B'B)⁻¹ B'`` and ``m0 = 0``.
+
+    Returns
+    -------
+    Mv : (m, d), zero rows at fixed actuators; m0 : (m,), the fixed positions there; free : (m,) bool
+    """
+    if math.isinf(gamma):
+        raise AllocatorError("allocator gamma: got inf, expected a finite gamma (the sequential form has no "
+                             "single affine unsaturated map)")
+    d, m = B.shape
+    u_d, W_u, W_v = _defaults(B, u_d, W_u, W_v)
+    free, u, vf0, Bf, Hu, cu, WvB, _, _ = _reduced(B, np.zeros(d), lo, hi, u_d, W_u, W_v)
+    P = Hu + gamma * WvB.T @ WvB
+    Mv = np.zeros((m, d))
+    m0 = u.copy()
+    if free.any():
+        Mv[free] = np.linalg.solve(P, gamma * WvB.T @ W_v)
+        m0[free] = np.linalg.solve(P, -(cu - gamma * WvB.T @ (W_v @ vf0)))
+    return Mv, m0, free
 
 
 class QPAllocator:
@@ -207,6 +240,10 @@ class QPAllocator:
     def allocate(self, B, v, lo, hi, u_prev=None) -> tuple[np.ndarray, str]:
         """Actuator commands (m,) for ``v`` (d,) with effectiveness ``B`` (d, m) inside ``[lo, hi]``."""
         return wls(B, v, lo, hi, self.u_d, self.W_u, self.W_v, self.gamma, self.cache)
+
+    def unsaturated_map(self, B, lo, hi) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(Mv, m0, free)``: :meth:`allocate` is ``u = Mv v + m0`` while no bound is active (:func:`unsaturated_map`)."""
+        return unsaturated_map(B, lo, hi, self.u_d, self.W_u, self.W_v, self.gamma)
 
 
 class DynamicQPAllocator:

@@ -25,8 +25,8 @@ from joblib import Parallel, delayed, parallel_config
 
 from . import __version__
 from .closedloop import ClosedLoop
-from .controllers import controller_names
-from .errors import JobError, ResultsError, unknown_name
+from .controllers import check_estimable
+from .errors import JobError, ResultsError
 from .faultparams import apply_fault_params
 from .plant import Plant, load_plant
 from .rays import Rays, make_rays
@@ -72,9 +72,8 @@ class EstimateConfig:
             raise JobError(f"jobs: got {self.jobs!r}, expected a positive integer")
         if not (isinstance(self.r_cap, (int, float)) and self.r_cap > 0):
             raise JobError(f"r_cap: got {self.r_cap!r}, expected a positive radius")
-        for c in self.controllers:
-            if c not in controller_names():
-                raise unknown_name("controller", c, controller_names())
+        for c in self.controllers:  # registered and estimable (aliases are expanded by resolve_controllers)
+            check_estimable(c, "controllers")
         if self.backend not in ("loky", "dask"):
             raise JobError(f"backend: got {self.backend!r}, expected one of loky, dask")
         if self.backend == "dask" and not self.scheduler:

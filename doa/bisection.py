@@ -12,11 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .closedloop import CONVERGED, DIVERGED, UNDECIDED, ClosedLoop, estimable_controllers  # noqa: F401
-
-# ray statuses
-OK, CAPPED, NOT_STAR = "ok", "capped", "not_star_shaped"
-RAY_STATUSES = (OK, CAPPED, UNDECIDED, NOT_STAR, "solver_failed")
+from .closedloop import ClosedLoop
+from .outcomes import CAPPED, CONVERGED, DIVERGED, NOT_STAR, OK, RAY_STATUSES, SOLVER_FAILED, UNDECIDED  # noqa: F401
 
 STAR_CHECK = (0.25, 0.5, 0.75)  # fractions of r_lo re-simulated to catch non-star-shaped rays
 RETRY_BUDGET = 4  # an undecided run is retried once with this many times the budget
@@ -82,7 +79,7 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
             elif out == UNDECIDED:
                 status, r_hi, r_und = UNDECIDED, np.inf, r
             else:
-                status, r_hi = "solver_failed", np.inf
+                status, r_hi = SOLVER_FAILED, np.inf
             break
     # invariant: r_lo converged (or is 0), r_hi diverged or is r_ncr, r_lo < r_hi
     while status == OK and r_hi - r_lo > tol * r_hi:
@@ -96,12 +93,12 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
         elif out == UNDECIDED:
             status, r_und = UNDECIDED, r
         else:
-            status = "solver_failed"
+            status = SOLVER_FAILED
     if status == OK and r_lo > 0:
         for frac in STAR_CHECK:
             out = sim(frac * r_lo)
             if out != CONVERGED:
-                status = NOT_STAR if out == DIVERGED else (UNDECIDED if out == UNDECIDED else "solver_failed")
+                status = NOT_STAR if out == DIVERGED else (UNDECIDED if out == UNDECIDED else SOLVER_FAILED)
                 r_und = frac * r_lo if out == UNDECIDED else r_und
                 break
     return RayResult(r_lo, r_hi, r_ncr, status, n_sims, n_steps, n_bisect, time.perf_counter() - t0, r_und)

@@ -16,7 +16,7 @@ from typing import Callable, Optional
 import numpy as np
 import typer
 
-from .errors import DoaError, JobError
+from .errors import DoaError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Domain-of-attraction estimation for FCA-MPC versus standard MPC (over-actuated plants).")
@@ -220,7 +220,9 @@ def _run_estimate(cfg, figures: Optional[Path], quiet: bool):
 def estimate_cmd(
     plant: str = typer.Option("mimo2x5", help="Plant name or path."),
     fault: Optional[list[str]] = typer.Option(None, help="Fault scenario; repeatable (default: all)."),
-    controller: str = typer.Option("both", help="fca, standard or both."),
+    controller: Optional[list[str]] = typer.Option(
+        None, help="Controller: an estimable registered name, all (every estimable one) or both (fca and "
+                   "standard); repeatable (default: fca and standard)."),
     rays: str = typer.Option("grid:32", help="grid:K (output plane) or sphere:K (whole state space)."),
     outputs: Optional[str] = typer.Option(None, help="Two output indices i,j for grid rays (default 0,1)."),
     directions: Optional[Path] = typer.Option(None, help="File (.npy/.csv) of state-space directions, one per row."),
@@ -236,14 +238,13 @@ def estimate_cmd(
 ):
     """Estimate domains of attraction by bisection over rays; write Parquet, figures and a summary."""
     from .batch import CONTROLLER_CHOICES, EstimateConfig
+    from .controllers import resolve_controllers
     from .plant import load_plant
     from .rays import parse_outputs
 
-    choices = {"both": CONTROLLER_CHOICES, "fca": ("fca",), "standard": ("standard",)}
-    if controller not in choices:
-        raise JobError(f"--controller: got {controller!r}, expected one of fca, standard, both")
+    controllers = resolve_controllers(controller or CONTROLLER_CHOICES, "--controller")
     p = load_plant(plant)
-    cfg = EstimateConfig(plant=plant, faults=tuple(fault or ()), controllers=choices[controller], rays=rays,
+    cfg = EstimateConfig(plant=plant, faults=tuple(fault or ()), controllers=controllers, rays=rays,
                          outputs=parse_outputs(outputs, p.k), directions=str(directions) if directions else None,
                          tol=tol, seed=seed, max_steps=max_steps, jobs=jobs,
                          out=str(out) if out else None, backend=backend, scheduler=scheduler)

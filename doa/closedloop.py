@@ -13,24 +13,14 @@ from __future__ import annotations
 import numpy as np
 
 from .certificates import NullControllableRegion, TerminalCertificate, null_controllable_region
-from .controllers import SOLVED, make_controller
+from .controllers import estimable_controllers, is_estimable, make_controller
 from .controllers.base import CondensedMPC
 from .controllers.mpc import MPCController
-from .errors import DoaError, FaultError
+from .controllers.protocols import OFFSET_TOL, near_origin_law
+from .errors import ControllerError, DoaError, FaultError
 from .fastloop import FusedLoop
+from .outcomes import CONVERGED, DIVERGED, SOLVED, UNDECIDED
 from .plant import Plant
-
-CONVERGED, DIVERGED, UNDECIDED = "converged", "diverged", "undecided"
-ESTIMATOR_METHODS = ("v_range", "free_region")  # what a controller class must offer to be estimated
-ESTIMATOR_NEEDS = (*ESTIMATOR_METHODS, "A_cl")  # ... and its instances (A_cl: the unconstrained closed loop)
-EQUILIBRIUM_TOL = 1e-10  # largest |x+| at x = 0 of the unconstrained law for the origin to count as equilibrium
-
-
-def estimable_controllers() -> list[str]:
-    """Registered controllers the estimator can use (they offer :data:`ESTIMATOR_NEEDS`)."""
-    from .controllers.base import _REGISTRY
-
-    return sorted(n for n, cls in _REGISTRY.items() if all(hasattr(cls, a) for a in ESTIMATOR_METHODS))
 
 
 class ClosedLoop:
@@ -51,21 +41,21 @@ class ClosedLoop:
                            "certificates assume a constant B; use a plant with a constant effectiveness")
         self.plant = plant
         self.ctl = make_controller(controller, plant, fault, **(params or {}))
-        missing = [a for a in ESTIMATOR_NEEDS if not hasattr(self.ctl, a)]
-        if missing:
-            raise DoaError(f"controller {controller!r} cannot be used by the estimator: it has no "
-                           f"{', '.join(missing)} (no fixed admissible set of virtual controls, or no linear law "
-                           f"near the origin); estimable controllers: {', '.join(estimable_controllers())}")
-        a_cl = getattr(self.ctl, "a_cl", None)
-        if a_cl is not None and np.abs(a_cl).max() > EQUILIBRIUM_TOL:
-            # x+ = A_cl x + a_cl near the origin: the loop settles at an offset, nothing reaches the origin,
-            # and a terminal set for x+ = A_cl x would certify convergence falsely
+        if not is_estimable(self.ctl):  # the controller declares its capabilities (controllers.Estimable)
+            reason = getattr(self.ctl, "not_estimable_reason", "no fixed admissible set of virtual controls, "
+                             "or no affine law near the origin")
+            raise ControllerError(f"controller {controller!r} cannot be used by the estimator: {reason}; "
+                                  f"estimable controllers: {', '.join(estimable_controllers())}")
+        law = near_origin_law(self.ctl)  # x+ = A_cl x + a_cl near the origin, settling at law.x_eq
+        if np.abs(law.x_eq).max() > OFFSET_TOL:
+            # the loop settles at an offset: nothing reaches the origin (an offset below OFFSET_TOL, e.g. the
+            # 1/gamma residual of the qp allocator, counts as convergence to x_eq, certified by law's region)
             raise FaultError(f"controller {controller!r} under fault {fault_name!r} does not have the origin as "
-                             f"an equilibrium (its unconstrained move at x = 0 pushes the state by "
-                             f"{np.abs(a_cl).max():.3g}; e.g. the naive u'Ru target with a stuck actuator): "
+                             f"an equilibrium (its law near the origin settles at an offset of "
+                             f"{np.abs(law.x_eq).max():.3g}; e.g. the naive u'Ru target with a stuck actuator): "
                              "its domain of attraction of the origin is empty")
         self.ncr: NullControllableRegion = null_controllable_region(plant.A, plant.Bv, self.ctl.v_range)
-        self.cert = TerminalCertificate(self.ctl.A_cl, *self.ctl.free_region())
+        self.cert = TerminalCertificate(law.A_cl, law.Gx, law.lo, law.hi)
         self.max_steps = max_steps
         self.lo, self.hi = fault.pinned()
         self.ABv = plant.Bv @ fault.B_eff(plant.B)

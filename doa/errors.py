@@ -27,6 +27,18 @@ class ResultsError(DoaError):
     """A results file is missing, unreadable or not written by this tool."""
 
 
+class ScenarioError(JobError):
+    """A scenario job file is invalid."""
+
+
+class AllocatorError(DoaError):
+    """An allocator was given an invalid parameter."""
+
+
+class ControllerError(DoaError):
+    """A controller name, parameter or capability does not fit the request (e.g. a non-estimable controller)."""
+
+
 def unknown_name(kind: str, name: str, valid) -> DoaError:
     """Return the error for an unknown registry name, listing the valid ones."""
     return DoaError(f"unknown {kind} {name!r}; valid: {', '.join(sorted(valid))}")

@@ -17,10 +17,9 @@ from __future__ import annotations
 import numpy as np
 
 from .fastqp import Entry
+from .outcomes import CONVERGED, DIVERGED, SOLVED, UNDECIDED
 
 CLIP_TOL = 1e-12  # a command this close outside its limit is applied unclipped
-CONVERGED, DIVERGED, UNDECIDED = "converged", "diverged", "undecided"
-SOLVED = "solved"
 
 
 class FusedLoop:

@@ -5,7 +5,7 @@ A job file holds one top-level table naming its kind.  ``[estimate]`` keys mirro
     [estimate]
     plant = "mimo2x5"
     faults = ["none", "tighter", "stuck"]     # default: every fault of the plant
-    controllers = ["fca", "standard"]
+    controllers = ["fca", "standard"]         # any estimable controller; "all" = every one, "both" = these two
     rays = "grid:64"                          # or "sphere:K"; or directions = "file.npy"
     outputs = [0, 1]
     tol = 1e-3
@@ -26,7 +26,8 @@ import tomllib
 from pathlib import Path
 from typing import Callable
 
-from .batch import EstimateConfig
+from .batch import CONTROLLER_CHOICES, EstimateConfig
+from .controllers import resolve_controllers
 from .errors import JobError
 
 ESTIMATE_KEYS = {"plant", "faults", "controllers", "rays", "outputs", "directions", "tol", "seed",
@@ -73,8 +74,8 @@ def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, 
     kw = dict(
         plant=_typed(p, table, "plant", str, "a plant name", None),
         faults=tuple(_typed(p, table, "faults", list, "a list of fault names", [])),
-        controllers=tuple(_typed(p, table, "controllers", list, "a list of controller names",
-                                 ["fca", "standard"])),
+        controllers=resolve_controllers(_typed(p, table, "controllers", list, "a list of controller names",
+                                               list(CONTROLLER_CHOICES)), f"{p}: field 'estimate.controllers'"),
         rays=_typed(p, table, "rays", str, "a ray spec grid:K or sphere:K", "grid:32"),
         outputs=tuple(outputs),
         directions=_typed(p, table, "directions", str, "a path", None),

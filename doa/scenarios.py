@@ -37,17 +37,13 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .errors import JobError
+from .errors import JobError, ScenarioError
 from .plant import Plant, load_plant
 from .simulation import Event, SimulationSpec, cost_js, simulate
 
 STABLE_TOL = 0.05  # stable: final-10% error <= 5% of the segment's peak error
 UNSTABLE_TOL = 0.5  # unstable: blew up, or final-10% error > 50% of the peak
 BLOWUP = 1e6  # |x|_inf beyond which a run is stopped as diverged
-
-
-class ScenarioError(JobError):
-    """A scenario job file is invalid."""
 
 
 @dataclass(frozen=True)

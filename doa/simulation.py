@@ -14,8 +14,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from .controllers import SOLVED, make_controller
+from .controllers import make_controller
 from .errors import DoaError
+from .outcomes import SOLVED
 from .plant import Plant
 
 EVENT_KINDS = ("fault", "stick", "reset")

@@ -6,7 +6,6 @@ linear algebra, piqp), not pandas, pyarrow or joblib.
 
 from __future__ import annotations
 
-import inspect
 import json
 from collections import OrderedDict
 
@@ -14,20 +13,14 @@ import numpy as np
 
 from .bisection import search_ray
 from .closedloop import ClosedLoop
+from .controllers import controller_params
 from .errors import JobError
 from .plant import Plant
 
 
-def _accepted(controller: str) -> list[str]:
-    from .controllers.base import _REGISTRY
-
-    sig = inspect.signature(_REGISTRY[controller].__init__)
-    return [n for n in sig.parameters if n not in ("self", "plant", "fault")]
-
-
 def check_params(controllers, params: dict) -> None:
     """A parameter no listed controller accepts is an error listing the valid ones."""
-    valid = sorted({n for c in controllers for n in _accepted(c)})
+    valid = sorted({n for c in controllers for n in controller_params(c)})
     unknown = sorted(set(params) - set(valid))
     if unknown:
         raise JobError(f"unknown controller parameter(s) {unknown} for {', '.join(controllers)}; "
@@ -36,7 +29,7 @@ def check_params(controllers, params: dict) -> None:
 
 def params_for(controller: str, params: dict) -> dict:
     """The parameters ``controller`` accepts (e.g. ``target`` reaches ``standard`` only, ``W_p`` ``fca`` only)."""
-    names = set(_accepted(controller))
+    names = set(controller_params(controller))
     return {k: v for k, v in params.items() if k in names}
 
 

@@ -59,12 +59,21 @@ CASES = {
                           "missing required field 'estimate.plant'"),
     "unknown plant": (lambda t: EST + ["--plant", "nope"], "unknown plant 'nope'; valid: admire, mimo2x5"),
     "unknown fault": (lambda t: EST + ["--fault", "melted"], "unknown fault of plant 'mimo2x5': 'melted'; valid: none"),
-    "unknown controller": (lambda t: EST + ["--controller", "pid"], "--controller: got 'pid', expected one of fca"),
+    "unknown controller": (lambda t: EST + ["--controller", "pid"],
+                           "--controller: got 'pid', expected one of fca, standard, unconstrained, all, both"),
     "unknown controller in job": (lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\ncontrollers = ["pid"]\n')],
-                                  "unknown controller 'pid'; valid: "),
+                                  "field 'estimate.controllers': got 'pid', expected one of fca, standard, "
+                                  "unconstrained, all, both"),
     "controller the estimator cannot use": (
-        lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\ncontrollers = ["unconstrained"]\n')],
-        "controller 'unconstrained' cannot be used by the estimator: it has no v_range, free_region"),
+        lambda t: EST + ["--controller", "fca", "--controller", "dynamic-fca"],
+        "--controller: got 'dynamic-fca', a controller the estimator cannot use"),
+    "controller the estimator cannot use in job": (
+        lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\ncontrollers = ["all", "dynamic-fca"]\n')],
+        "field 'estimate.controllers': got 'dynamic-fca', a controller the estimator cannot use"),
+    "controller parameters the estimator cannot use": (
+        lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\ncontrollers = ["unconstrained"]\n'
+                                      'rays = "grid:2"\n[estimate.params]\nallocator = "dynamic-qp"\n')],
+        "controller 'unconstrained' cannot be used by the estimator: its allocator 'dynamic-qp' depends on u(t-1)"),
     "position-dependent plant to the estimator": (lambda t: EST + ["--plant", "planar_robot"],
                                                   "position-dependent effectiveness B(x)"),
     "unknown ray spec": (lambda t: EST + ["--rays", "cube:4"], "unknown ray spec 'cube:4'; valid: grid:K, sphere:K"),

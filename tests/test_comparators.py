@@ -192,3 +192,69 @@ def test_dynamic_fca_without_rate_limits_is_an_error(admire):
     fault = dataclasses.replace(admire.fault("none"), rate=None)
     with pytest.raises(DoaError, match="dynamic-fca needs rate limits"):
         make_controller("dynamic-fca", admire, fault)
+
+
+@pytest.mark.parametrize("plant_name, fault", [("mimo2x5", "none"), ("mimo2x5", "stuck"), ("admire", "stuck")])
+def test_unsaturated_map_is_the_qp_allocator_where_no_bound_is_active(plant_name, fault):
+    """``u = Mv v + m0``: for W_u = I, u_d = 0 its free part is ``(I/γ + B_f'B_f)⁻¹ B_f'(v - v_fix)``; it equals
+    piqp's allocation wherever it is inside the box, and never where it is not."""
+    plant = load_plant(plant_name)
+    f = plant.fault(fault)
+    B, (lo, hi) = plant.B, f.pinned()
+    d, m = B.shape
+    alloc = QPAllocator(m, d)
+    Mv, m0, free = alloc.unsaturated_map(B, lo, hi)
+    Bf, fix = B[:, free], ~free
+    v_fix = B[:, fix] @ lo[fix]
+    closed = np.linalg.solve(np.eye(free.sum()) / 1e6 + Bf.T @ Bf, Bf.T)  # an independent formula
+    np.testing.assert_allclose(Mv[free], closed, atol=1e-9)  # cond(I + γ B'B) ~ γ: errors ~ 1e-16 γ
+    np.testing.assert_allclose(m0[free], -closed @ v_fix, atol=1e-9)
+    assert np.array_equal(m0[fix], lo[fix]) and not Mv[fix].any()
+    rng = np.random.default_rng(1)
+    seen = set()
+    for scale in (0.01, 0.1, 1.0, 5.0):
+        for _ in range(10):
+            v = rng.normal(size=d) * scale
+            u_lin = Mv @ v + m0
+            u, status = wls(B, v, lo, hi, fast=False)
+            inside = bool(np.all(u_lin[free] >= lo[free]) and np.all(u_lin[free] <= hi[free]))
+            seen.add(inside)
+            assert status == "solved"
+            if inside:
+                np.testing.assert_allclose(u, u_lin, atol=1e-10)
+            else:
+                assert np.abs(u - u_lin).max() > 1e-9
+    assert seen == {True, False}
+
+
+@pytest.mark.parametrize("plant_name, fault", [("mimo2x5", "stuck"), ("admire", "none"), ("admire", "tighter")])
+def test_fast_path_equals_the_piqp_path(plant_name, fault):
+    """The exact fast path (the unconstrained minimiser when it is inside the box) against piqp + polish."""
+    plant = load_plant(plant_name)
+    lo, hi = plant.fault(fault).pinned()
+    d, m = plant.B.shape
+    rng = np.random.default_rng(5)
+    W_u = rng.uniform(0.5, 2.0, m)
+    u_d = np.clip(rng.normal(size=m) * 0.01, lo, hi)
+    alloc = QPAllocator(m, d, W_u=W_u, u_d=u_d)
+    n_fast = 0
+    for scale in (0.005, 0.05, 0.5, 5.0):
+        for _ in range(10):
+            v = rng.normal(size=d) * scale
+            fast, s1 = wls(plant.B, v, lo, hi, u_d, alloc.W_u, alloc.W_v, 1e6, {}, fast=True)
+            slow, s2 = wls(plant.B, v, lo, hi, u_d, alloc.W_u, alloc.W_v, 1e6, {}, fast=False)
+            assert s1 == s2 == "solved"
+            np.testing.assert_allclose(fast, slow, atol=1e-12)
+            Mv, m0, _ = alloc.unsaturated_map(plant.B, lo, hi)
+            n_fast += bool(np.allclose(fast, Mv @ v + m0, atol=1e-12))
+    assert 5 < n_fast < 35  # both branches taken
+
+
+def test_unconstrained_shares_the_condensed_builder_with_fca():
+    """One condensed-MPC builder: the unconstrained MPC's Hessian and linear term are FCA-MPC's, bit for bit."""
+    from doa.controllers.comparators import _condensed
+
+    plant = load_plant("mimo2x5")
+    fca = make_controller("fca", plant, plant.fault("none"))
+    P, Lx, Lw = _condensed(plant, fca.N, plant.defaults.Q, plant.defaults.R_v)
+    assert np.array_equal(P, fca.qp.P) and np.array_equal(Lx, fca.qp.Lx) and np.array_equal(Lw, fca.qp.Lw)

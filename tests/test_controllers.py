@@ -148,3 +148,20 @@ def test_fca_never_asks_for_an_infeasible_allocation(mimo):
     vd = rec[["vd_0", "vd_1"]].to_numpy()
     v = rec[["v_0", "v_1"]].to_numpy()
     np.testing.assert_allclose(v, vd, atol=1e-6)
+
+
+def test_one_piqp_factory_one_outcome_module_one_error_module():
+    """The piqp settings, the outcome constants and the error classes are each defined in one module."""
+    import re
+
+    from .conftest import REPO
+
+    for path in (REPO / "doa").rglob("*.py"):
+        text = path.read_text()
+        if path.name != "qpsolver.py":
+            assert "piqp.DenseSolver(" not in text and ".eps_abs =" not in text, path
+        if path.name != "outcomes.py":
+            assert not re.search(r"^(SOLVED|CONVERGED|DIVERGED|UNDECIDED|OK|CAPPED|NOT_STAR|RAY_STATUSES)\b[\w, ]*=",
+                                 text, re.M), path
+        if path.name != "errors.py":
+            assert not re.search(r"^class \w+Error\(", text, re.M), path

@@ -1,9 +1,30 @@
-"""Controllers, pluggable by name: ``make_controller(name, plant, fault, **params)``."""
+"""Controllers, pluggable by name: ``make_controller(name, plant, fault, **params)``.
 
+The protocols (:class:`Controller`, :class:`Estimable`) and the public registry lookups are in
+:mod:`doa.controllers.protocols`; importing this package registers ``fca``, ``standard``, ``unconstrained``
+and ``dynamic-fca``.
+"""
+
+from ..outcomes import SOLVED
 from . import (
     comparators,  # noqa: F401  (registers unconstrained, dynamic-fca)
     mpc,  # noqa: F401  (registers fca, standard)
 )
-from .base import SOLVED, Controller, Move, controller_names, make_controller, register
+from .protocols import (
+    Controller,
+    Estimable,
+    Move,
+    check_estimable,
+    controller_class,
+    controller_names,
+    controller_params,
+    estimable_controllers,
+    is_estimable,
+    make_controller,
+    register,
+    resolve_controllers,
+)
 
-__all__ = ["SOLVED", "Controller", "Move", "controller_names", "make_controller", "register"]
+__all__ = ["SOLVED", "Controller", "Estimable", "Move", "check_estimable", "controller_class", "controller_names",
+           "controller_params", "estimable_controllers", "is_estimable", "make_controller", "register",
+           "resolve_controllers"]

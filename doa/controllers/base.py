@@ -1,70 +1,23 @@
-"""Controller protocol, registry, and the condensed MPC quadratic program shared by the MPC controllers.
+"""The condensed MPC quadratic program shared by the MPC controllers (one builder, one solver).
 
-A controller is built for one plant and one actuator condition and answers one question per step:
-``step(x, u_prev) -> Move``.  Register a new one with :func:`register`; :func:`make_controller` builds it by
-name (an unknown name lists the valid ones).
+:func:`condensed_cost` condenses the output-regulation cost of eq. 16 over a horizon; :func:`condense` adds the
+constraints and returns a :class:`CondensedMPC` on piqp (set up by :func:`doa.qpsolver.dense_solver`) with its
+exact active-set cache (:mod:`doa.fastqp`).  The controller protocol and registry are in
+:mod:`doa.controllers.protocols`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, NamedTuple, Protocol
+from typing import NamedTuple
 
 import numpy as np
-import piqp
 
-from ..errors import unknown_name
 from ..fastqp import ActiveSetCache
-from ..plant import Fault, Plant
-
-SOLVED = "solved"
-
-
-class Move(NamedTuple):
-    """One controller decision.
-
-    v_d : ndarray (d,) desired virtual control; u : ndarray (m,) actuator commands;
-    status : ``"solved"`` or ``"solver_failed:<piqp status>"``.
-    """
-
-    v_d: np.ndarray
-    u: np.ndarray
-    status: str
-
-
-class Controller(Protocol):
-    """What the simulator needs of a controller."""
-
-    name: str
-
-    def step(self, x: np.ndarray, u_prev: np.ndarray | None = None, ref: np.ndarray | None = None) -> Move:
-        """Decide the move at state ``x`` (n,); ``u_prev`` (m,) the last position; ``ref`` (N k,) future outputs."""
-
-
-_REGISTRY: dict[str, Callable[..., Controller]] = {}
-
-
-def register(name: str):
-    """Class decorator registering a controller factory under ``name``."""
-
-    def deco(cls):
-        cls.name = name
-        _REGISTRY[name] = cls
-        return cls
-
-    return deco
-
-
-def controller_names() -> list[str]:
-    """Registered controller names."""
-    return sorted(_REGISTRY)
-
-
-def make_controller(name: str, plant: Plant, fault: Fault, **params) -> Controller:
-    """Build the controller registered as ``name`` for ``plant`` under ``fault``."""
-    if name not in _REGISTRY:
-        raise unknown_name("controller", name, _REGISTRY)
-    return _REGISTRY[name](plant, fault, **params)
+from ..outcomes import SOLVED
+from ..plant import Plant
+from ..qpsolver import dense_solver, status_of
+from .protocols import Move, controller_names, make_controller, register  # noqa: F401  (re-exported)
 
 
 def prediction(A: np.ndarray, Bin: np.ndarray, C: np.ndarray, N: int, w: np.ndarray | None = None):
@@ -125,13 +78,7 @@ class CondensedMPC:
     eps: float = 1e-12  # piqp eps_abs (eps_rel = eps * 1e-2): first moves exact to ~1e-9
 
     def __post_init__(self):
-        self.solver = piqp.DenseSolver()
-        s = self.solver.settings
-        s.verbose = False
-        s.compute_timings = False
-        s.eps_abs = self.eps
-        s.eps_rel = self.eps * 1e-2
-        s.max_iter = 500
+        self.solver = dense_solver(self.eps, max_iter=500)
         P = np.asfortranarray(self.P)
         c = np.ascontiguousarray(self.c0)
         if self.G is None:
@@ -182,10 +129,8 @@ class CondensedMPC:
         if ref is not None:
             c = c + self.Lw @ ref
         self.solver.update(c=c)
-        st = self.solver.solve()
-        if st != piqp.PIQP_SOLVED:
-            return self.solver.result.x.copy(), f"solver_failed:{st.name}"
-        return self.solver.result.x.copy(), SOLVED
+        status = status_of(self.solver.solve())
+        return self.solver.result.x.copy(), status
 
     def ref_cache(self) -> ActiveSetCache:
         """The active-set cache over the extended parameter ``[x; ref]`` (built on first use)."""
@@ -200,13 +145,27 @@ class CondensedMPC:
         return G, self.lo, self.hi
 
 
-def condense(plant: Plant, Bin: np.ndarray, Q: np.ndarray, R: np.ndarray, N: int,
-             z_star: np.ndarray, w: np.ndarray | None, G, lo, hi) -> CondensedMPC:
+class CondensedCost(NamedTuple):
+    """``½ z'Pz + (Lx x + c0 + Lw W)'z`` (constant dropped): the condensed cost of eq. 16/19.
+
+    P : (N p, N p); Lx : (N p, n); c0 : (N p,); Lw : (N p, N k), the term of a stacked output reference W
+    """
+
+    P: np.ndarray
+    Lx: np.ndarray
+    c0: np.ndarray
+    Lw: np.ndarray
+
+
+def condensed_cost(plant: Plant, Bin: np.ndarray, Q: np.ndarray, R: np.ndarray, N: int,
+                   z_star: np.ndarray | None = None, w: np.ndarray | None = None) -> CondensedCost:
     """Condense the output-regulation cost of eq. 16 for decision ``z_j`` with input matrix ``Bin``.
 
-    Cost ``sum_j y_j'Q y_j + (z_{j-1} - z*)'R(z_{j-1} - z*)``, ``j = 1..N``; ``z_star`` has shape (p,).
+    Cost ``sum_j y_j'Q y_j + (z_{j-1} - z*)'R(z_{j-1} - z*)``, ``j = 1..N``; ``z_star`` (p,) defaults to 0,
+    ``w`` (n,) is a constant additive input of the state equation (e.g. ``B_v v_st`` of a stuck actuator).
     """
     H, S, y_w = prediction(plant.A, Bin, plant.C, N, w)
+    z_star = np.zeros(Bin.shape[1]) if z_star is None else z_star
     Qb = np.kron(np.eye(N), Q)
     Rb = np.kron(np.eye(N), R)
     SQ = S.T @ Qb
@@ -214,4 +173,11 @@ def condense(plant: Plant, Bin: np.ndarray, Q: np.ndarray, R: np.ndarray, N: int
     P = (P + P.T) / 2
     Lx = SQ @ H
     c0 = SQ @ y_w - Rb @ np.tile(z_star, N)
-    return CondensedMPC(P, Lx, c0, G, lo, hi, Lw=-SQ)
+    return CondensedCost(P, Lx, c0, -SQ)
+
+
+def condense(plant: Plant, Bin: np.ndarray, Q: np.ndarray, R: np.ndarray, N: int,
+             z_star: np.ndarray, w: np.ndarray | None, G, lo, hi) -> CondensedMPC:
+    """:func:`condensed_cost` with the constraints ``lo <= G z <= hi`` (box bounds when ``G`` is None)."""
+    cost = condensed_cost(plant, Bin, Q, R, N, z_star, w)
+    return CondensedMPC(cost.P, cost.Lx, cost.c0, G, lo, hi, Lw=cost.Lw)

@@ -14,14 +14,18 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-import piqp
 
 from ..allocation import Allocator, build_allocator
-from ..allocators import make_allocator
+from ..allocators import QPAllocator, make_allocator
 from ..errors import DoaError
 from ..plant import Fault, Plant
-from .base import SOLVED, Move, prediction, register
+from ..qpsolver import dense_solver, status_of
+from .base import condensed_cost
+from .mpc import check_mpc_params
+from .protocols import Move, attainable_range, register
 
 
 def _weights(plant: Plant, Q, R):
@@ -33,11 +37,8 @@ def _weights(plant: Plant, Q, R):
 
 def _condensed(plant: Plant, N: int, Q: np.ndarray, R: np.ndarray):
     """Hessian ``P`` (N d, N d) and linear terms ``Lx`` (N d, n), ``Lw`` (N d, N k) of eq. 19 with v* = 0."""
-    H, S, _ = prediction(plant.A, plant.Bv, plant.C, N)
-    Qb = np.kron(np.eye(N), Q)
-    SQ = S.T @ Qb
-    P = SQ @ S + np.kron(np.eye(N), R)
-    return (P + P.T) / 2, SQ @ H, -SQ
+    cost = condensed_cost(plant, plant.Bv, Q, R, N)
+    return cost.P, cost.Lx, cost.Lw
 
 
 def dynamic_allocator(plant: Plant, fault: Fault, x: np.ndarray, u_prev: np.ndarray, lo: np.ndarray,
@@ -68,17 +69,28 @@ class UnconstrainedMPC:
     ----------
     plant, fault : the plant and its actuator condition
     allocator : ``"qp"`` (default) or ``"dynamic-qp"``
-    N : horizon (default: the plant's); Q (k, k), R (d, d): weights (default: the plant's Q and R_v)
+    N : horizon (default: the plant's); Q_scale, R_scale : multiply Q and R
+    Q (k, k), R (d, d): weights (default: the plant's Q and R_v)
     rates : fold the rate limits of eq. 9 into the allocator's box (default: only for ``dynamic-qp``)
     allocator_params : dict passed to the allocator (``gamma``, ``W_u``, ``W_v``, ``W_1``, ``W_2``, ``S``)
+
+    Estimable (:class:`~doa.controllers.protocols.Estimable`) with the static ``qp`` allocator (finite
+    ``gamma``, no rate limits) on a constant ``B``: its admissible set is the attainable set
+    ``{B_eff u : u in the pinned box}``; near the origin the allocator is the affine map ``u = Mv v + m0`` of
+    :func:`doa.allocators.unsaturated_map`, so ``x+ = (A + B_v B_eff Mv K) x + B_v B_eff m0`` wherever
+    ``Mv K x + m0`` is inside the box (the MPC itself has no constraint; only the allocation saturates).
     """
 
-    def __init__(self, plant: Plant, fault: Fault, allocator: str = "qp", N: int | None = None, Q=None, R=None,
-                 rates: bool | None = None, allocator_params: dict | None = None):
+    estimable = True
+
+    def __init__(self, plant: Plant, fault: Fault, allocator: str = "qp", N: int | None = None,
+                 Q_scale: float = 1.0, R_scale: float = 1.0, Q=None, R=None, rates: bool | None = None,
+                 allocator_params: dict | None = None):
+        check_mpc_params(N, Q_scale, R_scale)
         self.plant, self.fault = plant, fault
-        self.N = N or plant.defaults.N
+        self.N = plant.defaults.N if N is None else int(N)
         Q, R = _weights(plant, Q, R)
-        P, Lx, Lw = _condensed(plant, self.N, Q, R)
+        P, Lx, Lw = _condensed(plant, self.N, Q_scale * Q, R_scale * R)
         d = plant.d
         # first move of the unconstrained minimiser z = -P⁻¹(Lx x + Lw W)
         self.K = -np.linalg.solve(P, Lx)[:d]
@@ -88,7 +100,34 @@ class UnconstrainedMPC:
             params.setdefault("rate", fault.rate)
         self.allocator = make_allocator(allocator, plant.m, d, **params)
         self.rates = self.allocator.dynamic if rates is None else bool(rates)
-        self.A_cl = plant.A + plant.Bv @ self.K
+        self._near_origin_law(allocator)
+
+    def _near_origin_law(self, allocator: str) -> None:
+        """Set ``estimable`` (with ``not_estimable_reason``), ``A_cl``, ``a_cl`` and the free region."""
+        plant, fault = self.plant, self.fault
+        reason = None
+        if not isinstance(self.allocator, QPAllocator):
+            reason = f"its allocator {allocator!r} depends on u(t-1) (only the static 'qp' allocator has a fixed law)"
+        elif math.isinf(self.allocator.gamma):
+            reason = "the sequential qp allocator (gamma = inf) has no single affine law near the origin"
+        elif self.rates:
+            reason = "its allocator box follows the rate limits of eq. 9 (the estimator's actuators are static)"
+        elif plant.motors is not None:
+            reason = "the plant's effectiveness B(x) depends on the state"
+        self.estimable = reason is None
+        self.A_cl = self.a_cl = None
+        if reason is not None:
+            self.not_estimable_reason = reason
+            return
+        lo, hi = fault.pinned()
+        B = fault.B_eff(plant.B)
+        Mv, m0, free = self.allocator.unsaturated_map(B, lo, hi)
+        MK = Mv @ self.K  # u = MK x + m0 while no bound is active
+        self.A_cl = plant.A + plant.Bv @ (B @ MK)
+        self.a_cl = plant.Bv @ (B @ m0)
+        self.u_map = (MK, m0)
+        self._free = (MK[free], lo[free] - m0[free], hi[free] - m0[free])
+        self._box = (B, lo, hi)
 
     def step(self, x: np.ndarray, u_prev: np.ndarray | None = None, ref: np.ndarray | None = None) -> Move:
         """``v_d = K x (+ K_w ref)``, then allocate inside the current box with ``B(x)``."""
@@ -98,6 +137,15 @@ class UnconstrainedMPC:
         lo, hi = self.fault.bounds(u_prev, self.plant.Ts, self.rates)
         u, status = self.allocator.allocate(self.fault.B_eff(self.plant.B_at(x)), v_d, lo, hi, u_prev)
         return Move(v_d, u, status)
+
+    def v_range(self, c: np.ndarray) -> tuple[float, float]:
+        """``(min, max)`` of ``c'v`` over the attainable set ``{B_eff u : u in the pinned box}`` (closed form)."""
+        B, lo, hi = self._box
+        return attainable_range(B, lo, hi, 0.0, c)
+
+    def free_region(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``X_free``: states where the allocation ``MK x + m0`` of ``v = K x`` meets every actuator bound."""
+        return self._free
 
 
 @register("dynamic-fca")
@@ -126,20 +174,13 @@ class DynamicFCAMPC:
     def _solve(self, c, G, lo, hi) -> tuple[np.ndarray, str]:
         G = np.asfortranarray(G)
         if self.solver is None or self.solver_rows != G.shape[0]:
-            s = piqp.DenseSolver()
-            st = s.settings
-            st.verbose = False
-            st.compute_timings = False
-            st.eps_abs = self.eps
-            st.eps_rel = self.eps * 1e-2
-            st.max_iter = 500
+            s = dense_solver(self.eps, max_iter=500)
             s.setup(np.asfortranarray(self.P), c, None, None, G, lo, hi, None, None)
             self.solver, self.solver_rows = s, G.shape[0]
         else:
             self.solver.update(c=c, G=G, h_l=lo, h_u=hi)
-        st = self.solver.solve()
-        z = self.solver.result.x.copy()
-        return z, SOLVED if st == piqp.PIQP_SOLVED else f"solver_failed:{st.name}"
+        status = status_of(self.solver.solve())
+        return self.solver.result.x.copy(), status
 
     def step(self, x: np.ndarray, u_prev: np.ndarray | None = None, ref: np.ndarray | None = None) -> Move:
         """Rebuild the region of eq. 25 at ``(x, u_prev)``, solve eq. 26, allocate with eq. 11."""

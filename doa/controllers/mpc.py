@@ -19,7 +19,8 @@ from ..actuators import ActuatorCondition as Fault
 from ..allocation import Polytope, build_allocator, pseudo_inverse
 from ..errors import DoaError, FaultError
 from ..plant import Plant
-from .base import SOLVED, Move, condense, register
+from .base import condense
+from .protocols import Move, attainable_range, register
 
 
 def check_mpc_params(N, Q_scale, R_scale) -> None:
@@ -32,9 +33,14 @@ def check_mpc_params(N, Q_scale, R_scale) -> None:
 
 
 class MPCController:
-    """Shared step and unconstrained-law logic; subclasses set ``qp``, ``E``, ``e0``, ``B``."""
+    """Shared step and unconstrained-law logic; subclasses set ``qp``, ``E``, ``e0``, ``B`` and ``v_range``.
+
+    Estimable (:class:`~doa.controllers.protocols.Estimable`): ``A_cl``, ``a_cl`` and :meth:`free_region` come
+    from the QP's unconstrained minimiser, ``v_range`` from the subclass's admissible set.
+    """
 
     name = "mpc"
+    estimable = True
 
     def _finish(self, plant: Plant):
         self.plant = plant
@@ -164,11 +170,7 @@ class StandardMPC(MPCController):
 
     def v_range(self, c: np.ndarray) -> tuple[float, float]:
         """``(min, max)`` of ``c'v`` over the attainable set ``{B_sa u + v_st}`` (closed form)."""
-        a = self.B[:, self.healthy].T @ c
-        top = np.maximum(a * self.lo_h, a * self.hi_h).sum()
-        bot = np.minimum(a * self.lo_h, a * self.hi_h).sum()
-        base = float(c @ self.v_st)
-        return float(bot + base), float(top + base)
+        return attainable_range(self.B[:, self.healthy], self.lo_h, self.hi_h, float(c @ self.v_st), c)
 
     @property
     def region(self) -> Polytope:
@@ -176,4 +178,4 @@ class StandardMPC(MPCController):
         raise AttributeError("standard MPC has no feasible-region polytope; use v_range")
 
 
-__all__ = ["FCAMPC", "StandardMPC", "SOLVED"]
+__all__ = ["FCAMPC", "StandardMPC", "MPCController"]

@@ -1,0 +1,219 @@
+"""What a controller is, what it declares it can do, and the registry that finds it by name.
+
+* :class:`Controller` — ``step(x, u_prev, ref) -> Move``: all a simulation needs.
+* :class:`Estimable` — what the estimator's certificates need (``doa/certificates.py``): the admissible set of
+  virtual controls (``v_range``), the affine law near the origin (``A_cl``, ``a_cl``) and the region where that
+  law holds (``free_region``).  A class says it offers them with ``estimable = True``; an instance whose
+  parameters take that away (e.g. a rate-dependent allocator) sets ``estimable = False`` and
+  ``not_estimable_reason``.
+* The registry: :func:`register` (class decorator), :func:`controller_names`, :func:`estimable_controllers`,
+  :func:`controller_class`, :func:`controller_params`, :func:`make_controller`, and
+  :func:`resolve_controllers` (``--controller`` / ``controllers = [...]`` names with the aliases ``all`` and
+  ``both``).
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import TYPE_CHECKING, ClassVar, Iterable, NamedTuple, Protocol, runtime_checkable
+
+import numpy as np
+
+from ..errors import ControllerError, unknown_name
+
+if TYPE_CHECKING:
+    from ..actuators import ActuatorCondition
+    from ..plant import Plant
+
+# names the estimator accepts besides the registered estimable controllers
+ALIASES = {"both": ("fca", "standard")}  # "all" expands to every estimable controller
+NOT_ESTIMATOR_ARGS = ("self", "plant", "fault")  # constructor arguments that are not controller parameters
+
+
+class Move(NamedTuple):
+    """One controller decision.
+
+    v_d : ndarray (d,) desired virtual control; u : ndarray (m,) actuator commands;
+    status : ``"solved"`` or ``"solver_failed:<piqp status>"``.
+    """
+
+    v_d: np.ndarray
+    u: np.ndarray
+    status: str
+
+
+class Controller(Protocol):
+    """What the simulator needs of a controller."""
+
+    name: str
+
+    def step(self, x: np.ndarray, u_prev: np.ndarray | None = None, ref: np.ndarray | None = None) -> Move:
+        """Decide the move at state ``x`` (n,); ``u_prev`` (m,) the last position; ``ref`` (N k,) future outputs."""
+
+
+@runtime_checkable
+class Estimable(Protocol):
+    """What the estimator needs of a controller, declared by the controller (never inferred).
+
+    Attributes
+    ----------
+    estimable : bool
+        True on a class that offers the members below; an instance may set it False (then
+        ``not_estimable_reason`` says why).
+    A_cl : (n, n), a_cl : (n,)
+        The closed loop ``x+ = A_cl x + a_cl`` wherever the state is in :meth:`free_region`.
+    """
+
+    estimable: ClassVar[bool]
+    A_cl: np.ndarray
+    a_cl: np.ndarray
+
+    def v_range(self, c: np.ndarray) -> tuple[float, float]:
+        """``(min, max)`` of ``c'v`` over every virtual control ``v = B_eff u`` the controller can make."""
+
+    def free_region(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(Gx, lo, hi)``: the states ``lo <= Gx x <= hi`` where no constraint is active (the law is affine)."""
+
+
+def is_estimable(ctl) -> bool:
+    """Whether the controller instance ``ctl`` declares every :class:`Estimable` member."""
+    return isinstance(ctl, Estimable) and getattr(ctl, "estimable", False) is True
+
+
+_REGISTRY: dict[str, type] = {}
+
+
+def register(name: str):
+    """Class decorator registering a controller class under ``name``."""
+
+    def deco(cls):
+        cls.name = name
+        _REGISTRY[name] = cls
+        return cls
+
+    return deco
+
+
+def controller_names() -> list[str]:
+    """Registered controller names."""
+    return sorted(_REGISTRY)
+
+
+def controller_class(name: str) -> type:
+    """The class registered as ``name`` (an unknown name lists the valid ones)."""
+    if name not in _REGISTRY:
+        raise unknown_name("controller", name, _REGISTRY)
+    return _REGISTRY[name]
+
+
+def estimable_controllers() -> list[str]:
+    """Registered controllers whose class declares ``estimable = True``."""
+    return sorted(n for n, cls in _REGISTRY.items() if getattr(cls, "estimable", False) is True)
+
+
+def controller_params(name: str) -> list[str]:
+    """The parameter names the constructor of controller ``name`` accepts (besides plant and fault)."""
+    sig = inspect.signature(controller_class(name).__init__)
+    return [n for n in sig.parameters if n not in NOT_ESTIMATOR_ARGS]
+
+
+def make_controller(name: str, plant: Plant, fault: ActuatorCondition, **params) -> Controller:
+    """Build the controller registered as ``name`` for ``plant`` under ``fault``."""
+    return controller_class(name)(plant, fault, **params)
+
+
+def check_estimable(name, field: str = "controller", aliases: bool = False) -> None:
+    """Raise :class:`~doa.errors.ControllerError` unless ``name`` is a registered estimable controller.
+
+    The message names ``field`` and the value and lists the valid names (with ``all`` and ``both`` when
+    ``aliases``).
+    """
+    est = estimable_controllers()
+    if name in est:
+        return
+    valid = ", ".join([*est, *(("all", *ALIASES) if aliases else ())])
+    if name in _REGISTRY:
+        raise ControllerError(f"{field}: got {name!r}, a controller the estimator cannot use (no fixed admissible "
+                              f"set of virtual controls, or no affine law near the origin); expected one of {valid}")
+    raise ControllerError(f"{field}: got {name!r}, expected one of {valid}")
+
+
+def resolve_controllers(names: Iterable[str], field: str = "--controller") -> tuple[str, ...]:
+    """Estimable controller names from user input, aliases expanded, duplicates dropped, order kept.
+
+    ``all`` is every estimable controller, ``both`` is ``fca`` and ``standard``.  An unknown or
+    non-estimable name raises :class:`~doa.errors.ControllerError` naming ``field`` and listing the valid ones.
+    """
+    names = list(names)
+    if not names:
+        raise ControllerError(f"{field}: got no controller, expected one or more of "
+                              f"{', '.join([*estimable_controllers(), 'all', *ALIASES])}")
+    out: list[str] = []
+    for name in names:
+        if name == "all":
+            expanded = estimable_controllers()
+        elif isinstance(name, str) and name in ALIASES:
+            expanded = list(ALIASES[name])
+        else:
+            check_estimable(name, field, aliases=True)
+            expanded = [name]
+        out.extend(c for c in expanded if c not in out)
+    return tuple(out)
+
+
+def attainable_range(B: np.ndarray, lo: np.ndarray, hi: np.ndarray, base: float, c: np.ndarray
+                     ) -> tuple[float, float]:
+    """``(min, max)`` of ``c'v`` over ``{B u + v0 : lo <= u <= hi}`` in closed form; ``base = c'v0``.
+
+    B : (d, p) effectiveness of the moving actuators; lo, hi : (p,); c : (d,)
+    """
+    a = B.T @ c
+    top = np.maximum(a * lo, a * hi).sum()
+    bot = np.minimum(a * lo, a * hi).sum()
+    return float(bot + base), float(top + base)
+
+
+# ---------------------------------------------------------------------------------- the law near the origin
+
+EQUILIBRIUM_TOL = 1e-10  # |a_cl| up to this is rounding: the origin is the equilibrium, nothing is tightened
+OFFSET_TOL = 1e-6  # largest |x_eq| (inf-norm, state units) of an affine law still estimated, as convergence to x_eq
+
+
+class NearOriginLaw(NamedTuple):
+    """``x+ = A_cl x + a_cl`` on ``lo <= Gx x <= hi``, as the terminal certificate uses it.
+
+    ``x_eq`` (n,) is the law's equilibrium (zeros when ``|a_cl| <= EQUILIBRIUM_TOL``); ``Gx``, ``lo``, ``hi``
+    are :meth:`Estimable.free_region` tightened so that the linear roll-out of ``x+ = A_cl x`` inside them
+    certifies that the affine loop stays in the free region and converges to ``x_eq``.
+    """
+
+    A_cl: np.ndarray
+    x_eq: np.ndarray
+    Gx: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+
+def near_origin_law(ctl: Estimable) -> NearOriginLaw:
+    """The near-origin law of an estimable controller with its free region made safe for its offset.
+
+    With ``a_cl != 0`` the loop settles at ``x_eq = (I - A_cl)⁻¹ a_cl`` and ``x_j = A_cl^j (x_0 - x_eq) + x_eq
+    = ℓ_j + e_j`` with the linear roll-out ``ℓ_j = A_cl^j x_0`` and ``e_j = (I - A_cl^j) x_eq``.  With ``P`` the
+    Lyapunov matrix of ``A_cl`` (``A_cl'P A_cl - P = -I``, so ``||A_cl^j y||_P <= ||y||_P``),
+    ``|g'e_j| <= |g'x_eq| + ||g||_{P⁻¹} ||x_eq||_P =: δ``; a roll-out ``ℓ`` that stays in the region shrunk by
+    ``δ`` keeps ``x`` in the free region, where the law holds.  An unstable ``A_cl`` is returned untouched
+    (the terminal certificate refuses it).
+    """
+    Gx, lo, hi = ctl.free_region()
+    A = ctl.A_cl
+    n = A.shape[0]
+    a = np.asarray(ctl.a_cl, dtype=float)
+    if np.abs(a).max(initial=0.0) <= EQUILIBRIUM_TOL or np.abs(np.linalg.eigvals(A)).max() >= 1.0:
+        return NearOriginLaw(A, np.zeros(n), Gx, lo, hi)
+    from scipy.linalg import solve_discrete_lyapunov
+
+    x_eq = np.linalg.solve(np.eye(n) - A, a)
+    P = solve_discrete_lyapunov(A.T, np.eye(n))
+    g_norm = np.sqrt(np.einsum("ij,ij->i", Gx, np.linalg.solve(P, Gx.T).T))  # ||g_i||_{P⁻¹}
+    delta = np.abs(Gx @ x_eq) + g_norm * np.sqrt(x_eq @ P @ x_eq)
+    return NearOriginLaw(A, x_eq, Gx, lo + delta, hi - delta)

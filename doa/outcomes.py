@@ -1,0 +1,27 @@
+"""Outcome strings shared by the controllers, the simulators and the estimator (values, never exceptions).
+
+* a controller step or a QP solve: :data:`SOLVED`, or ``"solver_failed:<piqp status>"`` (:func:`solver_failed`);
+* one estimator run (:class:`doa.closedloop.ClosedLoop`): :data:`CONVERGED`, :data:`DIVERGED`,
+  :data:`UNDECIDED`, or a failed solve's status;
+* one ray (:func:`doa.bisection.search_ray`): one of :data:`RAY_STATUSES`.
+"""
+
+from __future__ import annotations
+
+SOLVED = "solved"
+SOLVER_FAILED = "solver_failed"
+
+CONVERGED, DIVERGED, UNDECIDED = "converged", "diverged", "undecided"
+
+# ray statuses
+OK, CAPPED, NOT_STAR = "ok", "capped", "not_star_shaped"
+RAY_STATUSES = (OK, CAPPED, UNDECIDED, NOT_STAR, SOLVER_FAILED)
+
+
+def solver_failed(detail: str) -> str:
+    """The status of a failed solve, ``"solver_failed:<detail>"`` (``detail``: the solver's status name)."""
+    return f"{SOLVER_FAILED}:{detail}"
+
+
+__all__ = ["SOLVED", "SOLVER_FAILED", "CONVERGED", "DIVERGED", "UNDECIDED", "OK", "CAPPED", "NOT_STAR",
+           "RAY_STATUSES", "solver_failed"]
