@@ -32,7 +32,7 @@ FIXED_TOL = 1e-12  # an actuator whose box is narrower than this is fixed at its
 
 
 def _weight(W, m: int, name: str) -> np.ndarray:
-    """A weight given as None (identity), a positive scalar, a length-m vector (diagonal) or an (m, m) matrix."""
+    """Return a weight given as None (identity), a positive scalar, an (m,) diagonal or an (m, m) matrix."""
     if W is None:
         return np.eye(m)
     W = np.asarray(W, dtype=float)
@@ -42,7 +42,8 @@ def _weight(W, m: int, name: str) -> np.ndarray:
     elif W.ndim == 1:
         W = np.diag(W)
     if W.shape != (m, m) or not np.all(np.isfinite(W)):
-        raise AllocatorError(f"allocator weight {name}: got shape {given}, expected a scalar, ({m},) or ({m}, {m})")
+        raise AllocatorError(f"allocator weight {name}: got shape {given}, "
+                             f"expected a scalar, ({m},) or ({m}, {m})")
     if np.linalg.matrix_rank(W) < m:
         raise AllocatorError(f"allocator weight {name}: got a singular matrix, expected full rank {m}")
     return W
@@ -108,7 +109,7 @@ def _polish(P, c, lo, hi, x, tol=1e-4, max_iter=20):
 
 
 def _reduced(B, v, lo, hi, u_d, W_u, W_v):
-    """The WLS problem in the free actuators (a box narrower than ``FIXED_TOL`` fixes an actuator at it).
+    """Reduce the WLS problem to the free actuators (a box narrower than ``FIXED_TOL`` fixes an actuator).
 
     Returns ``free`` (m,) mask, ``u`` (m,) with the fixed entries set, ``vf`` what the free actuators must
     produce, ``Bf``, ``Hu``, ``cu`` (``||W_u(u - u_d)||² = uf'Hu uf + 2 cu'uf + const``), ``WvB`` and the
@@ -116,7 +117,8 @@ def _reduced(B, v, lo, hi, u_d, W_u, W_v):
     """
     if np.any(lo > hi + FIXED_TOL):
         i = int(np.argmax(lo - hi))
-        raise AllocatorError(f"allocator bounds: lo[{i}] = {lo[i]:.6g} > hi[{i}] = {hi[i]:.6g}, expected lo <= hi")
+        raise AllocatorError(f"allocator bounds: lo[{i}] = {lo[i]:.6g} > hi[{i}] = {hi[i]:.6g}, "
+                             "expected lo <= hi")
     free = hi - lo > FIXED_TOL
     u = np.where(free, 0.0, (lo + hi) / 2)
     vf = v - B[:, ~free] @ u[~free]  # what the free actuators must produce
@@ -188,7 +190,7 @@ def wls(B: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray, u_d: np.nd
 def unsaturated_map(B: np.ndarray, lo: np.ndarray, hi: np.ndarray, u_d: np.ndarray | None = None,
                     W_u: np.ndarray | None = None, W_v: np.ndarray | None = None, gamma: float = 1e6
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The affine map ``u = Mv v + m0`` that :func:`wls` (finite ``gamma``) is wherever no bound is active.
+    """Return the affine map ``u = Mv v + m0`` that :func:`wls` (finite ``gamma``) is with no bound active.
 
     With ``P = Hu + γ (W_v B_f)'(W_v B_f)`` over the free actuators ``f`` (the others fixed at their bound):
     ``u_f = P⁻¹ (γ B_f'W_v'W_v (v - B_fix u_fix) - cu)``; it is the optimum exactly when it is inside the box.
@@ -242,7 +244,7 @@ class QPAllocator:
         return wls(B, v, lo, hi, self.u_d, self.W_u, self.W_v, self.gamma, self.cache)
 
     def unsaturated_map(self, B, lo, hi) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(Mv, m0, free)``: :meth:`allocate` is ``u = Mv v + m0`` while no bound is active (:func:`unsaturated_map`)."""
+        """Return ``(Mv, m0, free)``: :meth:`allocate` is ``u = Mv v + m0`` while no bound is active."""
         return unsaturated_map(B, lo, hi, self.u_d, self.W_u, self.W_v, self.gamma)
 
 
@@ -260,7 +262,8 @@ class DynamicQPAllocator:
 
     dynamic = True
 
-    def __init__(self, m: int, d: int, W_1=None, W_2=None, S=None, W_v=None, rate=None, Ts=None, gamma=math.inf):
+    def __init__(self, m: int, d: int, W_1=None, W_2=None, S=None, W_v=None, rate=None, Ts=None,
+                 gamma=math.inf):
         self.W_1 = _weight(W_1, m, "W_1")
         if W_2 is None and rate is not None:
             W_2 = 1.0 / np.asarray(rate, dtype=float)

@@ -13,7 +13,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from .closedloop import ClosedLoop
-from .outcomes import CAPPED, CONVERGED, DIVERGED, NOT_STAR, OK, RAY_STATUSES, SOLVER_FAILED, UNDECIDED  # noqa: F401
+from .outcomes import (  # noqa: F401  (RAY_STATUSES re-exported)
+    CAPPED,
+    CONVERGED,
+    DIVERGED,
+    NOT_STAR,
+    OK,
+    RAY_STATUSES,
+    SOLVER_FAILED,
+    UNDECIDED,
+)
 
 STAR_CHECK = (0.25, 0.5, 0.75)  # fractions of r_lo re-simulated to catch non-star-shaped rays
 RETRY_BUDGET = 4  # an undecided run is retried once with this many times the budget

@@ -52,8 +52,8 @@ class ClosedLoop:
             # 1/gamma residual of the qp allocator, counts as convergence to x_eq, certified by law's region)
             raise FaultError(f"controller {controller!r} under fault {fault_name!r} does not have the origin as "
                              f"an equilibrium (its law near the origin settles at an offset of "
-                             f"{np.abs(law.x_eq).max():.3g}; e.g. the naive u'Ru target with a stuck actuator): "
-                             "its domain of attraction of the origin is empty")
+                             f"{np.abs(law.x_eq).max():.3g}; e.g. the naive u'Ru target with a stuck "
+                             "actuator): its domain of attraction of the origin is empty")
         self.ncr: NullControllableRegion = null_controllable_region(plant.A, plant.Bv, self.ctl.v_range)
         self.cert = TerminalCertificate(law.A_cl, law.Gx, law.lo, law.hi)
         self.max_steps = max_steps

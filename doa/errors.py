@@ -36,7 +36,7 @@ class AllocatorError(DoaError):
 
 
 class ControllerError(DoaError):
-    """A controller name, parameter or capability does not fit the request (e.g. a non-estimable controller)."""
+    """A controller name, parameter or capability does not fit the request (e.g. a non-estimable one)."""
 
 
 def unknown_name(kind: str, name: str, valid) -> DoaError:

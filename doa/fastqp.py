@@ -101,7 +101,7 @@ class ActiveSetCache:
 
     # -- building -------------------------------------------------------------------------------------
     def build(self, sides: np.ndarray) -> Entry | None:
-        """The entry of active set ``sides`` (int8 (q,), -1/0/+1), cached; None if G_A is rank deficient."""
+        """Return the entry of active set ``sides`` (int8 (q,), -1/0/+1); None if G_A is rank deficient."""
         key = sides.tobytes()
         e = self.sets.get(key)
         if e is not None:
@@ -113,7 +113,8 @@ class ActiveSetCache:
         if nA > nz:
             return None
         d = rows[~self.eq[rows]]  # active rows whose multiplier sign is checked
-        out = np.empty((nz + 2 * nf + d.size, self.Ka.shape[1]))  # rows [z; hi - Gz; Gz - lo; s λ], cols [x 1]
+        # rows [z; hi - Gz; Gz - lo; s λ], columns [x 1]
+        out = np.empty((nz + 2 * nf + d.size, self.Ka.shape[1]))
         if nA:
             M = self.GPiG[rows][:, rows]
             cM, info = dpotrf(M, lower=False, clean=False, overwrite_a=True)
@@ -156,7 +157,7 @@ class ActiveSetCache:
         return v[: self.nz] if v[self.nz:].min() >= 0.0 else None
 
     def find(self, x: np.ndarray) -> tuple[Entry | None, np.ndarray | None]:
-        """The active set of the optimum at ``x`` and ``v = Mx x + m0``, from the cache; ``(None, None)``."""
+        """Return the cached active set of the optimum at ``x`` and ``v = Mx x + m0``, or ``(None, None)``."""
         e = self.last
         nz = self.nz
         v = e.Mx @ x
@@ -186,7 +187,7 @@ class ActiveSetCache:
         return None, None
 
     def lookup(self, x: np.ndarray) -> np.ndarray | None:
-        """The exact optimum ``z`` at ``x`` from cached or PDAS-built active sets, else None."""
+        """Return the exact optimum ``z`` at ``x`` from cached or PDAS-built active sets, else None."""
         e, v = self.find(x)
         return None if e is None else v[: self.nz]
 
@@ -229,6 +230,10 @@ class ActiveSetCache:
         self.last = e
 
     def stats(self) -> dict:
-        """Counters: hits of the last set, of its successor, PDAS hits, misses (piqp called), learned and rejected sets, cache size."""
-        return {"hits": self.n_hit, "succ": self.n_succ, "pdas": self.n_pdas, "misses": self.n_miss, "learned": self.n_learned,
-                "rejected": self.n_rejected, "sets": len(self.sets)}
+        """Count the cache's hits, misses, learned and rejected sets and its size.
+
+        Keys: hits of the last set, of its successors, PDAS hits, misses (piqp called), learned, rejected,
+        sets.
+        """
+        return {"hits": self.n_hit, "succ": self.n_succ, "pdas": self.n_pdas, "misses": self.n_miss,
+                "learned": self.n_learned, "rejected": self.n_rejected, "sets": len(self.sets)}

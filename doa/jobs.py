@@ -5,7 +5,7 @@ A job file holds one top-level table naming its kind.  ``[estimate]`` keys mirro
     [estimate]
     plant = "mimo2x5"
     faults = ["none", "tighter", "stuck"]     # default: every fault of the plant
-    controllers = ["fca", "standard"]         # any estimable controller; "all" = every one, "both" = these two
+    controllers = ["fca", "standard"]         # estimable names; "all": every one, "both": these two
     rays = "grid:64"                          # or "sphere:K"; or directions = "file.npy"
     outputs = [0, 1]
     tol = 1e-3
@@ -74,8 +74,9 @@ def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, 
     kw = dict(
         plant=_typed(p, table, "plant", str, "a plant name", None),
         faults=tuple(_typed(p, table, "faults", list, "a list of fault names", [])),
-        controllers=resolve_controllers(_typed(p, table, "controllers", list, "a list of controller names",
-                                               list(CONTROLLER_CHOICES)), f"{p}: field 'estimate.controllers'"),
+        controllers=resolve_controllers(
+            _typed(p, table, "controllers", list, "a list of controller names", list(CONTROLLER_CHOICES)),
+            f"{p}: field 'estimate.controllers'"),
         rays=_typed(p, table, "rays", str, "a ray spec grid:K or sphere:K", "grid:32"),
         outputs=tuple(outputs),
         directions=_typed(p, table, "directions", str, "a path", None),

@@ -1,6 +1,7 @@
 """Outcome strings shared by the controllers, the simulators and the estimator (values, never exceptions).
 
-* a controller step or a QP solve: :data:`SOLVED`, or ``"solver_failed:<piqp status>"`` (:func:`solver_failed`);
+* a controller step or a QP solve: :data:`SOLVED`, or ``"solver_failed:<piqp status>"``
+  (:func:`solver_failed`);
 * one estimator run (:class:`doa.closedloop.ClosedLoop`): :data:`CONVERGED`, :data:`DIVERGED`,
   :data:`UNDECIDED`, or a failed solve's status;
 * one ray (:func:`doa.bisection.search_ray`): one of :data:`RAY_STATUSES`.
@@ -19,7 +20,7 @@ RAY_STATUSES = (OK, CAPPED, UNDECIDED, NOT_STAR, SOLVER_FAILED)
 
 
 def solver_failed(detail: str) -> str:
-    """The status of a failed solve, ``"solver_failed:<detail>"`` (``detail``: the solver's status name)."""
+    """Return the status of a failed solve, ``"solver_failed:<detail>"`` (the solver's status name)."""
     return f"{SOLVER_FAILED}:{detail}"
 
 

@@ -13,7 +13,7 @@ from .outcomes import SOLVED, solver_failed
 
 
 def dense_solver(eps: float, max_iter: int = 500) -> piqp.DenseSolver:
-    """A silent piqp ``DenseSolver`` with ``eps_abs = eps``, ``eps_rel = eps * 1e-2`` and ``max_iter``."""
+    """Make a silent piqp ``DenseSolver``: ``eps_abs = eps``, ``eps_rel = eps * 1e-2``, ``max_iter``."""
     s = piqp.DenseSolver()
     st = s.settings
     st.verbose = False
@@ -25,5 +25,5 @@ def dense_solver(eps: float, max_iter: int = 500) -> piqp.DenseSolver:
 
 
 def status_of(st) -> str:
-    """The package's status string of a piqp status: ``"solved"`` or ``"solver_failed:<name>"``."""
+    """Return the package's status of a piqp status: ``"solved"`` or ``"solver_failed:<name>"``."""
     return SOLVED if st == piqp.PIQP_SOLVED else solver_failed(st.name)

@@ -194,10 +194,14 @@ def test_dynamic_fca_without_rate_limits_is_an_error(admire):
         make_controller("dynamic-fca", admire, fault)
 
 
-@pytest.mark.parametrize("plant_name, fault", [("mimo2x5", "none"), ("mimo2x5", "stuck"), ("admire", "stuck")])
+@pytest.mark.parametrize("plant_name, fault",
+                         [("mimo2x5", "none"), ("mimo2x5", "stuck"), ("admire", "stuck")])
 def test_unsaturated_map_is_the_qp_allocator_where_no_bound_is_active(plant_name, fault):
-    """``u = Mv v + m0``: for W_u = I, u_d = 0 its free part is ``(I/γ + B_f'B_f)⁻¹ B_f'(v - v_fix)``; it equals
-    piqp's allocation wherever it is inside the box, and never where it is not."""
+    """The qp allocator is ``u = Mv v + m0`` exactly where that ``u`` is inside the box.
+
+    For W_u = I, u_d = 0 its free part is ``(I/γ + B_f'B_f)⁻¹ B_f'(v - v_fix)``; it equals piqp's allocation
+    wherever it is inside the box, and never where it is not.
+    """
     plant = load_plant(plant_name)
     f = plant.fault(fault)
     B, (lo, hi) = plant.B, f.pinned()
@@ -227,7 +231,8 @@ def test_unsaturated_map_is_the_qp_allocator_where_no_bound_is_active(plant_name
     assert seen == {True, False}
 
 
-@pytest.mark.parametrize("plant_name, fault", [("mimo2x5", "stuck"), ("admire", "none"), ("admire", "tighter")])
+@pytest.mark.parametrize("plant_name, fault",
+                         [("mimo2x5", "stuck"), ("admire", "none"), ("admire", "tighter")])
 def test_fast_path_equals_the_piqp_path(plant_name, fault):
     """The exact fast path (the unconstrained minimiser when it is inside the box) against piqp + polish."""
     plant = load_plant(plant_name)
@@ -251,7 +256,7 @@ def test_fast_path_equals_the_piqp_path(plant_name, fault):
 
 
 def test_unconstrained_shares_the_condensed_builder_with_fca():
-    """One condensed-MPC builder: the unconstrained MPC's Hessian and linear term are FCA-MPC's, bit for bit."""
+    """One condensed-MPC builder: the unconstrained MPC's Hessian and linear terms are FCA-MPC's, exactly."""
     from doa.controllers.comparators import _condensed
 
     plant = load_plant("mimo2x5")

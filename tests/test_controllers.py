@@ -161,7 +161,7 @@ def test_one_piqp_factory_one_outcome_module_one_error_module():
         if path.name != "qpsolver.py":
             assert "piqp.DenseSolver(" not in text and ".eps_abs =" not in text, path
         if path.name != "outcomes.py":
-            assert not re.search(r"^(SOLVED|CONVERGED|DIVERGED|UNDECIDED|OK|CAPPED|NOT_STAR|RAY_STATUSES)\b[\w, ]*=",
-                                 text, re.M), path
+            names = r"SOLVED|CONVERGED|DIVERGED|UNDECIDED|OK|CAPPED|NOT_STAR|RAY_STATUSES"
+            assert not re.search(rf"^({names})\b[\w, ]*=", text, re.M), path
         if path.name != "errors.py":
             assert not re.search(r"^class \w+Error\(", text, re.M), path

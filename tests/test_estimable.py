@@ -1,5 +1,7 @@
-"""Controllers declare what the estimator needs (the Estimable protocol), found through the public registry;
-``doa estimate --controller`` and job files take any estimable name, ``all`` or ``both``."""
+"""Controllers declare what the estimator needs (the Estimable protocol), found by the public registry.
+
+``doa estimate --controller`` and job files take any estimable name, ``all`` or ``both``.
+"""
 
 from __future__ import annotations
 
@@ -30,6 +32,7 @@ runner = CliRunner()
 
 
 def test_estimable_controllers_are_declared(mimo):
+    """Estimability is a declared flag, per class and (when parameters take it away) per instance."""
     assert estimable_controllers() == ["fca", "standard", "unconstrained"]
     assert set(controller_names()) == {"fca", "standard", "unconstrained", "dynamic-fca"}
     for name in controller_names():
@@ -43,6 +46,7 @@ def test_estimable_controllers_are_declared(mimo):
 
 
 def test_controller_params_are_the_constructor_arguments():
+    """The public parameter lookup reads the constructor signature."""
     assert controller_params("fca") == ["N", "Q_scale", "R_scale", "W_p", "Q", "R"]
     assert controller_params("standard") == ["N", "Q_scale", "R_scale", "target", "Q", "R"]
     assert {"allocator", "N", "Q_scale", "allocator_params"} <= set(controller_params("unconstrained"))
@@ -51,12 +55,14 @@ def test_controller_params_are_the_constructor_arguments():
 
 
 def test_no_module_reads_the_private_registry():
+    """Only the registry module itself touches ``_REGISTRY``."""
     for path in (REPO / "doa").rglob("*.py"):
         if path.name != "protocols.py":
             assert "_REGISTRY" not in path.read_text(), path
 
 
 def test_resolve_controllers_expands_aliases_in_order_without_duplicates():
+    """``all`` and ``both`` expand; unknown and non-estimable names list the valid ones."""
     assert resolve_controllers(["all"]) == ("fca", "standard", "unconstrained")
     assert resolve_controllers(["both"]) == ("fca", "standard")
     assert resolve_controllers(["unconstrained", "both", "fca"]) == ("unconstrained", "fca", "standard")
@@ -70,6 +76,7 @@ def test_resolve_controllers_expands_aliases_in_order_without_duplicates():
 
 
 def test_job_controllers_accept_all(tmp_path):
+    """A job file's ``controllers = ["all"]`` is every estimable controller."""
     table = {"plant": "mimo2x5", "controllers": ["all"]}
     cfg, _ = estimate_config(table, tmp_path / "job.toml")
     assert cfg.controllers == ("fca", "standard", "unconstrained")
@@ -79,13 +86,15 @@ def test_job_controllers_accept_all(tmp_path):
         estimate_config({"plant": "mimo2x5", "controllers": ["dynamic-fca"]}, tmp_path / "job.toml")
 
 
-EST = ["estimate", "--plant", "mimo2x5", "--fault", "stuck", "--rays", "grid:2", "--tol", "0.05", "--jobs", "1",
-       "--no-figure", "--quiet"]
+EST = ["estimate", "--plant", "mimo2x5", "--fault", "stuck", "--rays", "grid:2", "--tol", "0.05",
+       "--jobs", "1", "--no-figure", "--quiet"]
 
 
 def test_cli_controller_is_repeatable_and_takes_all(tmp_path):
+    """``--controller`` repeats, and takes ``all`` and ``both``."""
     out = tmp_path / "two.parquet"
-    res = runner.invoke(app, [*EST, "--controller", "fca", "--controller", "unconstrained", "--out", str(out)])
+    res = runner.invoke(app, [*EST, "--controller", "fca", "--controller", "unconstrained",
+                              "--out", str(out)])
     assert res.exit_code == 0, res.output
     assert list(pd.read_parquet(out).controller.unique()) == ["fca", "unconstrained"]
     out = tmp_path / "all.parquet"
@@ -103,27 +112,31 @@ def test_cli_controller_is_repeatable_and_takes_all(tmp_path):
 
 
 def test_job_file_with_all_runs(tmp_path):
+    """A job with ``controllers = ["all"]`` runs every estimable controller."""
     job = tmp_path / "job.toml"
     out = tmp_path / "job.parquet"
-    job.write_text(f'[estimate]\nplant = "mimo2x5"\nfaults = ["stuck"]\ncontrollers = ["all"]\nrays = "grid:2"\n'
-                   f'tol = 0.05\njobs = 1\nout = "{out.as_posix()}"\n')
+    job.write_text(f'[estimate]\nplant = "mimo2x5"\nfaults = ["stuck"]\ncontrollers = ["all"]\n'
+                   f'rays = "grid:2"\ntol = 0.05\njobs = 1\nout = "{out.as_posix()}"\n')
     res = runner.invoke(app, ["run", str(job), "--quiet"])
     assert res.exit_code == 0, res.output
     assert list(pd.read_parquet(out).controller.unique()) == ["fca", "standard", "unconstrained"]
 
 
 @pytest.mark.parametrize("argv, fragment", [
-    (["--controller", "dynamic-fca"], "--controller: got 'dynamic-fca', a controller the estimator cannot use"),
+    (["--controller", "dynamic-fca"],
+     "--controller: got 'dynamic-fca', a controller the estimator cannot use"),
     (["--controller", "fca", "--controller", "lqr"],
      "--controller: got 'lqr', expected one of fca, standard, unconstrained, all, both"),
 ])
 def test_cli_bad_controller_is_one_line(argv, fragment):
+    """A bad ``--controller`` is one line listing the valid names, exit code 2."""
     res = runner.invoke(app, [*EST, *argv])
     assert res.exit_code == 2
     assert fragment in res.output and len(res.output.strip().splitlines()) == 1
 
 
 def test_closed_loop_refuses_an_instance_that_is_not_estimable(mimo):
+    """Parameters that take estimability away are refused with the reason."""
     with pytest.raises(ControllerError, match="cannot be used by the estimator: its allocator 'dynamic-qp'"):
         ClosedLoop(mimo, "none", "unconstrained", {"allocator": "dynamic-qp"})
     with pytest.raises(ControllerError, match="gamma = inf"):

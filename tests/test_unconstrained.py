@@ -39,6 +39,7 @@ def plain_run(loop: ClosedLoop, x0: np.ndarray, steps: int, x_eq: np.ndarray):
 
 @pytest.mark.parametrize("fault", ["none", "stuck"])
 def test_run_outcomes_agree_with_long_simulation(mimo, fault):
+    """Converged and diverged runs from random states agree with long plain simulations."""
     loop = ClosedLoop(mimo, fault, "unconstrained")
     x_eq = near_origin_law(loop.ctl).x_eq
     rng = np.random.default_rng(7)
@@ -59,8 +60,11 @@ def test_run_outcomes_agree_with_long_simulation(mimo, fault):
 
 @pytest.mark.parametrize("fault", ["none", "stuck"])
 def test_a_certified_state_converges_without_saturating(mimo, fault):
-    """The terminal certificate's claim: from a certified state the loop never leaves the region where the
-    allocator is unsaturated, and converges to the equilibrium of its affine law."""
+    """A certified state converges to the equilibrium without the allocator ever saturating.
+
+    This is the terminal certificate's claim: from a certified state the loop never leaves the region where
+    the allocator is unsaturated, and converges to the equilibrium of its affine law.
+    """
     loop = ClosedLoop(mimo, fault, "unconstrained")
     law = near_origin_law(loop.ctl)
     rng = np.random.default_rng(3)
@@ -78,6 +82,7 @@ def test_a_certified_state_converges_without_saturating(mimo, fault):
 
 
 def test_the_affine_law_is_the_closed_loop_in_the_free_region(mimo):
+    """Inside the free region one step is ``A_cl x + a_cl``; outside it the allocator saturates."""
     ctl = ClosedLoop(mimo, "stuck", "unconstrained").ctl
     Gx, lo, hi = ctl.free_region()
     B = ctl.fault.B_eff(mimo.B)
@@ -99,8 +104,11 @@ def test_the_affine_law_is_the_closed_loop_in_the_free_region(mimo):
 
 
 def test_equilibrium_and_offset_margin(mimo):
-    """With a stuck actuator, γ = 1e6 leaves a residual ``(I - B_f M_f) v_st``: the loop settles at x_eq, and
-    the free region is shrunk by a bound on ``|g'(I - A_cl^j) x_eq|`` over every j."""
+    """With a stuck actuator the loop settles at x_eq, and the free region is shrunk for it.
+
+    γ = 1e6 leaves a residual ``(I - B_f M_f) v_st``; the free region is shrunk by a bound on
+    ``|g'(I - A_cl^j) x_eq|`` over every j.
+    """
     loop = ClosedLoop(mimo, "stuck", "unconstrained")
     ctl, law = loop.ctl, near_origin_law(loop.ctl)
     assert 0 < np.abs(law.x_eq).max() < 1e-6
@@ -120,6 +128,7 @@ def test_equilibrium_and_offset_margin(mimo):
 
 
 def test_cli_estimate_of_unconstrained_on_eight_rays(tmp_path, mimo):
+    """``doa estimate --controller unconstrained --rays grid:8``: r_lo <= r_ncr, checked by simulation."""
     out = tmp_path / "unc.parquet"
     res = CliRunner().invoke(app, ["estimate", "--plant", "mimo2x5", "--fault", "stuck", "--controller",
                                    "unconstrained", "--rays", "grid:8", "--jobs", "1", "--out", str(out),
@@ -131,7 +140,7 @@ def test_cli_estimate_of_unconstrained_on_eight_rays(tmp_path, mimo):
     loop = ClosedLoop(mimo, "stuck", "unconstrained")
     x_eq = near_origin_law(loop.ctl).x_eq
     D = df[[f"d_{i}" for i in range(mimo.n)]].to_numpy()
-    for d, r_lo, r_hi, r_ncr in zip(D, df.r_lo, df.r_hi, df.r_ncr):
+    for d, r_lo, r_hi, r_ncr in zip(D, df.r_lo, df.r_hi, df.r_ncr, strict=True):
         x, _, _ = plain_run(loop, r_lo * d, 6000, x_eq)  # the boundary point converges when simulated plainly
         assert np.abs(x - x_eq).max() < 1e-9
         if r_hi < r_ncr:  # a run was seen to diverge there: the plain simulation diverges too

@@ -25,6 +25,6 @@ from .protocols import (
     resolve_controllers,
 )
 
-__all__ = ["SOLVED", "Controller", "Estimable", "Move", "check_estimable", "controller_class", "controller_names",
-           "controller_params", "estimable_controllers", "is_estimable", "make_controller", "register",
-           "resolve_controllers"]
+__all__ = ["SOLVED", "Controller", "Estimable", "Move", "check_estimable", "controller_class",
+           "controller_names", "controller_params", "estimable_controllers", "is_estimable",
+           "make_controller", "register", "resolve_controllers"]

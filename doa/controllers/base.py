@@ -1,9 +1,9 @@
 """The condensed MPC quadratic program shared by the MPC controllers (one builder, one solver).
 
-:func:`condensed_cost` condenses the output-regulation cost of eq. 16 over a horizon; :func:`condense` adds the
-constraints and returns a :class:`CondensedMPC` on piqp (set up by :func:`doa.qpsolver.dense_solver`) with its
-exact active-set cache (:mod:`doa.fastqp`).  The controller protocol and registry are in
-:mod:`doa.controllers.protocols`.
+:func:`condensed_cost` condenses the output-regulation cost of eq. 16 over a horizon; :func:`condense`
+adds the constraints and returns a :class:`CondensedMPC` on piqp (set up by
+:func:`doa.qpsolver.dense_solver`) with its exact active-set cache (:mod:`doa.fastqp`).  The controller
+protocol and registry are in :mod:`doa.controllers.protocols`.
 """
 
 from __future__ import annotations
@@ -96,7 +96,8 @@ class CondensedMPC:
         """Optimal z for state ``x`` (and stacked reference ``ref``, shape (N k,)).
 
         The exact KKT solution of the active set at the optimum when one checks (primal and dual
-        feasibility, :mod:`doa.fastqp`), else piqp's.  Status ``"solved"`` or ``"solver_failed:<piqp status>"``.
+        feasibility, :mod:`doa.fastqp`), else piqp's.  Status ``"solved"`` or
+        ``"solver_failed:<piqp status>"``.
         """
         if ref is None:
             e, z, status = self.find(self.cache, x, x, None)
@@ -124,7 +125,7 @@ class CondensedMPC:
         return e, v[: cache.nz], SOLVED
 
     def solve_piqp(self, x: np.ndarray, ref: np.ndarray | None = None) -> tuple[np.ndarray, str]:
-        """The straightforward step: update piqp's linear term and solve (no active-set cache)."""
+        """Take the straightforward step: update piqp's linear term and solve (no active-set cache)."""
         c = self.Lx @ x + self.c0
         if ref is not None:
             c = c + self.Lw @ ref
@@ -133,7 +134,7 @@ class CondensedMPC:
         return self.solver.result.x.copy(), status
 
     def ref_cache(self) -> ActiveSetCache:
-        """The active-set cache over the extended parameter ``[x; ref]`` (built on first use)."""
+        """Return the active-set cache over the extended parameter ``[x; ref]`` (built on first use)."""
         if self._ref_cache is None:
             self._ref_cache = ActiveSetCache(self.P, np.hstack([self.Lx, self.Lw]), self.c0, self.G,
                                              self.lo, self.hi)

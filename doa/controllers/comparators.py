@@ -43,7 +43,7 @@ def _condensed(plant: Plant, N: int, Q: np.ndarray, R: np.ndarray):
 
 def dynamic_allocator(plant: Plant, fault: Fault, x: np.ndarray, u_prev: np.ndarray, lo: np.ndarray,
                       hi: np.ndarray, W_p: np.ndarray) -> Allocator:
-    """The dynamic-FCA allocator at one sample (eq. 11, 24, 25): ``u = (I - F B) u(t-1) + F v``.
+    """Build the dynamic-FCA allocator at one sample (eq. 11, 24, 25): ``u = (I - F B) u(t-1) + F v``.
 
     ``B = B(x)`` (eq. 31 for the planar robot), ``F`` its ``W_p``-weighted pseudo-inverse, bounds
     ``lo``/``hi`` the current ones of eq. 9.  ``region()`` is the dynamic feasible region of eq. 25 (Fig. 9).
@@ -56,8 +56,8 @@ def rate_weight(plant: Plant, fault: Fault, W_p=None) -> np.ndarray:
     if W_p is not None:
         return np.asarray(W_p, dtype=float)
     if fault.rate is None:
-        raise DoaError(f"dynamic-fca needs rate limits: fault {fault.name!r} of plant {plant.name!r} has none "
-                       f"(field 'limits.rate'), expected a vector of {plant.m} positive rates")
+        raise DoaError(f"dynamic-fca needs rate limits: fault {fault.name!r} of plant {plant.name!r} "
+                       f"has none (field 'limits.rate'), expected a vector of {plant.m} positive rates")
     return np.diag(1.0 / fault.rate)
 
 
@@ -107,11 +107,12 @@ class UnconstrainedMPC:
         plant, fault = self.plant, self.fault
         reason = None
         if not isinstance(self.allocator, QPAllocator):
-            reason = f"its allocator {allocator!r} depends on u(t-1) (only the static 'qp' allocator has a fixed law)"
+            reason = (f"its allocator {allocator!r} depends on u(t-1) (only the static 'qp' allocator has a "
+                      "fixed law)")
         elif math.isinf(self.allocator.gamma):
             reason = "the sequential qp allocator (gamma = inf) has no single affine law near the origin"
         elif self.rates:
-            reason = "its allocator box follows the rate limits of eq. 9 (the estimator's actuators are static)"
+            reason = "its allocator box follows the rate limits of eq. 9 (the estimator's are static)"
         elif plant.motors is not None:
             reason = "the plant's effectiveness B(x) depends on the state"
         self.estimable = reason is None
@@ -139,7 +140,7 @@ class UnconstrainedMPC:
         return Move(v_d, u, status)
 
     def v_range(self, c: np.ndarray) -> tuple[float, float]:
-        """``(min, max)`` of ``c'v`` over the attainable set ``{B_eff u : u in the pinned box}`` (closed form)."""
+        """Return ``(min, max)`` of ``c'v`` over the attainable set ``{B_eff u : u in the pinned box}``."""
         B, lo, hi = self._box
         return attainable_range(B, lo, hi, 0.0, c)
 

@@ -87,7 +87,8 @@ class FCAMPC(MPCController):
             W_p = np.diag(W_p) if W_p.ndim == 1 else W_p
             if W_p.shape != (plant.m, plant.m) or not np.all(np.isfinite(W_p)) or \
                     np.linalg.eigvalsh((W_p + W_p.T) / 2).min() <= 0:
-                raise DoaError(f"W_p: got shape {W_p.shape}, expected a positive definite ({plant.m}, {plant.m}) "
+                raise DoaError(f"W_p: got shape {W_p.shape}, expected a positive definite "
+                               f"({plant.m}, {plant.m}) "
                                f"matrix or a positive vector of {plant.m} diagonal entries")
         self.N = df.N if N is None else int(N)
         self.alloc = build_allocator(plant.B, fault, df.W_p if W_p is None else W_p)
@@ -107,7 +108,7 @@ class FCAMPC(MPCController):
         self._finish(plant)
 
     def v_d_of(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """The desired virtual control is the first predicted move."""
+        """Return the desired virtual control: the first predicted move."""
         return z[: self.plant.d]
 
     def v_range(self, c: np.ndarray) -> tuple[float, float]:
@@ -154,7 +155,8 @@ class StandardMPC(MPCController):
             if np.any(viol > 0):
                 i = int(np.flatnonzero(h)[np.argmax(viol)])
                 raise FaultError(f"fault {fault.name!r}: the origin is not reachable for standard MPC: "
-                                 f"its steady-state target needs actuator {i + 1} at {u_star[np.argmax(viol)]:.4g}, "
+                                 f"its steady-state target needs actuator {i + 1} at "
+                                 f"{u_star[np.argmax(viol)]:.4g}, "
                                  f"outside [{fault.lo[i]:.4g}, {fault.hi[i]:.4g}]")
         self.u_star = u_star
         self.qp = condense(plant, plant.Bv @ Bsa, Q_scale * Q, Rh, self.N, u_star, plant.Bv @ self.v_st,
@@ -165,7 +167,7 @@ class StandardMPC(MPCController):
         self._finish(plant)
 
     def v_d_of(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Standard MPC commands actuators directly: the desired virtual control is ``B u``."""
+        """Return ``B u``: standard MPC commands the actuators directly."""
         return self.B @ u
 
     def v_range(self, c: np.ndarray) -> tuple[float, float]:

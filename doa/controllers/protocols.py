@@ -1,9 +1,9 @@
 """What a controller is, what it declares it can do, and the registry that finds it by name.
 
 * :class:`Controller` — ``step(x, u_prev, ref) -> Move``: all a simulation needs.
-* :class:`Estimable` — what the estimator's certificates need (``doa/certificates.py``): the admissible set of
-  virtual controls (``v_range``), the affine law near the origin (``A_cl``, ``a_cl``) and the region where that
-  law holds (``free_region``).  A class says it offers them with ``estimable = True``; an instance whose
+* :class:`Estimable` — what the estimator's certificates need (``doa/certificates.py``): the admissible set
+  of virtual controls (``v_range``), the affine law near the origin (``A_cl``, ``a_cl``) and the region where
+  that law holds (``free_region``).  A class says it offers them with ``estimable = True``; an instance whose
   parameters take that away (e.g. a rate-dependent allocator) sets ``estimable = False`` and
   ``not_estimable_reason``.
 * The registry: :func:`register` (class decorator), :func:`controller_names`, :func:`estimable_controllers`,
@@ -48,7 +48,7 @@ class Controller(Protocol):
     name: str
 
     def step(self, x: np.ndarray, u_prev: np.ndarray | None = None, ref: np.ndarray | None = None) -> Move:
-        """Decide the move at state ``x`` (n,); ``u_prev`` (m,) the last position; ``ref`` (N k,) future outputs."""
+        """Decide the move at state ``x`` (n,); ``u_prev`` (m,) last position; ``ref`` (N k,) outputs."""
 
 
 @runtime_checkable
@@ -72,7 +72,7 @@ class Estimable(Protocol):
         """``(min, max)`` of ``c'v`` over every virtual control ``v = B_eff u`` the controller can make."""
 
     def free_region(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(Gx, lo, hi)``: the states ``lo <= Gx x <= hi`` where no constraint is active (the law is affine)."""
+        """Return ``(Gx, lo, hi)``: the states ``lo <= Gx x <= hi`` where no constraint is active."""
 
 
 def is_estimable(ctl) -> bool:
@@ -95,24 +95,24 @@ def register(name: str):
 
 
 def controller_names() -> list[str]:
-    """Registered controller names."""
+    """List the registered controller names."""
     return sorted(_REGISTRY)
 
 
 def controller_class(name: str) -> type:
-    """The class registered as ``name`` (an unknown name lists the valid ones)."""
+    """Return the class registered as ``name`` (an unknown name lists the valid ones)."""
     if name not in _REGISTRY:
         raise unknown_name("controller", name, _REGISTRY)
     return _REGISTRY[name]
 
 
 def estimable_controllers() -> list[str]:
-    """Registered controllers whose class declares ``estimable = True``."""
+    """List the registered controllers whose class declares ``estimable = True``."""
     return sorted(n for n, cls in _REGISTRY.items() if getattr(cls, "estimable", False) is True)
 
 
 def controller_params(name: str) -> list[str]:
-    """The parameter names the constructor of controller ``name`` accepts (besides plant and fault)."""
+    """List the parameter names the constructor of controller ``name`` accepts (besides plant and fault)."""
     sig = inspect.signature(controller_class(name).__init__)
     return [n for n in sig.parameters if n not in NOT_ESTIMATOR_ARGS]
 
@@ -133,8 +133,9 @@ def check_estimable(name, field: str = "controller", aliases: bool = False) -> N
         return
     valid = ", ".join([*est, *(("all", *ALIASES) if aliases else ())])
     if name in _REGISTRY:
-        raise ControllerError(f"{field}: got {name!r}, a controller the estimator cannot use (no fixed admissible "
-                              f"set of virtual controls, or no affine law near the origin); expected one of {valid}")
+        raise ControllerError(f"{field}: got {name!r}, a controller the estimator cannot use (no fixed "
+                              "admissible set of virtual controls, or no affine law near the origin); "
+                              f"expected one of {valid}")
     raise ControllerError(f"{field}: got {name!r}, expected one of {valid}")
 
 
@@ -142,7 +143,8 @@ def resolve_controllers(names: Iterable[str], field: str = "--controller") -> tu
     """Estimable controller names from user input, aliases expanded, duplicates dropped, order kept.
 
     ``all`` is every estimable controller, ``both`` is ``fca`` and ``standard``.  An unknown or
-    non-estimable name raises :class:`~doa.errors.ControllerError` naming ``field`` and listing the valid ones.
+    non-estimable name raises :class:`~doa.errors.ControllerError` naming ``field`` and listing the valid
+    ones.
     """
     names = list(names)
     if not names:
@@ -176,7 +178,7 @@ def attainable_range(B: np.ndarray, lo: np.ndarray, hi: np.ndarray, base: float,
 # ---------------------------------------------------------------------------------- the law near the origin
 
 EQUILIBRIUM_TOL = 1e-10  # |a_cl| up to this is rounding: the origin is the equilibrium, nothing is tightened
-OFFSET_TOL = 1e-6  # largest |x_eq| (inf-norm, state units) of an affine law still estimated, as convergence to x_eq
+OFFSET_TOL = 1e-6  # largest |x_eq| (inf-norm, state units) of an affine law estimated as convergence to x_eq
 
 
 class NearOriginLaw(NamedTuple):
@@ -195,11 +197,12 @@ class NearOriginLaw(NamedTuple):
 
 
 def near_origin_law(ctl: Estimable) -> NearOriginLaw:
-    """The near-origin law of an estimable controller with its free region made safe for its offset.
+    """Return the near-origin law of an estimable controller, its free region made safe for its offset.
 
-    With ``a_cl != 0`` the loop settles at ``x_eq = (I - A_cl)⁻¹ a_cl`` and ``x_j = A_cl^j (x_0 - x_eq) + x_eq
-    = ℓ_j + e_j`` with the linear roll-out ``ℓ_j = A_cl^j x_0`` and ``e_j = (I - A_cl^j) x_eq``.  With ``P`` the
-    Lyapunov matrix of ``A_cl`` (``A_cl'P A_cl - P = -I``, so ``||A_cl^j y||_P <= ||y||_P``),
+    With ``a_cl != 0`` the loop settles at ``x_eq = (I - A_cl)⁻¹ a_cl`` and
+    ``x_j = A_cl^j (x_0 - x_eq) + x_eq = ℓ_j + e_j`` with the linear roll-out ``ℓ_j = A_cl^j x_0`` and
+    ``e_j = (I - A_cl^j) x_eq``.  With ``P`` the Lyapunov matrix of ``A_cl`` (``A_cl'P A_cl - P = -I``, so
+    ``||A_cl^j y||_P <= ||y||_P``),
     ``|g'e_j| <= |g'x_eq| + ||g||_{P⁻¹} ||x_eq||_P =: δ``; a roll-out ``ℓ`` that stays in the region shrunk by
     ``δ`` keeps ``x`` in the free region, where the law holds.  An unstable ``A_cl`` is returned untouched
     (the terminal certificate refuses it).
