@@ -19,7 +19,8 @@ from ..actuators import ActuatorCondition as Fault
 from ..allocation import Polytope, build_allocator, pseudo_inverse
 from ..errors import DoaError, FaultError
 from ..plant import Plant
-from .base import SOLVED, Move, condense, register
+from .base import condense
+from .protocols import Move, attainable_range, register
 
 
 def check_mpc_params(N, Q_scale, R_scale) -> None:
@@ -32,9 +33,14 @@ def check_mpc_params(N, Q_scale, R_scale) -> None:
 
 
 class MPCController:
-    """Shared step and unconstrained-law logic; subclasses set ``qp``, ``E``, ``e0``, ``B``."""
+    """Shared step and unconstrained-law logic; subclasses set ``qp``, ``E``, ``e0``, ``B`` and ``v_range``.
+
+    Estimable (:class:`~doa.controllers.protocols.Estimable`): ``A_cl``, ``a_cl`` and :meth:`free_region` come
+    from the QP's unconstrained minimiser, ``v_range`` from the subclass's admissible set.
+    """
 
     name = "mpc"
+    estimable = True
 
     def _finish(self, plant: Plant):
         self.plant = plant
@@ -81,7 +87,8 @@ class FCAMPC(MPCController):
             W_p = np.diag(W_p) if W_p.ndim == 1 else W_p
             if W_p.shape != (plant.m, plant.m) or not np.all(np.isfinite(W_p)) or \
                     np.linalg.eigvalsh((W_p + W_p.T) / 2).min() <= 0:
-                raise DoaError(f"W_p: got shape {W_p.shape}, expected a positive definite ({plant.m}, {plant.m}) "
+                raise DoaError(f"W_p: got shape {W_p.shape}, expected a positive definite "
+                               f"({plant.m}, {plant.m}) "
                                f"matrix or a positive vector of {plant.m} diagonal entries")
         self.N = df.N if N is None else int(N)
         self.alloc = build_allocator(plant.B, fault, df.W_p if W_p is None else W_p)
@@ -101,7 +108,7 @@ class FCAMPC(MPCController):
         self._finish(plant)
 
     def v_d_of(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """The desired virtual control is the first predicted move."""
+        """Return the desired virtual control: the first predicted move."""
         return z[: self.plant.d]
 
     def v_range(self, c: np.ndarray) -> tuple[float, float]:
@@ -148,7 +155,8 @@ class StandardMPC(MPCController):
             if np.any(viol > 0):
                 i = int(np.flatnonzero(h)[np.argmax(viol)])
                 raise FaultError(f"fault {fault.name!r}: the origin is not reachable for standard MPC: "
-                                 f"its steady-state target needs actuator {i + 1} at {u_star[np.argmax(viol)]:.4g}, "
+                                 f"its steady-state target needs actuator {i + 1} at "
+                                 f"{u_star[np.argmax(viol)]:.4g}, "
                                  f"outside [{fault.lo[i]:.4g}, {fault.hi[i]:.4g}]")
         self.u_star = u_star
         self.qp = condense(plant, plant.Bv @ Bsa, Q_scale * Q, Rh, self.N, u_star, plant.Bv @ self.v_st,
@@ -159,16 +167,12 @@ class StandardMPC(MPCController):
         self._finish(plant)
 
     def v_d_of(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Standard MPC commands actuators directly: the desired virtual control is ``B u``."""
+        """Return ``B u``: standard MPC commands the actuators directly."""
         return self.B @ u
 
     def v_range(self, c: np.ndarray) -> tuple[float, float]:
         """``(min, max)`` of ``c'v`` over the attainable set ``{B_sa u + v_st}`` (closed form)."""
-        a = self.B[:, self.healthy].T @ c
-        top = np.maximum(a * self.lo_h, a * self.hi_h).sum()
-        bot = np.minimum(a * self.lo_h, a * self.hi_h).sum()
-        base = float(c @ self.v_st)
-        return float(bot + base), float(top + base)
+        return attainable_range(self.B[:, self.healthy], self.lo_h, self.hi_h, float(c @ self.v_st), c)
 
     @property
     def region(self) -> Polytope:
@@ -176,4 +180,4 @@ class StandardMPC(MPCController):
         raise AttributeError("standard MPC has no feasible-region polytope; use v_range")
 
 
-__all__ = ["FCAMPC", "StandardMPC", "SOLVED"]
+__all__ = ["FCAMPC", "StandardMPC", "MPCController"]
