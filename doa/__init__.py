@@ -4,7 +4,7 @@
 importing ``doa.worker`` does not pay for pandas, pyarrow and joblib.
 """
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 __all__ = ["EstimateConfig", "estimate", "load_plant", "__version__"]
 

@@ -23,7 +23,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 from joblib import Parallel, delayed, parallel_config
 
-from . import __version__
+from ._version import __version__
 from .closedloop import ClosedLoop
 from .controllers import controller_names
 from .errors import JobError, ResultsError, unknown_name

@@ -189,7 +189,8 @@ def _progress_runner(quiet: bool):
 
 def _run_estimate(cfg, figures: Optional[Path], quiet: bool):
     from .batch import estimate
-    from .figures import summary, write_figures
+    from .figures import figure_stem, write_figures
+    from .metrics import brief, summarize
     from .tables import markdown_table
 
     cb, prog = _progress_runner(quiet)
@@ -201,7 +202,7 @@ def _run_estimate(cfg, figures: Optional[Path], quiet: bool):
             prog.stop()
     wall = time.perf_counter() - t0
     if not quiet:
-        typer.echo(markdown_table(summary(df)).rstrip())
+        typer.echo(markdown_table(brief(summarize(df))).rstrip())
     if df.attrs.get("replaced"):
         typer.echo(f"note: {df.attrs['path']} held results of another configuration "
                    f"({df.attrs['replaced']}); they were replaced", err=True)
@@ -209,7 +210,7 @@ def _run_estimate(cfg, figures: Optional[Path], quiet: bool):
                f"{wall:.1f} s)")
     if figures is not None:
         # named after the results file, so estimates sharing a folder do not overwrite each other's figures
-        for pth in write_figures(df, figures, stem=f"doa-{Path(df.attrs['path']).stem}"):
+        for pth in write_figures(df, figures, stem=figure_stem(df.attrs["path"])):
             if pth.suffix == ".png":
                 typer.echo(f"wrote {pth}")
     return df
@@ -251,6 +252,47 @@ def estimate_cmd(
     _run_estimate(cfg, out_path.parent if figure else None, quiet)
 
 
+def _job_events(quiet: bool) -> Callable[[str, dict], None]:
+    """The ``on_event`` callback of sweep and scenario jobs: one line on stderr per finished run."""
+
+    def on_event(kind: str, ev: dict) -> None:
+        if quiet:
+            return
+        if kind == "run":  # one (point, controller) estimate of a sweep
+            bad = f", infeasible: {', '.join(ev['infeasible'])}" if ev["infeasible"] else ""
+            typer.echo(f"run {ev['index'] + 1}/{ev['total']} {ev['controller']:8s} {json.dumps(ev['point'])}: "
+                       f"{ev['rows']} rows, {ev['computed']} searched, {ev['wall_s']:.1f} s{bad}", err=True)
+        elif kind == "method":  # one method of a scenario
+            typer.echo(f"method {ev['index'] + 1}/{ev['total']} {ev['key']}: {ev['samples']} samples, "
+                       f"{ev['final_status']}, {ev['wall_s']:.1f} s", err=True)
+
+    return on_event
+
+
+def _show_sweep(res, quiet: bool) -> None:
+    from .tables import markdown_table
+
+    if not quiet:
+        typer.echo(markdown_table(res.summary).rstrip())
+    typer.echo(f"wrote {res.rows.attrs['path']} ({len(res.rows)} rows, {res.rows.attrs['computed']} rays searched, "
+               f"{res.wall_s:.1f} s)")
+    for pth in res.figures:
+        if pth.suffix == ".png":
+            typer.echo(f"wrote {pth}")
+
+
+def _show_scenario(res, quiet: bool) -> None:
+    from .tables import markdown_table
+
+    if not quiet:
+        for name, tab in res.tables.items():
+            typer.echo(f"Table {name}")
+            typer.echo(markdown_table(tab.drop(columns=["key"])).rstrip())
+    for pth in res.figures:
+        typer.echo(f"wrote {pth}")
+    typer.echo(f"wrote {res.path} ({len(res.records)} rows)")
+
+
 @app.command("run")
 @handles_errors
 def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
@@ -271,24 +313,38 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
         cfg, figures = jobmod.estimate_config(table, path, jobs=jobs, out=str(out) if out else None,
                                               backend=backend, scheduler=scheduler)
         _run_estimate(cfg, Path(figures) if figures else None, quiet)
-    else:
-        overrides = {k: v for k, v in (("out", str(out) if out else None), ("backend", backend),
-                                       ("scheduler", scheduler)) if v is not None}
-        jobmod.JOB_KINDS[kind](table, path, jobs=jobs, quiet=quiet, **overrides)
+        return
+    overrides = {k: v for k, v in (("out", str(out) if out else None), ("backend", backend),
+                                   ("scheduler", scheduler)) if v is not None}
+    res = jobmod.JOB_KINDS[kind](table, path, jobs=jobs, on_event=_job_events(quiet), **overrides)
+    show = {"sweep": _show_sweep, "scenario": _show_scenario}.get(kind)
+    if show is not None:
+        show(res, quiet)
 
 
 @app.command("plot")
 @handles_errors
 def plot_cmd(results: Path = typer.Argument(..., help="Results Parquet written by doa estimate/run."),
-             out_dir: Path = typer.Option(Path("reports/figures"), help="Folder for the PNG/SVG figures.")):
-    """Figs. 10-12: projected domains of attraction with NCR bounds, one figure per fault, and a summary."""
-    from .figures import write_figures
+             out_dir: Optional[Path] = typer.Option(None, help="Folder for the figures (default: beside the "
+                                                              "results file).")):
+    """Figs. 10-12 (one figure per fault, NCR bounds dashed) or a sweep's metrics, and the summary.
+
+    The files are named after the results file (``doa-<stem>-<fault>.png``, ``<stem>-vs-<param>.png``,
+    ``...-summary.md``), so two results files never overwrite each other's figures.
+    """
     from .results import read_results
 
     df = read_results(results)
+    folder = out_dir if out_dir is not None else results.parent
     if df.attrs.get("sweep_params"):  # a sweep: metrics against the swept parameters
-        from .sweep_figures import write_sweep_figures as write_figures  # noqa: F811
-    for pth in write_figures(df, out_dir):
+        from .sweep_figures import sweep_stem, write_sweep_figures
+
+        paths = write_sweep_figures(df, folder, stem=sweep_stem(results))
+    else:
+        from .figures import figure_stem, write_figures
+
+        paths = write_figures(df, folder, stem=figure_stem(results))
+    for pth in paths:
         typer.echo(f"wrote {pth}")
 
 
@@ -297,7 +353,7 @@ def plot_cmd(results: Path = typer.Argument(..., help="Results Parquet written b
 def summarize_cmd(results: Path = typer.Argument(..., help="Results Parquet written by doa estimate/run."),
                   as_json: bool = typer.Option(False, "--json", help="Print the table as JSON records.")):
     """Domain sizes per swept parameter, fault and controller: volume or area ratios with CIs, per-ray ratios."""
-    from .sweeps import summarize_file, summary_records
+    from .metrics import summarize_file, summary_records
     from .tables import markdown_table
 
     table = summarize_file(results)
@@ -315,7 +371,11 @@ def report_cmd(out: Path = typer.Option(Path("reports/REPORT.md"), help="Report 
     """Build the reproduction report from stored results (running the jobs whose results are missing)."""
     from .report import build_report
 
-    typer.echo(f"wrote {build_report(out, figures, jobs=jobs)}")
+    def on_event(kind: str, ev: dict) -> None:
+        if kind == "job":  # a job whose results are missing is run first
+            typer.echo(f"running {ev['job']} ({ev['out']} is missing)", err=True)
+
+    typer.echo(f"wrote {build_report(out, figures, jobs=jobs, on_event=on_event)}")
 
 
 @app.command("bench")

@@ -1,4 +1,4 @@
-"""Figures and summaries of estimates (data in, figure out; nothing here simulates).
+"""Figures of estimates (data in, figure out; nothing here simulates or measures: see :mod:`doa.metrics`).
 
 ``plot_doa`` draws, for one fault, the boundary of each controller's domain projected into the plane of
 two outputs (Figs. 10-12 of the paper) with that controller's NCR bound points (dashed; for grid rays they
@@ -12,7 +12,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .tables import markdown_table
+from .atomic import save_figure
+from .metrics import is_grid, plane_outputs, summarize
+from .tables import write_markdown
 
 
 def pyplot():
@@ -28,22 +30,6 @@ COLORS = {"fca": "tab:blue", "standard": "tab:red", "unconstrained": "tab:green"
 LABELS = {"fca": "FCA-MPC", "standard": "standard MPC"}
 
 
-def shoelace(points: np.ndarray) -> float:
-    """Area of the polygon through ``points`` (shape (q, 2)) in the given order (absolute value)."""
-    x, y = points[:, 0], points[:, 1]
-    return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
-
-
-def _outputs(df: pd.DataFrame) -> tuple[int, int]:
-    cfg = df.attrs.get("config") or {}
-    out = cfg.get("outputs", [0, 1])
-    return int(out[0]), int(out[1])
-
-
-def _is_grid(part: pd.DataFrame) -> bool:
-    return bool(np.isfinite(part.theta).all())
-
-
 def plot_doa(df: pd.DataFrame, fault: str, ax=None, title: str | None = None):
     """Projected domains of every controller in ``df`` for ``fault``; returns the figure."""
     from scipy.spatial import ConvexHull, QhullError
@@ -52,7 +38,7 @@ def plot_doa(df: pd.DataFrame, fault: str, ax=None, title: str | None = None):
         fig, ax = pyplot().subplots(figsize=(6, 5))
     else:
         fig = ax.figure
-    i, j = _outputs(df)
+    i, j = plane_outputs(df)
     sub = df[df.fault == fault]
     # capped rays (no bound found up to r_cap) are drawn at the edge of the view, marked with triangles
     bounded = sub[sub.status != "capped"]
@@ -66,7 +52,7 @@ def plot_doa(df: pd.DataFrame, fault: str, ax=None, title: str | None = None):
         capped = (part.status == "capped").to_numpy()
         scale = np.abs(pts / extent).max(axis=1, keepdims=True)  # > 1: outside the view
         pts = np.where(capped[:, None] & (scale > 1), pts / np.maximum(scale, 1e-300), pts)
-        if _is_grid(part):
+        if is_grid(part):
             order = np.argsort(part.theta.to_numpy())
             loop = np.vstack([pts[order], pts[order][:1]])
             ax.plot(loop[:, 0], loop[:, 1], "-o", ms=2.5, color=color, label=f"{label} domain")
@@ -92,68 +78,25 @@ def plot_doa(df: pd.DataFrame, fault: str, ax=None, title: str | None = None):
     return fig
 
 
-def summary(df: pd.DataFrame) -> pd.DataFrame:
-    """Per (fault, controller): rays, statuses, projected areas (grid rays), FCA/standard ratio, r_lo/r_ncr.
-
-    ``area`` is the shoelace area through every ray's boundary point; a capped ray contributes its last
-    converged radius, so with capped rays it is a lower bound (``area_lower_bound``).  ``area_common`` uses
-    only the rays bounded for every controller of that fault, so the controllers are compared on the same
-    directions; the FCA/standard ratio is taken on it.  ``fca_wins`` is the fraction of rays where FCA-MPC's
-    ``r_lo`` exceeds standard MPC's.
-    """
-    i, j = _outputs(df)
-    recs = []
-    for fault, fpart in df.groupby("fault", sort=False):
-        bad = set(fpart.ray[fpart.status == "capped"])
-        # rays whose search ended not_star_shaped/undecided/solver_failed give no radius to compare
-        wide = fpart[fpart.status.isin(("ok", "capped"))].pivot_table(index="ray", columns="controller",
-                                                                       values="r_lo").dropna()
-        wins = float((wide["fca"] > wide["standard"]).mean()) if {"fca", "standard"} <= set(wide) else np.nan
-        for ctl, part in fpart.groupby("controller", sort=False):
-            area = area_common = np.nan
-            if _is_grid(part) and len(part) >= 3:
-                order = np.argsort(part.theta.to_numpy())
-                pts = part[[f"y_{i}", f"y_{j}"]].to_numpy()[order]
-                area = shoelace(pts)
-                keep = ~np.isin(part.ray.to_numpy()[order], list(bad))
-                area_common = shoelace(pts[keep]) if keep.sum() >= 3 else np.nan
-            finite = np.isfinite(part.r_ncr)
-            ratio = (part.r_lo[finite] / part.r_ncr[finite]).to_numpy()
-            recs.append({"fault": fault, "controller": ctl, "rays": len(part),
-                         "ok": int((part.status == "ok").sum()),
-                         "other_status": ",".join(f"{s}:{c}" for s, c in part.status.value_counts().items()
-                                                  if s != "ok"),
-                         "area": area, "area_lower_bound": bool((part.status == "capped").any()),
-                         "area_common": area_common,
-                         "mean_r_lo_over_r_ncr": float(ratio.mean()) if ratio.size else np.nan,
-                         "min_r_lo_over_r_ncr": float(ratio.min()) if ratio.size else np.nan,
-                         "fca_wins": wins, "n_sims": int(part.n_sims.sum()), "n_steps": int(part.n_steps.sum())})
-    out = pd.DataFrame(recs)
-    if len(out):
-        std = out[out.controller == "standard"].set_index("fault").area_common
-        out["area_ratio_fca_over_standard"] = [
-            a / std.get(f, np.nan) if c == "fca" else np.nan
-            for f, c, a in zip(out.fault, out.controller, out.area_common)
-        ]
-    return out
+def figure_stem(results: str | Path) -> str:
+    """Stem of the figures of a results file: ``doa-<results file stem>`` (so files never share figures)."""
+    return f"doa-{Path(results).stem}"
 
 
 def write_figures(df: pd.DataFrame, out_dir: str | Path, stem: str | None = None) -> list[Path]:
-    """One PNG and one SVG per fault plus ``<stem>-summary.md`` in ``out_dir``; returns the paths."""
+    """One PNG and one SVG per fault plus ``<stem>-summary.md`` in ``out_dir``; returns the paths.
+
+    ``stem`` defaults to :func:`figure_stem` of the results file (``df.attrs['path']``), else to
+    ``doa-<plant>``.  Every file goes through the atomic writer.
+    """
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     plant = str(df.plant.iloc[0]) if len(df) else "empty"
-    stem = stem or f"doa-{plant}"
+    stem = stem or (figure_stem(df.attrs["path"]) if df.attrs.get("path") else f"doa-{plant}")
     paths = []
     for fault in df.fault.unique():
         fig = plot_doa(df, fault)
         for ext in ("png", "svg"):
-            p = out_dir / f"{stem}-{fault}.{ext}"
-            fig.savefig(p, dpi=130, bbox_inches="tight")
-            paths.append(p)
+            paths.append(save_figure(fig, out_dir / f"{stem}-{fault}.{ext}", dpi=130, bbox_inches="tight"))
         pyplot().close(fig)
-    table = summary(df)
-    p = out_dir / f"{stem}-summary.md"
-    p.write_text(markdown_table(table))
-    paths.append(p)
+    paths.append(write_markdown(summarize(df), out_dir / f"{stem}-summary.md"))
     return paths

@@ -7,15 +7,19 @@
   standard MPC, or a domain over its NCR bound.
 * :func:`shoelace` — area of a polygon through ordered points (grid rays: the projected boundary).
 * :func:`fraction_greater` — fraction of paired rays where one radius exceeds the other, Wilson interval.
-* :func:`summarize` — all of these per group of a results DataFrame (sweep parameters, fault, controller).
+* :func:`summarize` — all of these per group of a results DataFrame (sweep parameters, fault, controller):
+  the one summary of an estimate or a sweep, printed by ``doa estimate``, ``doa run`` and ``doa summarize``,
+  written beside the figures of ``doa plot`` and quoted by the report.  Its columns
+  (:data:`METRIC_COLUMNS`) are documented once, in the README's "Sweeps and domain-size metrics" table;
+  :data:`BRIEF_COLUMNS` is the subset printed after a run.
 
 Inf and capped radii: a capped ray (no divergence up to ``r_cap``; its ``r_lo >= r_cap`` is only a lower
 bound).  Volumes (sphere rays) take it as unbounded, ``r = inf``, as an NCR bound along a direction that
 excites no anti-stable mode is: a set with an infinite radius has infinite volume, and a ratio is computed
 over the rays where both radii are finite, with the number of rays left out reported (``n_inf``).  Areas
-(grid rays) follow :func:`doa.figures.summary`: ``area`` goes through every ray's ``r_lo`` (a lower bound
-when a ray is capped, ``area_lower_bound``), ``area_common`` through the rays capped for no controller of
-that fault, and the FCA/standard area ratio is taken on ``area_common``.
+(grid rays): ``area`` goes through every ray's ``r_lo`` (a lower bound when a ray is capped,
+``area_lower_bound``), ``area_common`` through the rays capped for no controller of that fault, and the
+FCA/standard area ratio is taken on ``area_common``, so the controllers are compared on the same directions.
 """
 
 from __future__ import annotations
@@ -28,8 +32,6 @@ import numpy as np
 import pandas as pd
 from scipy.special import gammaln, logsumexp
 from scipy.stats import norm
-
-from .figures import shoelace  # noqa: F401  (the one shoelace; metrics re-exports it)
 
 N_BOOT = 2000  # bootstrap resamples
 LEVEL = 0.95  # confidence level of every interval
@@ -144,7 +146,35 @@ def fraction_greater(a: np.ndarray, b: np.ndarray, rel: float = 0.0) -> Estimate
     return Estimate(k / n if n else np.nan, *wilson(k, n), n)
 
 
+def shoelace(points: np.ndarray) -> float:
+    """Area of the polygon through ``points`` (shape (q, 2)) in the given order (absolute value)."""
+    x, y = points[:, 0], points[:, 1]
+    return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
 # ------------------------------------------------------------------------------------------- summary
+
+
+def plane_outputs(df: pd.DataFrame) -> tuple[int, int]:
+    """The two output indices ``(i, j)`` of the plane the grid rays live in (the job's ``outputs``)."""
+    out = (df.attrs.get("config") or {}).get("outputs", [0, 1])
+    return int(out[0]), int(out[1])
+
+
+def is_grid(part: pd.DataFrame) -> bool:
+    """Whether the rows are grid rays (every ray has an angle ``theta`` in the output plane)."""
+    return bool(np.isfinite(part.theta).all())
+
+
+def polygon_area(part: pd.DataFrame, cols: list[str]) -> float:
+    """Shoelace area through the points ``part[cols]`` of grid rays taken in the order of ``theta``.
+
+    NaN with fewer than three rays or a non-finite point (an NCR bound point where ``r_ncr`` is inf).
+    """
+    pts = part[cols].to_numpy(float)
+    if len(part) < 3 or not np.all(np.isfinite(pts)):
+        return np.nan
+    return shoelace(pts[np.argsort(part.theta.to_numpy())])
 
 
 def sweep_params(df: pd.DataFrame) -> list[str]:
@@ -160,25 +190,19 @@ def _kind(part: pd.DataFrame) -> str:
     spec = str(cfg.get("rays", ""))
     if spec.startswith("sphere"):
         return "sphere"
-    return "grid" if bool(np.isfinite(part.theta).all()) else "directions"
+    return "grid" if is_grid(part) else "directions"
 
 
-def _outputs(df: pd.DataFrame) -> tuple[int, int]:
-    out = (df.attrs.get("config") or {}).get("outputs", [0, 1])
-    return int(out[0]), int(out[1])
-
-
-def _area(part: pd.DataFrame, cols: list[str]) -> float:
-    pts = part[cols].to_numpy(float)
-    if len(part) < 3 or not np.all(np.isfinite(pts)):
-        return np.nan
-    return shoelace(pts[np.argsort(part.theta.to_numpy())])
-
-
+# the columns of the summary after the group keys, in order (the README's metrics table documents each)
 METRIC_COLUMNS = ["rays", "ok", "capped", "other", "log10_volume", "vol_over_ncr", "vol_over_ncr_lo",
-                  "vol_over_ncr_hi", "n_inf_vol", "area", "area_lower_bound", "area_common", "area_over_ncr", "mean_r_over_ncr", "min_r_over_ncr",
-                  "n_inf_ncr", "fca_over_standard", "fca_over_standard_lo", "fca_over_standard_hi", "n_inf_pair",
-                  "area_fca_over_standard", "frac_fca_gt_standard", "frac_lo", "frac_hi", "frac_certified", "note"]
+                  "vol_over_ncr_hi", "n_inf_vol", "area", "area_lower_bound", "area_common", "area_over_ncr",
+                  "mean_r_over_ncr", "min_r_over_ncr", "n_inf_ncr", "fca_over_standard", "fca_over_standard_lo",
+                  "fca_over_standard_hi", "n_inf_pair", "area_fca_over_standard", "frac_fca_gt_standard",
+                  "frac_lo", "frac_hi", "frac_certified", "n_sims", "n_steps", "note"]
+# printed after a run: the point estimates without their intervals, counts of left-out rays and costs
+BRIEF_COLUMNS = ["rays", "ok", "capped", "other", "log10_volume", "vol_over_ncr", "area", "area_common",
+                 "area_over_ncr", "fca_over_standard", "area_fca_over_standard", "mean_r_over_ncr",
+                 "min_r_over_ncr", "frac_fca_gt_standard", "frac_certified", "note"]
 
 
 RELIABLE = ("ok", "capped")  # statuses whose r_lo is a radius of a star-shaped domain along the ray
@@ -201,7 +225,9 @@ def _controller_metrics(part: pd.DataFrame, kind: str, n: int, outputs: tuple[in
     rec = {"rays": len(part), "ok": int(counts.get("ok", 0)), "capped": int(counts.get("capped", 0)),
            "other": ",".join(f"{s}:{c}" for s, c in counts.items() if s not in ("ok", "capped")),
            "mean_r_over_ncr": float(q.mean()) if q.size else np.nan,
-           "min_r_over_ncr": float(q.min()) if q.size else np.nan, "n_inf_ncr": int((~finite).sum())}
+           "min_r_over_ncr": float(q.min()) if q.size else np.nan, "n_inf_ncr": int((~finite).sum()),
+           "n_sims": int(part.n_sims.sum()) if "n_sims" in part else np.nan,
+           "n_steps": int(part.n_steps.sum()) if "n_steps" in part else np.nan}
     if kind == "sphere":
         vol = radial_volume(radius(part), n, seed)
         rec["log10_volume"] = math.log10(vol.value) if vol.value > 0 else -np.inf
@@ -210,10 +236,10 @@ def _controller_metrics(part: pd.DataFrame, kind: str, n: int, outputs: tuple[in
                    n_inf_vol=ratio.n_inf)
     elif kind == "grid":
         i, j = outputs
-        rec["area"] = _area(part, [f"y_{i}", f"y_{j}"])
+        rec["area"] = polygon_area(part, [f"y_{i}", f"y_{j}"])
         rec["area_lower_bound"] = bool((part.status == "capped").any())
-        rec["area_common"] = _area(part[part.ray.isin(bounded)], [f"y_{i}", f"y_{j}"])
-        ncr = _area(part, [f"yncr_{i}", f"yncr_{j}"])  # NaN when the NCR is unbounded along a ray
+        rec["area_common"] = polygon_area(part[part.ray.isin(bounded)], [f"y_{i}", f"y_{j}"])
+        ncr = polygon_area(part, [f"yncr_{i}", f"yncr_{j}"])  # NaN when the NCR is unbounded along a ray
         rec["area_over_ncr"] = rec["area"] / ncr if ncr > 0 else np.nan
     return rec
 
@@ -224,7 +250,7 @@ def _comparison(fca: pd.DataFrame, std: pd.DataFrame, kind: str, n: int, outputs
     rec = {}
     if kind == "grid":
         cols = [f"y_{outputs[0]}", f"y_{outputs[1]}"]
-        a_f, a_s = (_area(p[p.ray.isin(bounded)], cols) for p in (fca, std))
+        a_f, a_s = (polygon_area(p[p.ray.isin(bounded)], cols) for p in (fca, std))
         rec["area_fca_over_standard"] = a_f / a_s if a_s > 0 else np.nan
     ok = pair.status_f.isin(RELIABLE).to_numpy() & pair.status_s.isin(RELIABLE).to_numpy()
     if kind == "sphere":
@@ -256,7 +282,7 @@ def summarize(df: pd.DataFrame, infeasible: list[dict] | None = None, seed: int 
     tol = float(cfg.get("tol", 1e-3))
     kind = _kind(df)
     n = sum(1 for c in df.columns if c.startswith("d_"))
-    outputs = _outputs(df)
+    outputs = plane_outputs(df)
     keys = params + ["fault"]
     recs = []
     groups = df.groupby(keys, sort=False, dropna=False) if len(df) else []
@@ -277,3 +303,27 @@ def summarize(df: pd.DataFrame, infeasible: list[dict] | None = None, seed: int 
     out = pd.DataFrame(recs, columns=keys + ["controller"] + METRIC_COLUMNS)
     empty = [c for c in METRIC_COLUMNS if out[c].isna().all()]
     return out.drop(columns=empty)
+
+
+def brief(table: pd.DataFrame) -> pd.DataFrame:
+    """The columns of a :func:`summarize` table printed after a run: its keys and :data:`BRIEF_COLUMNS`."""
+    keys = [c for c in table.columns if c not in METRIC_COLUMNS]
+    return table[keys + [c for c in BRIEF_COLUMNS if c in table.columns]]
+
+
+def summary_records(table: pd.DataFrame) -> list[dict]:
+    """JSON-ready records of a summary table: NaN as ``None``, infinities as ``"inf"``/``"-inf"``."""
+    def clean(v):
+        if isinstance(v, (float, np.floating)):
+            return None if math.isnan(v) else (str(float(v)) if math.isinf(v) else float(v))
+        return v.item() if isinstance(v, np.generic) else v
+
+    return [{k: clean(v) for k, v in rec.items()} for rec in table.to_dict("records")]
+
+
+def summarize_file(path) -> pd.DataFrame:
+    """The :func:`summarize` table of a results file (sweep or plain estimate)."""
+    from .results import read_results
+
+    df = read_results(path)
+    return summarize(df, df.attrs.get("infeasible"))

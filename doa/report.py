@@ -10,10 +10,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import pandas as pd
 
+from .atomic import save_figure, write_text
+from .metrics import shoelace, summarize
 from .tables import markdown_table
 
 REPO = Path(__file__).resolve().parent.parent
@@ -60,42 +63,38 @@ class Claim:
     note: str = ""
 
 
-def ensure_results(jobs: int = 2, quiet: bool = True) -> dict[str, Path]:
-    """Run the scenario jobs and the Figs. 10-12 job whose results files are missing; return their paths."""
+def ensure_results(jobs: int = 2, on_event: Callable[[str, dict], None] | None = None) -> dict[str, Path]:
+    """Run the scenario, Figs. 10-12 and sweep jobs whose results files are missing; return their paths.
+
+    Every job file is read and validated first; ``on_event("job", {"job": ..., "out": ...})`` is called
+    before each job that has to run.
+    """
+    from .batch import estimate
     from .jobs import estimate_config, read_job
     from .scenarios import parse_scenario, run_scenario, write_scenario
-
-    paths = {}
-    for job in SCENARIO_JOBS:
-        kind, table, p = read_job(REPO / job)
-        sc = parse_scenario(table, p)
-        out = Path(sc.out)
-        if not out.is_file():
-            write_scenario(run_scenario(sc), sc)
-        paths[sc.name] = out
-    kind, table, p = read_job(REPO / DOA_JOB)
-    cfg, _ = estimate_config(table, p, jobs=jobs)
-    out = Path(cfg.out)
-    if not out.is_file():
-        from .batch import estimate
-
-        estimate(cfg)
-    paths["figs10-12"] = out
     from .sweeps import run_sweep, sweep_from_table
 
+    todo = []  # (key, job file, results path, how to compute it)
+    for job in SCENARIO_JOBS:
+        sc = parse_scenario(*read_job(REPO / job)[1:])
+        todo.append((sc.name, job, Path(sc.out), lambda sc=sc: write_scenario(run_scenario(sc), sc)))
+    cfg, _ = estimate_config(*read_job(REPO / DOA_JOB)[1:], jobs=jobs)
+    todo.append(("figs10-12", DOA_JOB, Path(cfg.out), lambda: estimate(cfg)))
     for job in SWEEP_JOBS:
-        kind, table, p = read_job(REPO / job)
-        sweep, _ = sweep_from_table(table, p, jobs=jobs)
-        out = Path(sweep.base.out)
+        sweep, _ = sweep_from_table(*read_job(REPO / job)[1:], jobs=jobs)
+        todo.append((Path(job).stem, job, Path(sweep.base.out), lambda sweep=sweep: run_sweep(sweep)))
+    paths = {}
+    for key, job, out, compute in todo:
         if not out.is_file():
-            run_sweep(sweep)
-        paths[Path(job).stem] = out
+            if on_event:
+                on_event("job", {"job": job, "out": str(out)})
+            compute()
+        paths[key] = out
     return paths
 
 
 def sweep_section(paths: dict, figdir: Path, rel) -> list[str]:
     """Beyond the paper: FCA-MPC versus standard MPC across horizons and stuck positions."""
-    from .metrics import summarize
     from .sweep_figures import write_sweep_figures
     from .sweeps import read_sweep
 
@@ -259,15 +258,13 @@ def claims(tabs1: dict, tab2: pd.DataFrame, slow: pd.DataFrame, doa: pd.DataFram
                      "both schemes fail together on the 20 s circle and succeed together on the 80 s one: "
                      "the rate limits of eq. 33 (≤ 0.0005 N per sample) decide, not the allocator"))
     fca = doa[doa.controller == "fca"].set_index("fault")
-    ratios = {f: float(fca.loc[f, "area_ratio_fca_over_standard"]) for f in fca.index}
+    ratios = {f: float(fca.loc[f, "area_fca_over_standard"]) for f in fca.index}
     out.append(Claim("§3.3, §4.3, Figs. 10-12", "FCA enlarges the domain of attraction compared with standard MPC",
                      "yes" if all(v > 1 for v in ratios.values()) else ("partly" if any(v > 1 for v in ratios.values())
                                                                          else "no"),
                      "projected area ratio FCA/standard: " + ", ".join(f"{f} {_fmt(v, 3)}" for f, v in ratios.items()),
                      "P ⊆ AMS: FCA's null-controllable region is inside standard MPC's (docs/theory.md §4)"))
     if est is not None:  # compare faults on the rays bounded under every fault and controller
-        from .figures import shoelace
-
         bounded = est.groupby("ray").status.apply(lambda s: bool((s == "ok").all()))
         rays = set(bounded[bounded].index)
         area = {}
@@ -290,17 +287,20 @@ def claims(tabs1: dict, tab2: pd.DataFrame, slow: pd.DataFrame, doa: pd.DataFram
 
 
 def build_report(out: str | Path = REPO / "reports" / "REPORT.md", figures: str | Path | None = None,
-                 jobs: int = 2) -> Path:
-    """Write the report (running missing results first); returns its path."""
-    from .figures import plot_doa, pyplot, summary
+                 jobs: int = 2, on_event: Callable[[str, dict], None] | None = None) -> Path:
+    """Write the report (running missing results first, announced through ``on_event``); returns its path.
+
+    The report is the one writer of its folder (``reports/``): the figures go to ``figures`` (default
+    ``reports/figures/``), every file through the atomic writer.
+    """
+    from .figures import plot_doa, pyplot
     from .results import read_results
     from .scenario_figures import scenario_figures
     from .scenarios import read_records, read_scenario, scenario_tables
 
     out = Path(out)
     figdir = Path(figures) if figures else out.parent / "figures"
-    figdir.mkdir(parents=True, exist_ok=True)
-    paths = ensure_results(jobs=jobs)
+    paths = ensure_results(jobs=jobs, on_event=on_event)
     sc1, sc2, sc3, sc4 = (read_scenario(REPO / j) for j in SCENARIO_JOBS)
     d1, d2, d3, d4 = (read_records(paths[s.name]) for s in (sc1, sc2, sc3, sc4))
     tabs1, tabs2, tabs3 = scenario_tables(d1, sc1), scenario_tables(d2, sc2), scenario_tables(d3, sc3)
@@ -310,10 +310,10 @@ def build_report(out: str | Path = REPO / "reports" / "REPORT.md", figures: str 
     doa_paths = []
     for fault in est.fault.unique():  # PNG only (the SVGs of `doa plot` are not committed)
         fig = plot_doa(est, fault)
-        doa_paths.append(figdir / f"doa-{est.plant.iloc[0]}-{fault}.png")
-        fig.savefig(doa_paths[-1], dpi=110, bbox_inches="tight")
+        doa_paths.append(save_figure(fig, figdir / f"doa-{est.plant.iloc[0]}-{fault}.png", dpi=110,
+                                     bbox_inches="tight"))
         pyplot().close(fig)
-    doa_sum = summary(est)
+    doa_sum = summarize(est)
     rel = lambda p: Path(p).relative_to(out.parent).as_posix() if Path(p).is_relative_to(out.parent) else str(p)  # noqa: E731
     L = ["# Reproduction report: FCA-MPC (Examples 1-3)", "",
          "Generated by `doa report` from the stored results under `results/` (missing ones are computed first "
@@ -353,8 +353,8 @@ def build_report(out: str | Path = REPO / "reports" / "REPORT.md", figures: str 
           "From `results/figs10-12.parquet` (`doa run jobs/figs10-12.toml`): mimo2x5, 64 grid rays in the "
           "(y1, y2) plane per fault and controller.  The paper: the domain of the proposed method is "
           "'significantly larger' than standard MPC's, and faults reduce it.", "",
-          markdown_table(doa_sum[["fault", "controller", "rays", "ok", "other_status", "area", "area_lower_bound",
-                                  "area_common", "area_ratio_fca_over_standard", "mean_r_lo_over_r_ncr"]])]
+          markdown_table(doa_sum[["fault", "controller", "rays", "ok", "capped", "other", "area", "area_lower_bound",
+                                  "area_common", "area_fca_over_standard", "mean_r_over_ncr"]])]
     for fig_no, fault in (("10", "none"), ("11", "tighter"), ("12", "stuck")):
         png = next((p for p in doa_paths if p.suffix == ".png" and p.stem.endswith(f"-{fault}")), None)
         if png is not None:
@@ -365,9 +365,7 @@ def build_report(out: str | Path = REPO / "reports" / "REPORT.md", figures: str 
           "vol(P)/vol(AMS) of the static pseudo-inverse allocator (QCAT's `vview` figure) at the nominal B and the "
           "plant's W_p; P ⊆ AMS always, so the ratio is ≤ 1.", "", markdown_table(volume_ratios())]
     L += ["## Assumptions (values the paper does not give)", "", "From the README:", "", assumptions_table()]
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text("\n".join(L) + "\n")
-    return out
+    return write_text(out, "\n".join(L) + "\n")
 
 
 def _fig_section(sc, figs, rel) -> list[str]:

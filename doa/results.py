@@ -33,14 +33,13 @@ configuration), ``doa.config_hash``, ``doa.plant_hash`` (SHA-256 of the plant fi
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from .atomic import atomic_path
 from .errors import ResultsError
 
 SCHEMA_VERSION = "1"
@@ -78,22 +77,13 @@ def to_table(df: pd.DataFrame, sch: pa.Schema, metadata: dict[str, str]) -> pa.T
 
 
 def write_atomic(table: pa.Table, path: str | Path) -> Path:
-    """Write ``table`` to ``path`` via a temporary file in the same folder and an atomic rename."""
+    """Write ``table`` to ``path`` through the atomic writer (:func:`doa.atomic.atomic_path`)."""
     path = Path(path)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        with atomic_path(path) as tmp:
+            pq.write_table(table, tmp)
     except OSError as exc:
         raise ResultsError(f"{path}: cannot write results: {exc.strerror or exc}") from None
-    os.close(fd)
-    try:
-        pq.write_table(table, tmp)
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path
 
 

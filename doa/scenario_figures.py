@@ -12,10 +12,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from .scenarios import Scenario  # noqa: E402
+from .atomic import save_figure  # noqa: E402
+
+# ``sc`` below is a :class:`doa.scenarios.Scenario`; it is not imported, so that doa.scenarios may import
+# this module without an import cycle.
 
 
-def plot_method(df: pd.DataFrame, sc: Scenario, key: str, title: str | None = None):
+def plot_method(df: pd.DataFrame, sc, key: str, title: str | None = None):
     """Outputs (with reference), desired vs produced virtual control, controls with their limits."""
     plant = sc.plant
     rec = df[df.method == key]
@@ -50,7 +53,7 @@ def plot_method(df: pd.DataFrame, sc: Scenario, key: str, title: str | None = No
     return fig
 
 
-def region_polygons(df: pd.DataFrame, sc: Scenario, key: str, samples) -> list[tuple[int, np.ndarray, np.ndarray]]:
+def region_polygons(df: pd.DataFrame, sc, key: str, samples) -> list[tuple[int, np.ndarray, np.ndarray]]:
     """Dynamic feasible regions (eq. 25) of the ``dynamic-fca`` run ``key`` at the given samples.
 
     Rebuilt from the record (state, previous position, current bounds) with the controller's own
@@ -92,26 +95,21 @@ def plot_regions(polys, title: str):
     return fig
 
 
-def scenario_figures(df: pd.DataFrame, sc: Scenario, out_dir: str | Path) -> list[Path]:
+def scenario_figures(df: pd.DataFrame, sc, out_dir: str | Path) -> list[Path]:
     """PNG per method with a ``figure`` number (``fig<N>-<key>.png``) and the region figure."""
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
     for mt in sc.methods:
         if mt.figure is None:
             continue
         fig = plot_method(df, sc, mt.key, f"Fig. {mt.figure} ({sc.name}): {mt.label}, from fault {mt.fault}"
                          + (" (then the event schedule)" if sc.events else ""))
-        p = out_dir / f"fig{mt.figure}-{mt.key}.png"
-        fig.savefig(p, dpi=110)
+        paths.append(save_figure(fig, out_dir / f"fig{mt.figure}-{mt.key}.png", dpi=110))
         plt.close(fig)
-        paths.append(p)
     if sc.region:
         r = sc.region
         polys = region_polygons(df, sc, r["method"], range(int(r["from_sample"]), int(r["to_sample"]) + 1))
         fig = plot_regions(polys, f"Fig. {r.get('figure', '9')}: dynamic feasible regions, {r['method']}")
-        p = out_dir / f"fig{r.get('figure', '9')}-regions.png"
-        fig.savefig(p, dpi=110)
+        paths.append(save_figure(fig, out_dir / f"fig{r.get('figure', '9')}-regions.png", dpi=110))
         plt.close(fig)
-        paths.append(p)
     return paths

@@ -29,8 +29,10 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import pandas as pd
@@ -39,6 +41,7 @@ import pyarrow.parquet as pq
 
 from .errors import JobError
 from .plant import Plant, load_plant
+from .results import write_atomic
 from .simulation import Event, SimulationSpec, cost_js, simulate
 
 STABLE_TOL = 0.05  # stable: final-10% error <= 5% of the segment's peak error
@@ -231,13 +234,18 @@ def read_scenario(path: str | Path) -> Scenario:
 # ------------------------------------------------------------------------------------------ running
 
 
-def run_scenario(sc: Scenario) -> pd.DataFrame:
-    """Simulate every method of ``sc``; return the stacked records (``method`` column, reference ``w_*``)."""
+def run_scenario(sc: Scenario, on_event: Callable[[str, dict], None] | None = None) -> pd.DataFrame:
+    """Simulate every method of ``sc``; return the stacked records (``method`` column, reference ``w_*``).
+
+    ``on_event(kind, payload)``, if given, is called with ``kind = "method"`` after each method, the
+    payload holding ``index``, ``total``, ``key``, ``samples``, ``final_status`` and ``wall_s``.
+    """
     horizon = max(int(mt.params.get("N", sc.plant.defaults.N)) for mt in sc.methods)
     ref = sc.reference_array(horizon + 1)
     use_ref = sc.reference.get("kind", "zero") != "zero"
     parts = []
-    for mt in sc.methods:
+    for k, mt in enumerate(sc.methods):
+        t0 = time.perf_counter()
         rec = simulate(SimulationSpec(sc.plant, mt.controller, mt.fault, sc.x0, sc.steps, events=sc.events,
                                       params=mt.params, reference=ref if use_ref else None,
                                       enforce_rates=sc.enforce_rates, blowup=BLOWUP))
@@ -247,20 +255,21 @@ def run_scenario(sc: Scenario) -> pd.DataFrame:
         rec["final_status"] = rec.attrs.get("final_status", "solved")
         rec.attrs = {}
         parts.append(rec)
+        if on_event:
+            on_event("method", {"index": k, "total": len(sc.methods), "key": mt.key, "samples": len(rec),
+                                "final_status": str(rec.final_status.iloc[0]),
+                                "wall_s": time.perf_counter() - t0})
     df = pd.concat(parts, ignore_index=True)
     df.attrs["scenario"] = sc.raw
     return df
 
 
 def write_scenario(df: pd.DataFrame, sc: Scenario) -> Path:
-    """Write the records to ``sc.out`` (Parquet, configuration as metadata ``doa.scenario``)."""
-    out = Path(sc.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    """Write the records to ``sc.out`` atomically (Parquet, configuration as metadata ``doa.scenario``)."""
     table = pa.Table.from_pandas(df, preserve_index=False)
     table = table.replace_schema_metadata({b"doa.scenario": json.dumps(sc.raw).encode(),
                                            b"doa.plant_hash": sc.plant.content_hash.encode()})
-    pq.write_table(table, out)
-    return out
+    return write_atomic(table, sc.out)
 
 
 def read_records(path: str | Path) -> pd.DataFrame:
@@ -342,18 +351,26 @@ def scenario_tables(df: pd.DataFrame, sc: Scenario) -> dict[str, pd.DataFrame]:
 # ------------------------------------------------------------------------------------------ job kind
 
 
-def run_scenario_job(table: dict, path: Path, jobs=None, quiet: bool = False, out: str | None = None,
-                     **unsupported) -> Path:
-    """``doa run`` entry for ``[scenario]`` jobs: simulate, write the records, print the tables.
+@dataclass(frozen=True)
+class ScenarioOutcome:
+    """What a ``[scenario]`` job produced: the records, their file, the tables and the figures written."""
+
+    path: Path
+    records: pd.DataFrame
+    tables: dict[str, pd.DataFrame]
+    figures: tuple[Path, ...] = ()
+
+
+def run_scenario_job(table: dict, path: Path, jobs=None, out: str | None = None,
+                     on_event: Callable[[str, dict], None] | None = None, **unsupported) -> ScenarioOutcome:
+    """``doa run`` entry for ``[scenario]`` jobs: simulate, write the records and the figures.
 
     ``out`` overrides the job's results path; a scenario runs in one process, so ``backend`` and
-    ``scheduler`` are errors rather than silently ignored.
+    ``scheduler`` are errors rather than silently ignored.  Progress goes to ``on_event`` (see
+    :func:`run_scenario`); the caller shows the returned tables.  The figures go to the job's ``figures``
+    folder when it names one.
     """
     import dataclasses
-
-    import typer
-
-    from .tables import markdown_table
 
     if unsupported:
         raise JobError(f"{path}: {', '.join('--' + k for k in sorted(unsupported))} does not apply to scenario "
@@ -361,19 +378,14 @@ def run_scenario_job(table: dict, path: Path, jobs=None, quiet: bool = False, ou
     sc = parse_scenario(table, Path(path))
     if out is not None:
         sc = dataclasses.replace(sc, out=str(out))
-    df = run_scenario(sc)
-    out = write_scenario(df, sc)
-    if not quiet:
-        for name, tab in scenario_tables(df, sc).items():
-            typer.echo(f"Table {name}")
-            typer.echo(markdown_table(tab.drop(columns=["key"])).rstrip())
+    df = run_scenario(sc, on_event)
+    written = write_scenario(df, sc)
+    figures: tuple[Path, ...] = ()
     if table.get("figures"):
         from .scenario_figures import scenario_figures
 
-        for p in scenario_figures(df, sc, table["figures"]):
-            typer.echo(f"wrote {p}")
-    typer.echo(f"wrote {out} ({len(df)} rows)")
-    return out
+        figures = tuple(scenario_figures(df, sc, table["figures"]))
+    return ScenarioOutcome(written, df, scenario_tables(df, sc), figures)
 
 
 def _register():

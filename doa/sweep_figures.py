@@ -16,8 +16,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from .atomic import save_figure  # noqa: E402
 from .metrics import summarize, sweep_params  # noqa: E402
-from .tables import markdown_table  # noqa: E402
+from .tables import write_markdown  # noqa: E402
 
 LABELS = {"fca": "FCA-MPC", "standard": "standard MPC"}
 # (column, band columns, title, log scale); a panel is drawn when its column is in the summary
@@ -79,26 +80,32 @@ def plot_sweep(table: pd.DataFrame, param: str, title: str = ""):
     return fig
 
 
-def write_sweep_figures(df: pd.DataFrame, out_dir: str | Path, stem: str | None = None) -> list[Path]:
-    """One PNG and SVG per swept parameter with more than one value, plus ``<stem>-summary.md``."""
+def sweep_stem(results: str | Path) -> str:
+    """Stem of the figures of a sweep's results file: the results file's stem."""
+    return Path(results).stem
+
+
+def write_sweep_figures(df: pd.DataFrame, out_dir: str | Path, stem: str | None = None,
+                        table: pd.DataFrame | None = None) -> list[Path]:
+    """One PNG and SVG per swept parameter with more than one value, plus ``<stem>-summary.md``.
+
+    ``stem`` defaults to :func:`sweep_stem` of the results file (``df.attrs['path']``), else to
+    ``sweep-<plant>-<parameters>``; ``table`` is the :func:`doa.metrics.summarize` table of ``df`` when
+    the caller has it already.  Every file goes through the atomic writer.
+    """
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     params = sweep_params(df)
-    table = summarize(df, df.attrs.get("infeasible"))
+    table = summarize(df, df.attrs.get("infeasible")) if table is None else table.copy()
     table.attrs["params"] = params
     plant = str(df.plant.iloc[0]) if len(df) else "empty"
-    stem = stem or f"sweep-{plant}-{'-'.join(params)}"
+    stem = stem or (sweep_stem(df.attrs["path"]) if df.attrs.get("path") else f"sweep-{plant}-{'-'.join(params)}")
     paths = []
     for param in params:
         if table[param].nunique(dropna=True) < 2:
             continue
         fig = plot_sweep(table, param, title=f"{plant}: domain size against {param}")
         for ext in ("png", "svg"):
-            p = out_dir / f"{stem}-vs-{param}.{ext}"
-            fig.savefig(p, dpi=120, bbox_inches="tight")
-            paths.append(p)
+            paths.append(save_figure(fig, out_dir / f"{stem}-vs-{param}.{ext}", dpi=120, bbox_inches="tight"))
         plt.close(fig)
-    p = out_dir / f"{stem}-summary.md"
-    p.write_text(markdown_table(table))
-    paths.append(p)
+    paths.append(write_markdown(table, out_dir / f"{stem}-summary.md"))
     return paths

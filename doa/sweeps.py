@@ -8,7 +8,7 @@ explicit list::
     faults = ["none", "tighter", "stuck"]
     rays = "grid:24"
     out = "results/horizon-sweep.parquet"
-    figures = "reports/figures"              # optional: the sweep figures
+    figures = "results/horizon"              # optional: folder of the figures (default: beside ``out``)
     [sweep.grid]                             # Cartesian product, in the order written
     N = [3, 5, 8, 10, 15, 20]
     # or, instead of [sweep.grid]:  points = [{N = 3, Q_scale = 2.0}, {N = 10}]
@@ -43,7 +43,7 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-from . import __version__
+from ._version import __version__
 from .batch import EstimateConfig, estimate
 from .closedloop import ClosedLoop
 from .errors import FaultError, JobError
@@ -293,59 +293,51 @@ def sweep_from_table(table: dict, p: Path, **overrides) -> tuple[Sweep, str | No
     return Sweep(base, names, points), figures
 
 
-def sweep_job(table: dict, path: Path, jobs: int | None = None, quiet: bool = False, **overrides) -> pd.DataFrame:
-    """``doa run`` for a ``[sweep]`` job: run it, print one line per run and the summary, write figures."""
-    import typer
+@dataclass(frozen=True)
+class SweepOutcome:
+    """What a ``[sweep]`` job produced: the merged rows (``attrs['path']``, ``attrs['computed']``), its
+    :func:`doa.metrics.summarize` table, the figures written and the wall time."""
 
+    rows: pd.DataFrame
+    summary: pd.DataFrame
+    figures: tuple[Path, ...]
+    wall_s: float
+
+
+def sweep_job(table: dict, path: Path, jobs: int | None = None,
+              on_event: Callable[[str, dict], None] | None = None, **overrides) -> SweepOutcome:
+    """``doa run`` for a ``[sweep]`` job: run it, summarize it and write its figures.
+
+    ``on_event(kind, payload)``, if given, is called with ``kind = "run"`` after each (point, controller)
+    estimate; the payload holds ``index``, ``total``, ``controller``, ``point``, ``rows``, ``computed``,
+    ``wall_s`` and ``infeasible`` (the faults not realisable at that point).  The figures and the summary
+    go to the job's ``figures`` folder, or beside the results file, named after it
+    (:func:`doa.sweep_figures.sweep_stem`).
+    """
     from .metrics import summarize
-    from .tables import markdown_table
+    from .sweep_figures import sweep_stem, write_sweep_figures
 
     overrides = {k: (str(v) if isinstance(v, Path) else v) for k, v in overrides.items()}
     sweep, figures = sweep_from_table(table, path, jobs=jobs, **overrides)
 
-    def line(k, total, run, info):
-        if quiet:
-            return
-        point = sweep.points[run.point]
-        bad = f", infeasible: {', '.join(f for f, _ in run.infeasible)}" if run.infeasible else ""
-        typer.echo(f"run {k + 1}/{total} {run.controller:8s} {json.dumps(point)}: {info['rows']} rows, "
-                   f"{info['computed']} searched, {info['wall_s']:.1f} s{bad}", err=True)
+    def report_run(k, total, run, info):
+        if on_event:
+            on_event("run", {"index": k, "total": total, "controller": run.controller,
+                             "point": sweep.points[run.point], **info,
+                             "infeasible": [f for f, _ in run.infeasible]})
 
     t0 = time.perf_counter()
-    df = run_sweep(sweep, on_run=line)
+    df = run_sweep(sweep, on_run=report_run)
     wall = time.perf_counter() - t0
-    if not quiet:
-        typer.echo(markdown_table(summarize(df, df.attrs.get("infeasible"))).rstrip())
-    typer.echo(f"wrote {df.attrs['path']} ({len(df)} rows, {df.attrs['computed']} rays searched, {wall:.1f} s)")
-    if figures:
-        from .sweep_figures import write_sweep_figures
-
-        for pth in write_sweep_figures(df, figures):
-            if pth.suffix == ".png":
-                typer.echo(f"wrote {pth}")
-    return df
+    summary = summarize(df, df.attrs.get("infeasible"))
+    out = Path(df.attrs["path"])
+    folder = Path(figures) if figures else out.parent
+    written = write_sweep_figures(df, folder, stem=sweep_stem(out), table=summary)
+    return SweepOutcome(df, summary, tuple(written), wall)
 
 
 JOB_KINDS["sweep"] = sweep_job
 
 
-def summary_records(table: pd.DataFrame) -> list[dict]:
-    """JSON-ready records of a summary table: NaN as ``None``, infinities as ``"inf"``/``"-inf"``."""
-    def clean(v):
-        if isinstance(v, (float, np.floating)):
-            return None if math.isnan(v) else (str(float(v)) if math.isinf(v) else float(v))
-        return v.item() if isinstance(v, np.generic) else v
-
-    return [{k: clean(v) for k, v in rec.items()} for rec in table.to_dict("records")]
-
-
-def summarize_file(path: str | Path) -> pd.DataFrame:
-    """The :func:`doa.metrics.summarize` table of a results file (sweep or plain estimate)."""
-    from .metrics import summarize
-
-    df = read_sweep(path)
-    return summarize(df, df.attrs.get("infeasible"))
-
-
-__all__ = ["Sweep", "Run", "SWEEP_PARAMS", "expand", "plan", "run_sweep", "read_sweep", "sweep_from_table",
-           "summarize_file", "summary_records"]
+__all__ = ["Sweep", "Run", "SweepOutcome", "SWEEP_PARAMS", "expand", "plan", "run_sweep", "read_sweep",
+           "sweep_from_table", "sweep_job"]

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pandas as pd
+
+from .atomic import write_text
 
 
 def _fmt(v, floatfmt: str) -> str:
@@ -22,3 +25,8 @@ def markdown_table(df: pd.DataFrame, floatfmt: str = ".4g") -> str:
     for row in df.itertuples(index=False):
         lines.append("| " + " | ".join(_fmt(v, floatfmt) for v in row) + " |")
     return "\n".join(lines) + "\n"
+
+
+def write_markdown(df: pd.DataFrame, path: str | Path, floatfmt: str = ".4g") -> Path:
+    """Write :func:`markdown_table` of ``df`` to ``path`` through the atomic writer; returns the path."""
+    return write_text(path, markdown_table(df, floatfmt))

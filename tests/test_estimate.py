@@ -91,8 +91,8 @@ def test_smoke_job_through_the_cli(tmp_path, monkeypatch):
     assert (df.r_lo[df.status == "capped"] >= 1e6).all()
     res = CliRunner().invoke(app, ["plot", "results/smoke.parquet", "--out-dir", "figs"])
     assert res.exit_code == 0, res.output
-    assert (tmp_path / "figs" / "doa-mimo2x5-stuck.png").stat().st_size > 0
-    assert (tmp_path / "figs" / "doa-mimo2x5-summary.md").read_text().count("|") > 10
+    assert (tmp_path / "figs" / "doa-smoke-stuck.png").stat().st_size > 0  # named after the results file
+    assert (tmp_path / "figs" / "doa-smoke-summary.md").read_text().count("|") > 10
 
 
 def test_sphere_rays_are_deterministic_and_unit():
@@ -128,7 +128,7 @@ def test_domain_scales_with_the_limits(tmp_path):
 
 
 def test_summary_compares_controllers_on_common_rays():
-    from doa.figures import shoelace, summary
+    from doa.metrics import shoelace, summarize
 
     square = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]], float)
     assert shoelace(square) == pytest.approx(2.0)
@@ -137,15 +137,18 @@ def test_summary_compares_controllers_on_common_rays():
         for r, (th, pt) in enumerate(zip(np.arange(4) * np.pi / 2, square)):
             capped = ctl == "standard" and r == 0
             rows.append({"plant": "p", "fault": "f", "controller": ctl, "ray": r, "theta": th,
-                         "r_lo": 1e6 if capped else scale, "r_ncr": np.inf if capped else 4.0,
-                         "status": "capped" if capped else "ok", "n_sims": 1, "n_steps": 1,
-                         "y_0": pt[0] * (1e6 if capped else scale), "y_1": pt[1] * (1e6 if capped else scale)})
-    s = summary(pd.DataFrame(rows)).set_index("controller")
+                         "r_lo": 1e6 if capped else scale, "r_hi": np.inf if capped else 1.001 * scale,
+                         "r_ncr": np.inf if capped else 4.0, "status": "capped" if capped else "ok",
+                         "n_sims": 1, "n_steps": 1,
+                         "y_0": pt[0] * (1e6 if capped else scale), "y_1": pt[1] * (1e6 if capped else scale),
+                         "yncr_0": np.nan if capped else 4 * pt[0], "yncr_1": np.nan if capped else 4 * pt[1]})
+    s = summarize(pd.DataFrame(rows)).set_index("controller")
     assert s.loc["standard", "area_lower_bound"] and not s.loc["fca", "area_lower_bound"]
     assert s.loc["fca", "area_common"] == pytest.approx(1.0)  # triangle of rays 1, 2, 3
-    assert s.loc["fca", "area_ratio_fca_over_standard"] == pytest.approx(0.25)
-    assert s.loc["fca", "fca_wins"] == pytest.approx(0.0)
-    assert s.loc["fca", "mean_r_lo_over_r_ncr"] == pytest.approx(0.25)
+    assert s.loc["fca", "area_fca_over_standard"] == pytest.approx(0.25)
+    assert s.loc["fca", "frac_fca_gt_standard"] == pytest.approx(0.0)
+    assert s.loc["fca", "mean_r_over_ncr"] == pytest.approx(0.25)
+    assert s.loc["fca", "n_sims"] == 4 and s.loc["standard", "n_steps"] == 4
 
 
 def test_estimate_cli_writes_figures_named_after_the_results(tmp_path, monkeypatch):

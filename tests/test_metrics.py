@@ -134,6 +134,18 @@ def test_summary_of_grid_rays_areas_ratios_and_fractions():
     assert table.loc["fca", "frac_fca_gt_standard"] == 0.0
 
 
+def test_brief_is_the_keys_and_the_brief_columns_of_the_one_summary():
+    from doa.metrics import BRIEF_COLUMNS, METRIC_COLUMNS, brief
+
+    table = summarize(_grid_frame({"fca": 1.0, "standard": 2.0}))
+    short = brief(table)
+    assert list(short.columns[:2]) == ["fault", "controller"]
+    assert set(short.columns[2:]) == set(BRIEF_COLUMNS) & set(table.columns)
+    assert "frac_lo" in table and "frac_lo" not in short and "area" in short
+    pd.testing.assert_frame_equal(short, table[short.columns])  # the same numbers under the same names
+    assert set(table.columns) - {"fault", "controller"} <= set(METRIC_COLUMNS)
+
+
 def test_capped_rays_give_lower_bounds_and_ratios_on_the_common_rays():
     K = 16
     df = _grid_frame({"fca": 3.0, "standard": 2.0}, K, capped={("standard", 5)})

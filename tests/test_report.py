@@ -40,7 +40,7 @@ def test_claims_follow_the_measurements():
                ("dfca-eq33", 3.0, "stable", 0, 1), ("dqp-eq33", 9.0, "unstable", 2, 1)])
     doa = pd.DataFrame({"fault": ["none", "none", "stuck", "stuck"], "controller": ["fca", "standard"] * 2,
                         "area": [2.0, 1.0, 1.0, 0.8], "area_common": [2.0, 1.0, 1.0, 0.8],
-                        "area_ratio_fca_over_standard": [2.0, np.nan, 1.25, np.nan]})
+                        "area_fca_over_standard": [2.0, np.nan, 1.25, np.nan]})
     by = {c.claim: c for c in report.claims(t, e2, e2, doa)}
     find = lambda s: next(c for k, c in by.items() if s in k)  # noqa: E731
     assert find("unstable in the tighter").reproduced == "yes"
@@ -49,7 +49,7 @@ def test_claims_follow_the_measurements():
     assert find("enlarges the domain").reproduced == "yes" and "none 2" in find("enlarges the domain").measured
     assert find("dynamic FCA-MPC maintains stability").reproduced == "yes"
     assert find("less computation time").reproduced == "yes"
-    doa.loc[doa.fault == "stuck", "area_ratio_fca_over_standard"] = 0.5
+    doa.loc[doa.fault == "stuck", "area_fca_over_standard"] = 0.5
     assert {c.claim: c for c in report.claims(t, e2, e2, doa)}[find("enlarges").claim].reproduced == "partly"
 
 
@@ -77,7 +77,7 @@ def test_report_end_to_end_on_short_runs(tmp_path, monkeypatch):
     sweep = (REPO / "jobs" / "horizon-sweep.toml").read_text()
     sweep = sweep.replace('rays = "grid:32"', 'rays = "grid:4"').replace('tol = 1e-3', 'tol = 1e-2')
     sweep = sweep.replace('faults = ["none", "tighter", "stuck"]', 'faults = ["stuck"]')
-    sweep = sweep.replace("N = [3, 5, 8, 10, 15, 20]", "N = [5, 10]").replace('figures = "reports/figures"', "")
+    sweep = sweep.replace("N = [3, 5, 8, 10, 15, 20]", "N = [5, 10]")
     (tmp_path / "sweep.toml").write_text(sweep)
     monkeypatch.setattr(report, "SWEEP_JOBS", (str(tmp_path / "sweep.toml"),))
     res = CliRunner().invoke(app, ["report", "--out", str(tmp_path / "rep" / "REPORT.md")])

@@ -143,3 +143,26 @@ def test_doa_run_scenario_job(tmp_path, monkeypatch):
     assert "Table 1" in res.output and "Constrained MPC with FCA" in res.output
     df = read_records(tmp_path / "results" / "example1-admire.parquet")
     assert len(df) == 3 * 40 and df.attrs["scenario"]["plant"] == "admire"
+
+
+def test_scenario_job_reports_through_its_callback_and_prints_nothing(tmp_path, capsys):
+    import os
+    import stat
+
+    from doa.scenarios import run_scenario_job
+
+    t = _short_admire()
+    t["duration_s"], t["events"], t["segment"] = 1.0, [], [dict(t["segment"][0], from_s=0.0, to_s=1.0)]
+    t["out"], t["figures"] = str(tmp_path / "ex1.parquet"), str(tmp_path / "figs")
+    events = []
+    res = run_scenario_job(t, REPO / "jobs" / "example1-admire.toml", on_event=lambda k, ev: events.append((k, ev)))
+    assert capsys.readouterr() == ("", "")  # the library never prints
+    assert [(k, ev["key"], ev["index"], ev["total"], ev["samples"]) for k, ev in events] == [
+        ("method", key, i, 3, 20) for i, key in enumerate(["standard", "fca", "qp"])]
+    assert res.path == tmp_path / "ex1.parquet" and len(read_records(res.path)) == 3 * 20 == len(res.records)
+    assert list(res.tables) == ["1"] and list(res.tables["1"].key) == ["standard", "fca", "qp"]
+    assert {p.name for p in res.figures} == {"fig2-standard.png", "fig3-fca.png", "fig4-qp.png"}
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(os.stat(res.path).st_mode) == 0o666 & ~mask  # not 0600
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ex1.parquet", "figs"]  # no temporary left

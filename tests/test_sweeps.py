@@ -131,6 +131,7 @@ def test_cli_run_summarize_and_plot_a_sweep(tmp_path, scalar_plant_file):
     res = runner.invoke(app, ["run", str(job)])
     assert res.exit_code == 0, res.output
     assert "infeasible: stuck" in res.output and "24 rays searched" in res.output  # 2 N x (8 + 4) rows
+    assert (tmp_path / "s-vs-N.png").is_file() and f"wrote {tmp_path / 's-vs-N.png'}" in res.output  # beside
     res = runner.invoke(app, ["summarize", str(out), "--json"])
     assert res.exit_code == 0, res.output
     recs = json.loads(res.output)
@@ -139,8 +140,8 @@ def test_cli_run_summarize_and_plot_a_sweep(tmp_path, scalar_plant_file):
     assert {r["N"] for r in recs} == {2, 4}
     res = runner.invoke(app, ["plot", str(out), "--out-dir", str(tmp_path / "fig")])
     assert res.exit_code == 0, res.output
-    assert (tmp_path / "fig" / "sweep-scalar-N-limit_scale-vs-N.png").is_file()
-    assert (tmp_path / "fig" / "sweep-scalar-N-limit_scale-summary.md").is_file()
+    assert (tmp_path / "fig" / "s-vs-N.png").is_file()  # named after the results file s.parquet
+    assert (tmp_path / "fig" / "s-summary.md").is_file()
     res = runner.invoke(app, ["summarize", str(out)])
     assert res.exit_code == 0 and res.output.startswith("| N | limit_scale | fault | controller |")
 
@@ -153,7 +154,7 @@ def test_every_sweep_parameter_has_a_column_type():
 
 def test_plain_estimate_is_summarized_too(tmp_path, scalar_plant_file):
     from doa import EstimateConfig, estimate
-    from doa.sweeps import summarize_file
+    from doa.metrics import summarize_file
 
     plant = scalar_plant_file(lam=1.5, N=5, Q=1000.0)
     dirs = tmp_path / "dirs.csv"
@@ -164,3 +165,23 @@ def test_plain_estimate_is_summarized_too(tmp_path, scalar_plant_file):
     assert list(table.controller) == ["fca", "standard"]
     assert table.mean_r_over_ncr.between(0.999, 1.0).all()  # aggressive MPC reaches the NCR (oracle test)
     assert load_plant(str(plant)).n == 1
+
+
+def test_sweep_job_reports_through_its_callback_and_prints_nothing(tmp_path, scalar_plant_file, capsys):
+    from doa.sweeps import sweep_job
+
+    plant = scalar_plant_file(lam=1.5, N=5, Q=10.0)
+    dirs = tmp_path / "dirs.csv"
+    dirs.write_text("1\n-1\n")
+    table = {"plant": str(plant), "faults": ["none", "stuck"], "directions": str(dirs), "tol": 1e-2, "jobs": 1,
+             "out": str(tmp_path / "out" / "lim.parquet"), "grid": {"limit_scale": [1.0, 0.2]}}
+    events = []
+    res = sweep_job(table, tmp_path / "job.toml", on_event=lambda kind, ev: events.append((kind, ev)))
+    assert capsys.readouterr() == ("", "")  # the library never prints
+    assert [k for k, _ in events] == ["run"] * 4 and [ev["index"] for _, ev in events] == [0, 1, 2, 3]
+    # stuck actuator 3 at +0.5 with the others in [-0.2, 0.2] cannot hold the origin: infeasible, not run
+    assert [ev["infeasible"] for _, ev in events] == [[], [], ["stuck"], ["stuck"]]
+    assert sum(ev["computed"] for _, ev in events) == res.rows.attrs["computed"] == len(res.rows) == 2 * 2 * 2 + 2 * 2
+    assert {p.name for p in res.figures} == {"lim-vs-limit_scale.png", "lim-vs-limit_scale.svg", "lim-summary.md"}
+    assert all(p.parent == tmp_path / "out" for p in res.figures)  # beside the results file
+    assert list(res.summary.columns[:3]) == ["limit_scale", "fault", "controller"]
