@@ -1,3 +1,3 @@
-"""The package version, in a module of its own so that ``doa`` and its submodules import it without a cycle."""
+"""The package version, in a module of its own: ``doa`` and its submodules import it without a cycle."""
 
 __version__ = "0.1.0"

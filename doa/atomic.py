@@ -21,7 +21,7 @@ from pathlib import Path
 
 
 def _create_temporary(path: Path) -> Path:
-    """A new empty file ``.<name>.<random>.tmp`` beside ``path`` (mode from the umask)."""
+    """Create a new empty file ``.<name>.<random>.tmp`` beside ``path`` (mode from the umask)."""
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
     while True:
         tmp = path.parent / f".{path.name}.{secrets.token_hex(4)}.tmp"

@@ -253,15 +253,16 @@ def estimate_cmd(
 
 
 def _job_events(quiet: bool) -> Callable[[str, dict], None]:
-    """The ``on_event`` callback of sweep and scenario jobs: one line on stderr per finished run."""
+    """Build the ``on_event`` callback of sweep and scenario jobs: one line on stderr per finished run."""
 
     def on_event(kind: str, ev: dict) -> None:
         if quiet:
             return
         if kind == "run":  # one (point, controller) estimate of a sweep
             bad = f", infeasible: {', '.join(ev['infeasible'])}" if ev["infeasible"] else ""
-            typer.echo(f"run {ev['index'] + 1}/{ev['total']} {ev['controller']:8s} {json.dumps(ev['point'])}: "
-                       f"{ev['rows']} rows, {ev['computed']} searched, {ev['wall_s']:.1f} s{bad}", err=True)
+            typer.echo(f"run {ev['index'] + 1}/{ev['total']} {ev['controller']:8s} "
+                       f"{json.dumps(ev['point'])}: {ev['rows']} rows, {ev['computed']} searched, "
+                       f"{ev['wall_s']:.1f} s{bad}", err=True)
         elif kind == "method":  # one method of a scenario
             typer.echo(f"method {ev['index'] + 1}/{ev['total']} {ev['key']}: {ev['samples']} samples, "
                        f"{ev['final_status']}, {ev['wall_s']:.1f} s", err=True)
@@ -274,7 +275,8 @@ def _show_sweep(res, quiet: bool) -> None:
 
     if not quiet:
         typer.echo(markdown_table(res.summary).rstrip())
-    typer.echo(f"wrote {res.rows.attrs['path']} ({len(res.rows)} rows, {res.rows.attrs['computed']} rays searched, "
+    rows = res.rows
+    typer.echo(f"wrote {rows.attrs['path']} ({len(rows)} rows, {rows.attrs['computed']} rays searched, "
                f"{res.wall_s:.1f} s)")
     for pth in res.figures:
         if pth.suffix == ".png":
@@ -352,7 +354,10 @@ def plot_cmd(results: Path = typer.Argument(..., help="Results Parquet written b
 @handles_errors
 def summarize_cmd(results: Path = typer.Argument(..., help="Results Parquet written by doa estimate/run."),
                   as_json: bool = typer.Option(False, "--json", help="Print the table as JSON records.")):
-    """Domain sizes per swept parameter, fault and controller: volume or area ratios with CIs, per-ray ratios."""
+    """Domain sizes per swept parameter, fault and controller: volume or area ratios with CIs, per-ray ratios.
+
+    The columns are those of the README's metrics table (``doa.metrics.summarize``).
+    """
     from .metrics import summarize_file, summary_records
     from .tables import markdown_table
 
@@ -366,7 +371,8 @@ def summarize_cmd(results: Path = typer.Argument(..., help="Results Parquet writ
 @app.command("report")
 @handles_errors
 def report_cmd(out: Path = typer.Option(Path("reports/REPORT.md"), help="Report Markdown file."),
-               figures: Optional[Path] = typer.Option(None, help="Figure folder (default: beside the report)."),
+               figures: Optional[Path] = typer.Option(None,
+                                                      help="Figure folder (default: beside the report)."),
                jobs: int = typer.Option(2, help="Workers for the Figs. 10-12 estimate if it must be run.")):
     """Build the reproduction report from stored results (running the jobs whose results are missing)."""
     from .report import build_report

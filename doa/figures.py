@@ -18,7 +18,7 @@ from .tables import write_markdown
 
 
 def pyplot():
-    """matplotlib's pyplot on the Agg backend, imported on first use (summaries do not need it)."""
+    """Return matplotlib's pyplot on the Agg backend, imported on first use (summaries do not need it)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -42,7 +42,8 @@ def plot_doa(df: pd.DataFrame, fault: str, ax=None, title: str | None = None):
     sub = df[df.fault == fault]
     # capped rays (no bound found up to r_cap) are drawn at the edge of the view, marked with triangles
     bounded = sub[sub.status != "capped"]
-    finite = np.vstack([bounded[[f"y_{i}", f"y_{j}"]].to_numpy(), bounded[[f"yncr_{i}", f"yncr_{j}"]].to_numpy()])
+    finite = np.vstack([bounded[[f"y_{i}", f"y_{j}"]].to_numpy(),
+                        bounded[[f"yncr_{i}", f"yncr_{j}"]].to_numpy()])
     extent = 1.15 * np.nanmax(np.abs(finite), axis=0) if len(bounded) else np.ones(2)  # per axis
     for ctl, part in sub.groupby("controller", sort=False):
         color = COLORS.get(ctl, None)

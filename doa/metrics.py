@@ -156,7 +156,7 @@ def shoelace(points: np.ndarray) -> float:
 
 
 def plane_outputs(df: pd.DataFrame) -> tuple[int, int]:
-    """The two output indices ``(i, j)`` of the plane the grid rays live in (the job's ``outputs``)."""
+    """Return the output indices ``(i, j)`` of the plane the grid rays live in (the job's ``outputs``)."""
     out = (df.attrs.get("config") or {}).get("outputs", [0, 1])
     return int(out[0]), int(out[1])
 
@@ -196,9 +196,9 @@ def _kind(part: pd.DataFrame) -> str:
 # the columns of the summary after the group keys, in order (the README's metrics table documents each)
 METRIC_COLUMNS = ["rays", "ok", "capped", "other", "log10_volume", "vol_over_ncr", "vol_over_ncr_lo",
                   "vol_over_ncr_hi", "n_inf_vol", "area", "area_lower_bound", "area_common", "area_over_ncr",
-                  "mean_r_over_ncr", "min_r_over_ncr", "n_inf_ncr", "fca_over_standard", "fca_over_standard_lo",
-                  "fca_over_standard_hi", "n_inf_pair", "area_fca_over_standard", "frac_fca_gt_standard",
-                  "frac_lo", "frac_hi", "frac_certified", "n_sims", "n_steps", "note"]
+                  "mean_r_over_ncr", "min_r_over_ncr", "n_inf_ncr", "fca_over_standard",
+                  "fca_over_standard_lo", "fca_over_standard_hi", "n_inf_pair", "area_fca_over_standard",
+                  "frac_fca_gt_standard", "frac_lo", "frac_hi", "frac_certified", "n_sims", "n_steps", "note"]
 # printed after a run: the point estimates without their intervals, counts of left-out rays and costs
 BRIEF_COLUMNS = ["rays", "ok", "capped", "other", "log10_volume", "vol_over_ncr", "area", "area_common",
                  "area_over_ncr", "fca_over_standard", "area_fca_over_standard", "mean_r_over_ncr",
@@ -209,9 +209,11 @@ RELIABLE = ("ok", "capped")  # statuses whose r_lo is a radius of a star-shaped 
 
 
 def radius(part: pd.DataFrame) -> np.ndarray:
-    """Radii of the domain along the rays: ``r_lo``, ``inf`` where the ray was capped, NaN where the search
-    ended ``not_star_shaped``, ``undecided`` or ``solver_failed`` (no radial value: left out of volumes,
-    ratios and win fractions)."""
+    """Radii of the domain along the rays.
+
+    ``r_lo``, ``inf`` where the ray was capped, NaN where the search ended ``not_star_shaped``,
+    ``undecided`` or ``solver_failed`` (no radial value: left out of volumes, ratios and win fractions).
+    """
     st = part.status.to_numpy()
     r = np.where(st == "capped", np.inf, part.r_lo.to_numpy(float))
     return np.where(np.isin(st, RELIABLE), r, np.nan)
@@ -257,8 +259,8 @@ def _comparison(fca: pd.DataFrame, std: pd.DataFrame, kind: str, n: int, outputs
         r_f = np.where(ok, np.where(pair.status_f == "capped", np.inf, pair.r_lo_f), np.nan)
         r_s = np.where(ok, np.where(pair.status_s == "capped", np.inf, pair.r_lo_s), np.nan)
         ratio = volume_ratio(r_f, r_s, n, seed)
-        rec.update(fca_over_standard=ratio.value, fca_over_standard_lo=ratio.lo, fca_over_standard_hi=ratio.hi,
-                   n_inf_pair=ratio.n_inf)
+        rec.update(fca_over_standard=ratio.value, fca_over_standard_lo=ratio.lo,
+                   fca_over_standard_hi=ratio.hi, n_inf_pair=ratio.n_inf)
     r_lo_f = np.where(ok, pair.r_lo_f.to_numpy(float), np.nan)  # pairs with a non-star ray are left out
     frac = fraction_greater(r_lo_f, pair.r_lo_s.to_numpy(), rel=tol)
     cert = fraction_greater(r_lo_f, pair.r_hi_s.to_numpy())
@@ -291,7 +293,7 @@ def summarize(df: pd.DataFrame, infeasible: list[dict] | None = None, seed: int 
         by_ctl = {c: p.sort_values("ray") for c, p in grp.groupby("controller", sort=False)}
         bounded = np.setdiff1d(grp.ray.unique(), grp.ray[grp.status == "capped"].unique())
         for ctl, part in by_ctl.items():
-            rec = dict(zip(keys, gkey), controller=ctl)
+            rec = dict(zip(keys, gkey, strict=True), controller=ctl)
             rec.update(_controller_metrics(part, kind, n, outputs, seed, bounded))
             if ctl == "fca" and "standard" in by_ctl:
                 rec.update(_comparison(part, by_ctl["standard"], kind, n, outputs, seed, tol, bounded))
@@ -306,7 +308,7 @@ def summarize(df: pd.DataFrame, infeasible: list[dict] | None = None, seed: int 
 
 
 def brief(table: pd.DataFrame) -> pd.DataFrame:
-    """The columns of a :func:`summarize` table printed after a run: its keys and :data:`BRIEF_COLUMNS`."""
+    """Select the columns of a :func:`summarize` table printed after a run: keys and :data:`BRIEF_COLUMNS`."""
     keys = [c for c in table.columns if c not in METRIC_COLUMNS]
     return table[keys + [c for c in BRIEF_COLUMNS if c in table.columns]]
 
@@ -322,7 +324,7 @@ def summary_records(table: pd.DataFrame) -> list[dict]:
 
 
 def summarize_file(path) -> pd.DataFrame:
-    """The :func:`summarize` table of a results file (sweep or plain estimate)."""
+    """Read a results file (sweep or plain estimate) and return its :func:`summarize` table."""
     from .results import read_results
 
     df = read_results(path)

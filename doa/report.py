@@ -8,7 +8,6 @@ tables, the assumptions table of the README and a claims table computed from the
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -16,7 +15,8 @@ import numpy as np
 import pandas as pd
 
 from .atomic import save_figure, write_text
-from .metrics import shoelace, summarize
+from .claims import claims, fmt
+from .metrics import summarize
 from .tables import markdown_table
 
 REPO = Path(__file__).resolve().parent.parent
@@ -42,25 +42,6 @@ PAPER_FIGURES = {
           "unstable.",
     "9": "Dynamic feasible region of the second scenario (eq. 33) at samples 20 <= t <= 24.",
 }
-
-
-def _fmt(v, digits=4) -> str:
-    if isinstance(v, str):
-        return v
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return "–"
-    return f"{v:.{digits}g}"
-
-
-@dataclass
-class Claim:
-    """One claim of the paper's §4 and what we measured."""
-
-    where: str
-    claim: str
-    reproduced: str  # "yes" | "no" | "partly"
-    measured: str
-    note: str = ""
 
 
 def ensure_results(jobs: int = 2, on_event: Callable[[str, dict], None] | None = None) -> dict[str, Path]:
@@ -99,10 +80,11 @@ def sweep_section(paths: dict, figdir: Path, rel) -> list[str]:
     from .sweeps import read_sweep
 
     L = ["## Beyond the paper: horizon and stuck-position sweeps", "",
-         "The paper compares the controllers at one setting.  `jobs/horizon-sweep.toml` repeats Figs. 10-12 for "
-         "N ∈ {3, 5, 8, 10, 15, 20} (grid:32); `jobs/stuck-sweep.toml` sticks actuator 2 at −1 … 1 (step 0.25) "
-         "with 64 quasi-uniform rays over the whole 14-D state space.  FCA wins: rays where FCA-MPC's r_lo exceeds "
-         "standard MPC's by more than the tolerance (rays whose search ended not star-shaped are left out).", ""]
+         "The paper compares the controllers at one setting.  `jobs/horizon-sweep.toml` repeats Figs. 10-12 "
+         "for N ∈ {3, 5, 8, 10, 15, 20} (grid:32); `jobs/stuck-sweep.toml` sticks actuator 2 at −1 … 1 "
+         "(step 0.25) with 64 quasi-uniform rays over the whole 14-D state space.  FCA wins: rays where "
+         "FCA-MPC's r_lo exceeds standard MPC's by more than the tolerance (rays whose search ended not "
+         "star-shaped are left out).", ""]
     for key, cols in (("horizon-sweep", ["N", "fault", "area_fca_over_standard", "frac_fca_gt_standard",
                                          "frac_certified", "mean_r_over_ncr"]),
                       ("stuck-sweep", ["stuck_position", "fca_over_standard", "fca_over_standard_lo",
@@ -124,13 +106,13 @@ def sweep_section(paths: dict, figdir: Path, rel) -> list[str]:
         for p in write_sweep_figures(df, figdir):
             if p.suffix == ".png":
                 L += [f"![{key}]({rel(p)})", ""]
-    L += ["In 14 dimensions mean(r¹⁴) is dominated by the largest radius among 64 rays, so the volume ratios and "
-          "their bootstrap intervals are wide; the per-ray win fractions are the robust comparison.", ""]
+    L += ["In 14 dimensions mean(r¹⁴) is dominated by the largest radius among 64 rays, so the volume ratios "
+          "and their bootstrap intervals are wide; the per-ray win fractions are the robust comparison.", ""]
     return L
 
 
 def assumptions_table(readme: Path = REPO / "README.md") -> str:
-    """The README's "Assumptions" table, verbatim."""
+    """Return the README's "Assumptions" table, verbatim."""
     lines = readme.read_text().splitlines()
     start = next(i for i, ln in enumerate(lines) if ln.startswith("## Assumptions"))
     rows = []
@@ -143,7 +125,10 @@ def assumptions_table(readme: Path = REPO / "README.md") -> str:
 
 
 def volume_ratios() -> pd.DataFrame:
-    """vol(feasible region) / vol(attainable set) (QCAT's vview figure) per plant and fault at the nominal B."""
+    """Compute vol(feasible region) / vol(attainable set) per plant and fault at the nominal B.
+
+    QCAT's ``vview`` figure: the static pseudo-inverse allocator with the plant's W_p.
+    """
     from .allocation import build_allocator
     from .errors import DoaError
     from .plant import load_plant
@@ -166,124 +151,16 @@ def volume_ratios() -> pd.DataFrame:
 
 def _table_md(tab: pd.DataFrame) -> str:
     out = tab.copy()
-    out["J_s (ours)"] = [_fmt(j) if not math.isnan(j) else (f"{_fmt(jp)} (run stopped)" if not math.isnan(jp) else "–")
-                         for j, jp in zip(out.J_s, out.J_s_partial)]
-    out["paper J_s"] = [_fmt(v) for v in out.paper_J_s]
-    out["paper time (µs)"] = [_fmt(v * 1e6 if isinstance(v, float) else v) for v in out.paper_time_s]
+    out["J_s (ours)"] = [fmt(j) if not math.isnan(j) else (f"{fmt(jp)} (run stopped)" if not math.isnan(jp)
+                                                           else "–")
+                         for j, jp in zip(out.J_s, out.J_s_partial, strict=True)]
+    out["paper J_s"] = [fmt(v) for v in out.paper_J_s]
+    out["paper time (µs)"] = [fmt(v * 1e6 if isinstance(v, float) else v) for v in out.paper_time_s]
     out = out[["method", "J_s (ours)", "paper J_s", "stability", "max_v_discrepancy", "median_us", "p95_us",
                "paper time (µs)"]]
     out = out.rename(columns={"max_v_discrepancy": "max ‖v_d − B u‖∞", "median_us": "time median (µs)",
                               "p95_us": "time p95 (µs)"})
     return markdown_table(out)
-
-
-def _row(tab: pd.DataFrame, key: str) -> pd.Series:
-    return tab[tab.key == key].iloc[0]
-
-
-def claims(tabs1: dict, tab2: pd.DataFrame, slow: pd.DataFrame, doa: pd.DataFrame,
-           stuck5: pd.DataFrame | None = None, est: pd.DataFrame | None = None) -> list[Claim]:
-    """The paper's §4 claims, each judged from the measured tables (``stuck5``: Table 3 of the -5° run)."""
-    out = []
-    t1, t2, t3 = tabs1["1"], tabs1["2"], tabs1["3"]
-    segs = {"fault-free": t1, "tighter": t2, "stuck": t3}
-
-    def st(key):
-        return ", ".join(f"{n}: {_row(t, key).stability}" for n, t in segs.items())
-
-    ok = all(_row(t, "standard").stability == "stable" for t in segs.values())
-    out.append(Claim("§4.1, Fig. 2", "MPC without control allocation keeps stability in all three conditions",
-                     "yes" if ok else "no", st("standard")))
-    ok = all(_row(t, "fca").stability == "stable" for t in segs.values())
-    out.append(Claim("§4.1, Fig. 3", "FCA-MPC keeps stability in all three conditions", "yes" if ok else "no",
-                     st("fca")))
-    worse = [float(_row(t, "fca").J_s) >= float(_row(t, "standard").J_s) for t in segs.values()]
-    out.append(Claim("§4.1, Tables 1-3", "FCA-MPC has a slightly worse cost than standard MPC (J_s FCA ≥ standard)",
-                     "yes" if all(worse) else ("partly" if any(worse) else "no"),
-                     ", ".join(f"{n}: {_fmt(float(_row(t, 'fca').J_s) / float(_row(t, 'standard').J_s), 3)}×"
-                               for n, t in segs.items()) + " (J_s FCA / standard)"))
-    for n, t, where in (("tighter", t2, "Table 2"), ("stuck", t3, "§4.1, Fig. 4(a), Table 3")):
-        s = _row(t, "qp").stability
-        out.append(Claim(where, f"Unconstrained MPC + QP is unstable in the {n} condition"
-                         + (" (loses stability after the actuator sticks)" if n == "stuck" else ""),
-                         "yes" if s == "unstable" else "no",
-                         f"{n}: {s}" + (f"; stuck at −5° instead (`example1-admire-stuck5`): "
-                                        f"{_row(stuck5, 'qp').stability}" if n == "stuck" and stuck5 is not None
-                                        else ""),
-                         "the actuator sticks at its position at t = 50 s, which is ≈ 0 after the transient "
-                         "of the 30 s reset has decayed; with three healthy actuators for three virtual controls "
-                         "the QP allocator can still produce the small v the regulator asks for"
-                         if n == "stuck" else ""))
-    dq = max(float(_row(t, "qp").max_v_discrepancy) for t in segs.values())
-    df_ = max(float(_row(t, "fca").max_v_discrepancy) for t in segs.values())
-    out.append(Claim("§4.1, Fig. 4(b)", "Unconstrained MPC + QP shows a discrepancy between desired and produced v; "
-                     "FCA-MPC none", "yes" if dq > 1e-6 and df_ < 1e-9 else "no",
-                     f"max ‖v_d − Bu‖∞: QP {_fmt(dq)}, FCA {_fmt(df_)}"))
-    js = [float(_row(t1, k).J_s) for k in ("standard", "fca", "qp")]
-    spread = max(js) / min(js) - 1
-    out.append(Claim("§4.1", "In fault-free operation all strategies have the same performance (paper: 5.61-5.71, "
-                     "spread 1.8%)", "yes" if spread < 0.05 else "no",
-                     f"J_s {', '.join(_fmt(j) for j in js)}: spread {100 * spread:.1f}%"))
-    inc = [float(_row(t2, k).J_s) > float(_row(t1, k).J_s) for k in ("standard", "fca")]
-    out.append(Claim("§4.1", "Tightening the range increases J_s (standard and FCA)", "yes" if all(inc) else "no",
-                     ", ".join(f"{k}: {_fmt(float(_row(t2, k).J_s) / float(_row(t1, k).J_s), 3)}×"
-                               for k in ("standard", "fca"))))
-    faster = [float(_row(t, "fca").median_us) < float(_row(t, "standard").median_us) for t in segs.values()]
-    out.append(Claim("§4.1", "FCA-MPC needs less computation time than standard MPC",
-                     "yes" if all(faster) else ("partly" if any(faster) else "no"),
-                     ", ".join(f"{n}: {_fmt(float(_row(t, 'fca').median_us), 3)} vs "
-                               f"{_fmt(float(_row(t, 'standard').median_us), 3)} µs" for n, t in segs.items()),
-                     "medians of the controller step on this machine (both QPs on piqp with the exact active-set cache); "
-                     "the margin is a few per cent: both steps are dominated by the same Python overhead, not by the "
-                     "QP dimension (2N vs 5N variables)"))
-    r = {k: tab2[tab2.key == k].iloc[0] for k in tab2.key}
-    out.append(Claim("§4.2, Fig. 6(b)", "Dynamic QP allocation: discrepancy between desired and actual v (eq. 32)",
-                     "yes" if float(r["dqp-eq32"].max_v_discrepancy) > 1e-6 else "no",
-                     f"max ‖v_d − Bu‖∞ = {_fmt(float(r['dqp-eq32'].max_v_discrepancy))}"))
-    out.append(Claim("§4.2, Fig. 7(b)", "Dynamic FCA: no mismatch between desired and actual v",
-                     "yes" if max(float(r[k].max_v_discrepancy) for k in ("dfca-eq32", "dfca-eq33")) < 1e-9 else "no",
-                     f"max ‖v_d − Bu‖∞ = {_fmt(float(r['dfca-eq32'].max_v_discrepancy))} (eq. 32), "
-                     f"{_fmt(float(r['dfca-eq33'].max_v_discrepancy))} (eq. 33)"))
-    better = float(r["dfca-eq32"].J_s) < float(r["dqp-eq32"].J_s)
-    out.append(Claim("§4.2, Fig. 7(a)", "Dynamic FCA improves the transient response over dynamic QP (eq. 32)",
-                     "yes" if better else "no",
-                     f"J_s {_fmt(float(r['dfca-eq32'].J_s))} (FCA) vs {_fmt(float(r['dqp-eq32'].J_s))} (dynamic QP)"))
-    sl = {k: slow[slow.key == k].iloc[0] for k in slow.key}
-    out.append(Claim("§4.2", "With eq. 33, dynamic QP allocation leads to closed-loop instability",
-                     "yes" if r["dqp-eq33"].stability == "unstable" else "no",
-                     f"{r['dqp-eq33'].stability} (period-80 s reference: {sl['dqp-eq33'].stability})"))
-    out.append(Claim("§4.2, Fig. 8", "With eq. 33, dynamic FCA-MPC maintains stability",
-                     "yes" if r["dfca-eq33"].stability != "unstable" else "no",
-                     f"{r['dfca-eq33'].stability} (period-80 s reference: {sl['dfca-eq33'].stability})",
-                     "both schemes fail together on the 20 s circle and succeed together on the 80 s one: "
-                     "the rate limits of eq. 33 (≤ 0.0005 N per sample) decide, not the allocator"))
-    fca = doa[doa.controller == "fca"].set_index("fault")
-    ratios = {f: float(fca.loc[f, "area_fca_over_standard"]) for f in fca.index}
-    out.append(Claim("§3.3, §4.3, Figs. 10-12", "FCA enlarges the domain of attraction compared with standard MPC",
-                     "yes" if all(v > 1 for v in ratios.values()) else ("partly" if any(v > 1 for v in ratios.values())
-                                                                         else "no"),
-                     "projected area ratio FCA/standard: " + ", ".join(f"{f} {_fmt(v, 3)}" for f, v in ratios.items()),
-                     "P ⊆ AMS: FCA's null-controllable region is inside standard MPC's (docs/theory.md §4)"))
-    if est is not None:  # compare faults on the rays bounded under every fault and controller
-        bounded = est.groupby("ray").status.apply(lambda s: bool((s == "ok").all()))
-        rays = set(bounded[bounded].index)
-        area = {}
-        for (f, c), part in est[est.ray.isin(rays)].groupby(["fault", "controller"]):
-            part = part.sort_values("theta")
-            area[(f, c)] = shoelace(part[["y_0", "y_1"]].to_numpy())
-        red = [(c, {f: area[(f, c)] / area[("none", c)] for f in ("tighter", "stuck") if (f, c) in area})
-               for c in ("fca", "standard") if ("none", c) in area]
-        smaller = {c: float((est[est.controller == c].pivot_table(index="ray", columns="fault", values="r_lo")
-                             .pipe(lambda w: (w["stuck"] < w["none"])[w.index.isin(rays)])).mean())
-                   for c in ("fca", "standard")}
-        ok = all(v < 1 for _, d in red for v in d.values())
-        out.append(Claim("§4.3", "Actuator faults reduce the domain of attraction", "yes" if ok else "no",
-                         "; ".join(f"{c}: " + ", ".join(f"{f}/none {_fmt(v, 3)}" for f, v in d.items()) for c, d in red)
-                         + "; rays where the stuck domain is smaller: "
-                         + ", ".join(f"{c} {100 * v:.0f} %" for c, v in smaller.items()),
-                         f"projected areas over the {len(rays)} of {est.ray.nunique()} rays bounded under every fault "
-                         "and controller"))
-    return out
 
 
 def build_report(out: str | Path = REPO / "reports" / "REPORT.md", figures: str | Path | None = None,
@@ -293,7 +170,6 @@ def build_report(out: str | Path = REPO / "reports" / "REPORT.md", figures: str 
     The report is the one writer of its folder (``reports/``): the figures go to ``figures`` (default
     ``reports/figures/``), every file through the atomic writer.
     """
-    from .figures import plot_doa, pyplot
     from .results import read_results
     from .scenario_figures import scenario_figures
     from .scenarios import read_records, read_scenario, scenario_tables
@@ -301,71 +177,97 @@ def build_report(out: str | Path = REPO / "reports" / "REPORT.md", figures: str 
     out = Path(out)
     figdir = Path(figures) if figures else out.parent / "figures"
     paths = ensure_results(jobs=jobs, on_event=on_event)
-    sc1, sc2, sc3, sc4 = (read_scenario(REPO / j) for j in SCENARIO_JOBS)
-    d1, d2, d3, d4 = (read_records(paths[s.name]) for s in (sc1, sc2, sc3, sc4))
-    tabs1, tabs2, tabs3 = scenario_tables(d1, sc1), scenario_tables(d2, sc2), scenario_tables(d3, sc3)
-    tabs4 = scenario_tables(d4, sc4)
-    figs = scenario_figures(d1, sc1, figdir) + scenario_figures(d2, sc2, figdir)
+    scs = [read_scenario(REPO / j) for j in SCENARIO_JOBS]
+    tabs = [scenario_tables(read_records(paths[sc.name]), sc) for sc in scs]
+    figs = [p for sc in scs[:2] for p in scenario_figures(read_records(paths[sc.name]), sc, figdir)]
     est = read_results(paths["figs10-12"])
-    doa_paths = []
-    for fault in est.fault.unique():  # PNG only (the SVGs of `doa plot` are not committed)
-        fig = plot_doa(est, fault)
-        doa_paths.append(save_figure(fig, figdir / f"doa-{est.plant.iloc[0]}-{fault}.png", dpi=110,
-                                     bbox_inches="tight"))
-        pyplot().close(fig)
     doa_sum = summarize(est)
-    rel = lambda p: Path(p).relative_to(out.parent).as_posix() if Path(p).is_relative_to(out.parent) else str(p)  # noqa: E731
+
+    def rel(p):
+        p = Path(p)
+        return p.relative_to(out.parent).as_posix() if p.is_relative_to(out.parent) else str(p)
+
     L = ["# Reproduction report: FCA-MPC (Examples 1-3)", "",
-         "Generated by `doa report` from the stored results under `results/` (missing ones are computed first "
-         "from `jobs/example1-admire.toml`, `jobs/example1-admire-stuck5.toml`, `jobs/example2-robot.toml`, "
-         "`jobs/example2-robot-slow.toml` and "
-         "`jobs/figs10-12.toml`).  Every number below is computed from those files; the paper's values are "
-         "quoted from its Tables 1-3 and text.  The paper's figures are not available as images: each of ours is "
-         "shown beside what the paper says it shows.", ""]
-    L += ["## Claims of the paper's §4", "", "| where | claim | reproduced | measured | note |", "|---|---|---|---|---|"]
-    for c in claims(tabs1, tabs2["E2"], tabs3["E2"], doa_sum, tabs4["3"], est):
+         "Generated by `doa report` from the stored results under `results/` (missing ones are computed "
+         "first from `jobs/example1-admire.toml`, `jobs/example1-admire-stuck5.toml`, "
+         "`jobs/example2-robot.toml`, `jobs/example2-robot-slow.toml` and `jobs/figs10-12.toml`).  Every "
+         "number below is computed from those files; the paper's values are quoted from its Tables 1-3 and "
+         "text.  The paper's figures are not available as images: each of ours is shown beside what the "
+         "paper says it shows.", ""]
+    L += ["## Claims of the paper's §4", "", "| where | claim | reproduced | measured | note |",
+          "|---|---|---|---|---|"]
+    for c in claims(tabs[0], tabs[1]["E2"], tabs[2]["E2"], doa_sum, tabs[3]["3"], est):
         L.append(f"| {c.where} | {c.claim} | **{c.reproduced}** | {c.measured} | {c.note} |")
-    L += ["", "## Example 1: ADMIRE (§4.1)", "",
-          f"Scenario `{sc1.name}`: x0 = {np.round(np.rad2deg(sc1.x0), 3).tolist()} (deg, deg/s), Ts = "
-          f"{sc1.plant.Ts} s, {sc1.steps} samples; events "
-          + ", ".join(f"{e.kind}{'(' + e.fault + ')' if e.fault else ''}{'(u' + str(e.actuator + 1) + ')' if e.actuator is not None else ''}"
-                      f" at {e.t * sc1.plant.Ts:g} s" for e in sc1.events) + ".",
-          "J_s is eq. 28 (sum read for the printed product) over the condition's 25 s, angles in radians; the "
-          "paper does not give its units or x0, so only ratios between methods and conditions compare.  "
-          "Computation time: the controller's step (MPC + allocation), median and 95th percentile over the "
-          "segment, on this machine; the paper's times are Matlab/YALMIP seconds per step.", ""]
-    titles = {"1": "Table 1: fault-free actuators", "2": "Table 2: tighter range", "3": "Table 3: stuck actuator"}
-    for k in ("1", "2", "3"):
-        L += [f"### {titles[k]}", "", _table_md(tabs1[k])]
-    L += ["Stability: `stable` when the largest output error over the last 10% of the segment is ≤ 5% of its peak, "
-          "`unstable` when the run diverged (|x|∞ > 1e6) or that error is > 50% of the peak, `bounded` otherwise.", ""]
-    L += [f"Sensitivity (not in the paper): Table 3 again with the right elevon stuck at −5° from t = 50 s "
-          f"(`{sc4.name}`) instead of at its position at that time:", "", _table_md(tabs4["3"])]
-    L += _fig_section(sc1, figs, rel)
-    L += ["## Example 2: planar robot (§4.2)", "",
-          f"Scenario `{sc2.name}`: reference {sc2.reference}, start at rest at the centre, "
-          f"{sc2.duration_s:g} s, rate limits clipped (eq. 9).  J_s over the whole run with the tracking error.", "",
-          _table_md(tabs2["E2"]),
-          f"Sensitivity (not in the paper): the same runs with a circle of period "
-          f"{sc3.reference.get('period_s')} s (`{sc3.name}`):", "", _table_md(tabs3["E2"])]
-    L += _fig_section(sc2, figs, rel)
-    L += ["## Example 3: domains of attraction (§4.3, Figs. 10-12)", "",
-          "From `results/figs10-12.parquet` (`doa run jobs/figs10-12.toml`): mimo2x5, 64 grid rays in the "
-          "(y1, y2) plane per fault and controller.  The paper: the domain of the proposed method is "
-          "'significantly larger' than standard MPC's, and faults reduce it.", "",
-          markdown_table(doa_sum[["fault", "controller", "rays", "ok", "capped", "other", "area", "area_lower_bound",
-                                  "area_common", "area_fca_over_standard", "mean_r_over_ncr"]])]
-    for fig_no, fault in (("10", "none"), ("11", "tighter"), ("12", "stuck")):
-        png = next((p for p in doa_paths if p.suffix == ".png" and p.stem.endswith(f"-{fault}")), None)
-        if png is not None:
-            L += [f"**Fig. {fig_no}** (fault `{fault}`). Paper: FCA-MPC's domain larger than standard MPC's.", "",
-                  f"![Fig. {fig_no}]({rel(png)})", ""]
+    L += _example1_section(scs[0], scs[3], tabs[0], tabs[3], figs, rel)
+    L += _example2_section(scs[1], scs[2], tabs[1], tabs[2], figs, rel)
+    L += _example3_section(est, doa_sum, figdir, rel)
     L += sweep_section(paths, figdir, rel)
     L += ["## Feasible region versus attainable set", "",
-          "vol(P)/vol(AMS) of the static pseudo-inverse allocator (QCAT's `vview` figure) at the nominal B and the "
-          "plant's W_p; P ⊆ AMS always, so the ratio is ≤ 1.", "", markdown_table(volume_ratios())]
+          "vol(P)/vol(AMS) of the static pseudo-inverse allocator (QCAT's `vview` figure) at the nominal B "
+          "and the plant's W_p; P ⊆ AMS always, so the ratio is ≤ 1.", "", markdown_table(volume_ratios())]
     L += ["## Assumptions (values the paper does not give)", "", "From the README:", "", assumptions_table()]
     return write_text(out, "\n".join(L) + "\n")
+
+
+def _event_text(e, Ts: float) -> str:
+    fault = f"({e.fault})" if e.fault else ""
+    actuator = f"(u{e.actuator + 1})" if e.actuator is not None else ""
+    return f"{e.kind}{fault}{actuator} at {e.t * Ts:g} s"
+
+
+def _example1_section(sc1, sc4, tabs1: dict, tabs4: dict, figs, rel) -> list[str]:
+    L = ["", "## Example 1: ADMIRE (§4.1)", "",
+         f"Scenario `{sc1.name}`: x0 = {np.round(np.rad2deg(sc1.x0), 3).tolist()} (deg, deg/s), Ts = "
+         f"{sc1.plant.Ts} s, {sc1.steps} samples; events "
+         + ", ".join(_event_text(e, sc1.plant.Ts) for e in sc1.events) + ".",
+         "J_s is eq. 28 (sum read for the printed product) over the condition's 25 s, angles in radians; "
+         "the paper does not give its units or x0, so only ratios between methods and conditions compare.  "
+         "Computation time: the controller's step (MPC + allocation), median and 95th percentile over the "
+         "segment, on this machine; the paper's times are Matlab/YALMIP seconds per step.", ""]
+    titles = {"1": "Table 1: fault-free actuators", "2": "Table 2: tighter range",
+              "3": "Table 3: stuck actuator"}
+    for k in ("1", "2", "3"):
+        L += [f"### {titles[k]}", "", _table_md(tabs1[k])]
+    L += ["Stability: `stable` when the largest output error over the last 10% of the segment is ≤ 5% of its "
+          "peak, `unstable` when the run diverged (|x|∞ > 1e6) or that error is > 50% of the peak, `bounded` "
+          "otherwise.", ""]
+    L += [f"Sensitivity (not in the paper): Table 3 again with the right elevon stuck at −5° from t = 50 s "
+          f"(`{sc4.name}`) instead of at its position at that time:", "", _table_md(tabs4["3"])]
+    return L + _fig_section(sc1, figs, rel)
+
+
+def _example2_section(sc2, sc3, tabs2: dict, tabs3: dict, figs, rel) -> list[str]:
+    L = ["## Example 2: planar robot (§4.2)", "",
+         f"Scenario `{sc2.name}`: reference {sc2.reference}, start at rest at the centre, "
+         f"{sc2.duration_s:g} s, rate limits clipped (eq. 9).  J_s over the whole run with the tracking "
+         "error.", "",
+         _table_md(tabs2["E2"]),
+         f"Sensitivity (not in the paper): the same runs with a circle of period "
+         f"{sc3.reference.get('period_s')} s (`{sc3.name}`):", "", _table_md(tabs3["E2"])]
+    return L + _fig_section(sc2, figs, rel)
+
+
+def _example3_section(est: pd.DataFrame, doa_sum: pd.DataFrame, figdir: Path, rel) -> list[str]:
+    from .figures import plot_doa, pyplot
+
+    L = ["## Example 3: domains of attraction (§4.3, Figs. 10-12)", "",
+         "From `results/figs10-12.parquet` (`doa run jobs/figs10-12.toml`): mimo2x5, 64 grid rays in the "
+         "(y1, y2) plane per fault and controller.  The paper: the domain of the proposed method is "
+         "'significantly larger' than standard MPC's, and faults reduce it.", "",
+         markdown_table(doa_sum[["fault", "controller", "rays", "ok", "capped", "other", "area",
+                                 "area_lower_bound", "area_common", "area_fca_over_standard",
+                                 "mean_r_over_ncr"]])]
+    pngs = {}
+    for fault in est.fault.unique():  # PNG only (the SVGs of `doa plot` are not committed)
+        fig = plot_doa(est, fault)
+        pngs[fault] = save_figure(fig, figdir / f"doa-{est.plant.iloc[0]}-{fault}.png", dpi=110,
+                                  bbox_inches="tight")
+        pyplot().close(fig)
+    for fig_no, fault in (("10", "none"), ("11", "tighter"), ("12", "stuck")):
+        if fault in pngs:
+            L += [f"**Fig. {fig_no}** (fault `{fault}`). Paper: FCA-MPC's domain larger than standard MPC's.",
+                  "", f"![Fig. {fig_no}]({rel(pngs[fault])})", ""]
+    return L
 
 
 def _fig_section(sc, figs, rel) -> list[str]:
@@ -376,14 +278,14 @@ def _fig_section(sc, figs, rel) -> list[str]:
         p = next((f for f in figs if f.name == f"fig{mt.figure}-{mt.key}.png"), None)
         if p is None:
             continue
-        lines += [f"**Fig. {mt.figure}** — {mt.label}, starting from fault `{mt.fault}`"
-                  + (" (then the scenario's events)" if sc.events else "") + f".  Paper: {PAPER_FIGURES.get(mt.figure, '')}",
-                  "", f"![Fig. {mt.figure}]({rel(p)})", ""]
+        events = " (then the scenario's events)" if sc.events else ""
+        lines += [f"**Fig. {mt.figure}** — {mt.label}, starting from fault `{mt.fault}`{events}.  "
+                  f"Paper: {PAPER_FIGURES.get(mt.figure, '')}", "", f"![Fig. {mt.figure}]({rel(p)})", ""]
     if sc.region:
         no = str(sc.region.get("figure", "9"))
         p = next((f for f in figs if f.name == f"fig{no}-regions.png"), None)
         if p is not None:
-            lines += [f"**Fig. {no}** — dynamic feasible regions (eq. 25) of `{sc.region['method']}` at samples "
-                      f"{sc.region['from_sample']}-{sc.region['to_sample']}, dots: the chosen v_d.  Paper: "
-                      f"{PAPER_FIGURES.get(no, '')}", "", f"![Fig. {no}]({rel(p)})", ""]
+            lines += [f"**Fig. {no}** — dynamic feasible regions (eq. 25) of `{sc.region['method']}` at "
+                      f"samples {sc.region['from_sample']}-{sc.region['to_sample']}, dots: the chosen v_d.  "
+                      f"Paper: {PAPER_FIGURES.get(no, '')}", "", f"![Fig. {no}]({rel(p)})", ""]
     return lines

@@ -1,5 +1,7 @@
-"""Figures of the scenario jobs (Figs. 2-4, 6-8: outputs, desired vs produced v, commands with limits;
-Fig. 9: the dynamic feasible regions), drawn from stored records (data in, figure out)."""
+"""Figures of the scenario jobs, drawn from stored records (data in, figure out).
+
+Figs. 2-4, 6-8: outputs, desired vs produced v, commands with limits; Fig. 9: the dynamic feasible regions.
+"""
 
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ from .atomic import save_figure  # noqa: E402
 
 
 def plot_method(df: pd.DataFrame, sc, key: str, title: str | None = None):
-    """Outputs (with reference), desired vs produced virtual control, controls with their limits."""
+    """Plot the outputs (with reference), desired vs produced virtual control, controls with their limits."""
     plant = sc.plant
     rec = df[df.method == key]
     t = rec.time_s.to_numpy()
@@ -75,7 +77,8 @@ def region_polygons(df: pd.DataFrame, sc, key: str, samples) -> list[tuple[int, 
         lo = row[[f"lo_{i}" for i in range(sc.plant.m)]].to_numpy(float)
         hi = row[[f"hi_{i}" for i in range(sc.plant.m)]].to_numpy(float)
         alloc = dynamic_allocator(sc.plant, fault, x, u_prev, lo, hi, W_p)
-        out.append((int(t), alloc.region().vertices(), row[[f"vd_{i}" for i in range(sc.plant.d)]].to_numpy(float)))
+        vd = row[[f"vd_{i}" for i in range(sc.plant.d)]].to_numpy(float)
+        out.append((int(t), alloc.region().vertices(), vd))
     return out
 
 

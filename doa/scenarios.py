@@ -30,7 +30,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -40,6 +40,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .errors import JobError
+from .jobs import JOB_KINDS, read_job
 from .plant import Plant, load_plant
 from .results import write_atomic
 from .simulation import Event, SimulationSpec, cost_js, simulate
@@ -104,12 +105,12 @@ class Scenario:
         return int(round(t_s / self.plant.Ts))
 
     def reference_array(self, extra: int = 0) -> np.ndarray:
-        """The output reference w(t), shape (steps + extra, k)."""
+        """Return the output reference w(t), shape (steps + extra, k)."""
         return reference_signal(self.reference, self.plant, self.steps + extra)
 
 
 def reference_signal(spec: dict, plant: Plant, steps: int) -> np.ndarray:
-    """Reference w(t) (steps, k): ``zero``, or ``circle`` starting at the origin.
+    """Return the reference w(t) (steps, k): ``zero``, or ``circle`` starting at the origin.
 
     ``circle``: ``w(t) = centre + r [sin ωt, -cos ωt]`` with centre ``(0, r)`` by default, ω = 2π/period,
     on outputs 0 and 1.
@@ -123,8 +124,8 @@ def reference_signal(spec: dict, plant: Plant, steps: int) -> np.ndarray:
         r = float(spec.get("radius", 0.1))
         per = float(spec.get("period_s", 20.0))
         if not (r > 0 and per > 0) or plant.k < 2:
-            raise ScenarioError(f"reference circle: got radius {r!r}, period_s {per!r} on a plant with {plant.k} "
-                                f"outputs, expected positive numbers and at least 2 outputs")
+            raise ScenarioError(f"reference circle: got radius {r!r}, period_s {per!r} on a plant with "
+                                f"{plant.k} outputs, expected positive numbers and at least 2 outputs")
         cx, cy = spec.get("centre", [0.0, r])
         om = 2 * math.pi / per
         w[:, 0] = cx + r * np.sin(om * t)
@@ -153,7 +154,8 @@ def parse_scenario(table: dict, p: Path) -> Scenario:
     """Validate a ``[scenario]`` table (every error names the file, the field and the value)."""
     unknown = sorted(set(table) - SCENARIO_KEYS)
     if unknown:
-        raise ScenarioError(f"{p}: unknown field(s) {unknown} in [scenario]; valid: {', '.join(sorted(SCENARIO_KEYS))}")
+        raise ScenarioError(f"{p}: unknown field(s) {unknown} in [scenario]; "
+                            f"valid: {', '.join(sorted(SCENARIO_KEYS))}")
     name = _need(p, table, "name", str, "a name")
     plant = load_plant(_need(p, table, "plant", str, "a plant name"))
     if "x0_deg" in table:
@@ -177,16 +179,18 @@ def parse_scenario(table: dict, p: Path) -> Scenario:
                               fault=fault, params=dict(mt.get("params", {})),
                               figure=None if "figure" not in mt else str(mt["figure"])))
     if not methods:
-        raise ScenarioError(f"{p}: field 'scenario.method': got none, expected at least one [[scenario.method]]")
+        raise ScenarioError(f"{p}: field 'scenario.method': got none, "
+                            "expected at least one [[scenario.method]]")
     from .controllers import controller_names
 
     for mt in methods:
         if mt.controller not in controller_names():
-            raise ScenarioError(f"{p}: field 'scenario.method.controller': got {mt.controller!r}, expected one of "
-                                f"{', '.join(controller_names())}")
+            raise ScenarioError(f"{p}: field 'scenario.method.controller': got {mt.controller!r}, "
+                                f"expected one of {', '.join(controller_names())}")
     keys = [mt.key for mt in methods]
     if len(set(keys)) != len(keys):
-        raise ScenarioError(f"{p}: field 'scenario.method.key': got duplicates in {keys}, expected unique keys")
+        raise ScenarioError(f"{p}: field 'scenario.method.key': got duplicates in {keys}, "
+                            "expected unique keys")
     events = []
     for i, ev in enumerate(table.get("events", [])):
         pre = f"scenario.events[{i}]."
@@ -196,7 +200,8 @@ def parse_scenario(table: dict, p: Path) -> Scenario:
             raise ScenarioError(f"{p}: field '{pre}kind': got {kind!r}, expected fault, stick or reset")
         act = ev.get("actuator")
         if kind == "stick" and (not isinstance(act, int) or not 1 <= act <= plant.m):
-            raise ScenarioError(f"{p}: field '{pre}actuator': got {act!r}, expected an actuator in 1..{plant.m}")
+            raise ScenarioError(f"{p}: field '{pre}actuator': got {act!r}, "
+                                f"expected an actuator in 1..{plant.m}")
         if kind == "fault":
             plant.fault(_need(p, ev, "fault", str, "a fault name", pre))
         events.append(Event(int(round(t_s / plant.Ts)), kind, fault=ev.get("fault"),
@@ -207,7 +212,8 @@ def parse_scenario(table: dict, p: Path) -> Scenario:
         a = _need(p, sg, "from_s", (int, float), "a time in seconds", pre)
         b = _need(p, sg, "to_s", (int, float), "a time in seconds", pre)
         if not 0 <= a < b <= dur:
-            raise ScenarioError(f"{p}: field '{pre}to_s': got [{a}, {b}], expected 0 <= from_s < to_s <= {dur}")
+            raise ScenarioError(f"{p}: field '{pre}to_s': got [{a}, {b}], "
+                                f"expected 0 <= from_s < to_s <= {dur}")
         segments.append(Segment(_need(p, sg, "name", str, "a name", pre), float(a), float(b),
                                 None if "table" not in sg else str(sg["table"]),
                                 dict(sg.get("paper_cost", {})), dict(sg.get("paper_time_s", {}))))
@@ -215,7 +221,8 @@ def parse_scenario(table: dict, p: Path) -> Scenario:
     reference_signal(ref, plant, 1)  # validates
     region = table.get("region")
     if region is not None and region.get("method") not in keys:
-        raise ScenarioError(f"{p}: field 'scenario.region.method': got {region.get('method')!r}, expected one of {keys}")
+        raise ScenarioError(f"{p}: field 'scenario.region.method': got {region.get('method')!r}, "
+                            f"expected one of {keys}")
     out = str(table.get("out", f"results/{name}.parquet"))
     return Scenario(name, plant, x0, float(dur), tuple(methods), tuple(events), tuple(segments), ref,
                     bool(table.get("enforce_rates", True)), region, out, raw=json.loads(json.dumps(table)))
@@ -223,8 +230,6 @@ def parse_scenario(table: dict, p: Path) -> Scenario:
 
 def read_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario job file."""
-    from .jobs import read_job
-
     kind, table, p = read_job(path)
     if kind != "scenario":
         raise ScenarioError(f"{p}: expected a [scenario] job, got [{kind}]")
@@ -370,14 +375,12 @@ def run_scenario_job(table: dict, path: Path, jobs=None, out: str | None = None,
     :func:`run_scenario`); the caller shows the returned tables.  The figures go to the job's ``figures``
     folder when it names one.
     """
-    import dataclasses
-
     if unsupported:
-        raise JobError(f"{path}: {', '.join('--' + k for k in sorted(unsupported))} does not apply to scenario "
-                       "jobs (they run in one process)")
+        flags = ", ".join("--" + k for k in sorted(unsupported))
+        raise JobError(f"{path}: {flags} does not apply to scenario jobs (they run in one process)")
     sc = parse_scenario(table, Path(path))
     if out is not None:
-        sc = dataclasses.replace(sc, out=str(out))
+        sc = replace(sc, out=str(out))
     df = run_scenario(sc, on_event)
     written = write_scenario(df, sc)
     figures: tuple[Path, ...] = ()
@@ -388,10 +391,4 @@ def run_scenario_job(table: dict, path: Path, jobs=None, out: str | None = None,
     return ScenarioOutcome(written, df, scenario_tables(df, sc), figures)
 
 
-def _register():
-    from .jobs import JOB_KINDS
-
-    JOB_KINDS["scenario"] = run_scenario_job
-
-
-_register()
+JOB_KINDS["scenario"] = run_scenario_job

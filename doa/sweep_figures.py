@@ -52,7 +52,7 @@ def plot_sweep(table: pd.DataFrame, param: str, title: str = ""):
     nrow = int(np.ceil(len(panels) / ncol)) or 1
     fig, axes = plt.subplots(nrow, ncol, figsize=(5 * ncol, 3.6 * nrow), squeeze=False)
     ok = table[table.get("rays", 0) > 0] if "rays" in table else table
-    for ax, (col, band, name, log) in zip(axes.flat, panels):
+    for ax, (col, band, name, log) in zip(axes.flat, panels, strict=False):  # spare axes: off below
         for key, line in ok.groupby(["controller", "fault", *others], sort=False, dropna=False):
             if line[col].isna().all():
                 continue
@@ -98,7 +98,8 @@ def write_sweep_figures(df: pd.DataFrame, out_dir: str | Path, stem: str | None 
     table = summarize(df, df.attrs.get("infeasible")) if table is None else table.copy()
     table.attrs["params"] = params
     plant = str(df.plant.iloc[0]) if len(df) else "empty"
-    stem = stem or (sweep_stem(df.attrs["path"]) if df.attrs.get("path") else f"sweep-{plant}-{'-'.join(params)}")
+    if stem is None:
+        stem = sweep_stem(df.attrs["path"]) if df.attrs.get("path") else f"sweep-{plant}-{'-'.join(params)}"
     paths = []
     for param in params:
         if table[param].nunique(dropna=True) < 2:

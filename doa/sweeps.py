@@ -125,12 +125,14 @@ def expand(grid: dict | None, points: list | None, m: int) -> tuple[tuple[str, .
             if name not in SWEEP_PARAMS:
                 raise JobError(f"unknown sweep parameter {name!r}; valid: {valid}")
             if not isinstance(values, list) or not values:
-                raise JobError(f"empty sweep: parameter {name!r} needs a non-empty list of values, got {values!r}")
+                raise JobError(f"empty sweep: parameter {name!r} needs a non-empty list of values, "
+                               f"got {values!r}")
         names = tuple(grid)
-        pts = tuple(dict(zip(names, combo)) for combo in itertools.product(*grid.values()))
+        pts = tuple(dict(zip(names, combo, strict=True)) for combo in itertools.product(*grid.values()))
     elif points is not None:
         if not isinstance(points, list) or not points or not all(isinstance(p, dict) and p for p in points):
-            raise JobError(f"empty sweep: points must be a non-empty list of tables of parameters; valid: {valid}")
+            raise JobError("empty sweep: points must be a non-empty list of tables of parameters; "
+                           f"valid: {valid}")
         names = tuple(dict.fromkeys(k for p in points for k in p))
         pts = tuple(dict(p) for p in points)
     else:
@@ -146,7 +148,7 @@ def expand(grid: dict | None, points: list | None, m: int) -> tuple[tuple[str, .
 
 
 def _controller_params(point: dict, base: dict, controller: str) -> dict:
-    """What ``controller`` accepts of the base parameters and the point (the point wins)."""
+    """Select what ``controller`` accepts of the base parameters and the point (the point wins)."""
     merged = {**base, **{k: v for k, v in point.items() if k in CONTROLLER_PARAMS}}
     out = params_for(controller, merged)  # from the controller's signature, as a plain estimate does
     if "W_p" in out and np.ndim(out["W_p"]) == 1:
@@ -178,7 +180,8 @@ def plan(sweep: Sweep) -> list[Run]:
                     feasible.append(f)
                 except FaultError as exc:
                     bad.append((f, str(exc)))
-            tag = json.dumps({"c": c, "params": params, "fault_params": fp, "faults": feasible}, sort_keys=True)
+            tag = json.dumps({"c": c, "params": params, "fault_params": fp, "faults": feasible},
+                             sort_keys=True)
             digest = hashlib.sha256(tag.encode()).hexdigest()[:16]
             cfg = replace(base, faults=tuple(feasible), controllers=(c,), params=params, fault_params=fp,
                           out=str(out.parent / f"{out.name}.runs" / f"{c}-{digest}.parquet"))
@@ -247,13 +250,15 @@ def run_sweep(sweep: Sweep, on_run: Callable[[int, int, Run, dict], None] | None
     rows = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=sch.names)
     record = {"kind": "sweep", "plant": plant.name, "plant_hash": plant.content_hash,
               "faults": list(base.faults or plant.faults), "controllers": list(base.controllers),
-              "rays": base.rays if not base.directions else "directions", "outputs": list(base.outputs), "tol": base.tol,
+              "rays": base.rays if not base.directions else "directions", "outputs": list(base.outputs),
+              "tol": base.tol,
               "seed": base.seed, "max_steps": base.max_steps, "r_cap": base.r_cap, "params": base.params,
               "names": list(sweep.names), "points": list(sweep.points),
               "runs": sorted(done_hashes.values())}
     text = json.dumps(record, sort_keys=True, default=str)
-    meta = {"version": __version__, "config": text, "config_hash": hashlib.sha256(text.encode()).hexdigest()[:16],
-            "plant_hash": plant.content_hash, "seed": base.seed, "sweep_params": json.dumps(list(sweep.names)),
+    meta = {"version": __version__, "config": text,
+            "config_hash": hashlib.sha256(text.encode()).hexdigest()[:16], "plant_hash": plant.content_hash,
+            "seed": base.seed, "sweep_params": json.dumps(list(sweep.names)),
             "infeasible": json.dumps(infeasible)}
     write_atomic(to_table(rows, sch, meta), out)
     result = read_sweep(out)
@@ -295,8 +300,11 @@ def sweep_from_table(table: dict, p: Path, **overrides) -> tuple[Sweep, str | No
 
 @dataclass(frozen=True)
 class SweepOutcome:
-    """What a ``[sweep]`` job produced: the merged rows (``attrs['path']``, ``attrs['computed']``), its
-    :func:`doa.metrics.summarize` table, the figures written and the wall time."""
+    """What a ``[sweep]`` job produced.
+
+    The merged rows (``attrs['path']``, ``attrs['computed']``), their :func:`doa.metrics.summarize` table,
+    the figures written and the wall time of the run.
+    """
 
     rows: pd.DataFrame
     summary: pd.DataFrame
