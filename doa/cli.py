@@ -270,29 +270,25 @@ def _job_events(quiet: bool) -> Callable[[str, dict], None]:
     return on_event
 
 
-def _show_sweep(res, quiet: bool) -> None:
+def _show_outcome(kind: str, res, quiet: bool) -> None:
+    """Print what a sweep or scenario job returned: its tables (unless quiet) and the files written."""
     from .tables import markdown_table
 
-    if not quiet:
-        typer.echo(markdown_table(res.summary).rstrip())
-    rows = res.rows
-    typer.echo(f"wrote {rows.attrs['path']} ({len(rows)} rows, {rows.attrs['computed']} rays searched, "
-               f"{res.wall_s:.1f} s)")
-    for pth in res.figures:
-        if pth.suffix == ".png":
+    if kind == "sweep":
+        if not quiet:
+            typer.echo(markdown_table(res.summary).rstrip())
+        rows = res.rows
+        typer.echo(f"wrote {rows.attrs['path']} ({len(rows)} rows, {rows.attrs['computed']} rays searched, "
+                   f"{res.wall_s:.1f} s)")
+        for pth in (p for p in res.figures if p.suffix == ".png"):
             typer.echo(f"wrote {pth}")
-
-
-def _show_scenario(res, quiet: bool) -> None:
-    from .tables import markdown_table
-
-    if not quiet:
-        for name, tab in res.tables.items():
+    elif kind == "scenario":
+        for name, tab in res.tables.items() if not quiet else ():
             typer.echo(f"Table {name}")
             typer.echo(markdown_table(tab.drop(columns=["key"])).rstrip())
-    for pth in res.figures:
-        typer.echo(f"wrote {pth}")
-    typer.echo(f"wrote {res.path} ({len(res.records)} rows)")
+        for pth in res.figures:
+            typer.echo(f"wrote {pth}")
+        typer.echo(f"wrote {res.path} ({len(res.records)} rows)")
 
 
 @app.command("run")
@@ -319,9 +315,7 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
     overrides = {k: v for k, v in (("out", str(out) if out else None), ("backend", backend),
                                    ("scheduler", scheduler)) if v is not None}
     res = jobmod.JOB_KINDS[kind](table, path, jobs=jobs, on_event=_job_events(quiet), **overrides)
-    show = {"sweep": _show_sweep, "scenario": _show_scenario}.get(kind)
-    if show is not None:
-        show(res, quiet)
+    _show_outcome(kind, res, quiet)
 
 
 @app.command("plot")
