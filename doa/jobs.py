@@ -14,7 +14,7 @@ A job file holds one top-level table naming its kind.  ``[estimate]`` keys mirro
     r_cap = 1e6
     jobs = 2
     out = "results/figs10-12.parquet"         # relative paths are relative to the working directory
-    figures = "reports/figures"               # optional: write the figures there
+    figures = "results/figs10-12"             # optional: write the figures there (default: none)
     backend = "loky"                          # or "dask" with scheduler = "tcp://HOST:PORT"
 
 Other kinds register themselves in :data:`JOB_KINDS`.
