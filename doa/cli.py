@@ -314,8 +314,11 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
         return
     overrides = {k: v for k, v in (("out", str(out) if out else None), ("backend", backend),
                                    ("scheduler", scheduler)) if v is not None}
-    res = jobmod.JOB_KINDS[kind](table, path, jobs=jobs, on_event=_job_events(quiet), **overrides)
-    _show_outcome(kind, res, quiet)
+    if kind in ("sweep", "scenario"):  # they return what they did and report progress through on_event
+        res = jobmod.JOB_KINDS[kind](table, path, jobs=jobs, on_event=_job_events(quiet), **overrides)
+        _show_outcome(kind, res, quiet)
+    else:  # kinds that still print for themselves ([margin], doa/cli_margin.py)
+        jobmod.JOB_KINDS[kind](table, path, jobs=jobs, quiet=quiet, **overrides)
 
 
 @app.command("plot")
