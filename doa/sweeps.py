@@ -8,7 +8,7 @@ explicit list::
     faults = ["none", "tighter", "stuck"]
     rays = "grid:24"
     out = "results/horizon-sweep.parquet"
-    figures = "reports/figures"              # optional: the sweep figures
+    figures = "results/horizon"              # optional: folder of the figures (default: beside ``out``)
     [sweep.grid]                             # Cartesian product, in the order written
     N = [3, 5, 8, 10, 15, 20]
     # or, instead of [sweep.grid]:  points = [{N = 3, Q_scale = 2.0}, {N = 10}]
@@ -43,7 +43,7 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-from . import __version__
+from ._version import __version__
 from .batch import EstimateConfig, estimate
 from .closedloop import ClosedLoop
 from .errors import FaultError, JobError
@@ -125,12 +125,14 @@ def expand(grid: dict | None, points: list | None, m: int) -> tuple[tuple[str, .
             if name not in SWEEP_PARAMS:
                 raise JobError(f"unknown sweep parameter {name!r}; valid: {valid}")
             if not isinstance(values, list) or not values:
-                raise JobError(f"empty sweep: parameter {name!r} needs a non-empty list of values, got {values!r}")
+                raise JobError(f"empty sweep: parameter {name!r} needs a non-empty list of values, "
+                               f"got {values!r}")
         names = tuple(grid)
-        pts = tuple(dict(zip(names, combo)) for combo in itertools.product(*grid.values()))
+        pts = tuple(dict(zip(names, combo, strict=True)) for combo in itertools.product(*grid.values()))
     elif points is not None:
         if not isinstance(points, list) or not points or not all(isinstance(p, dict) and p for p in points):
-            raise JobError(f"empty sweep: points must be a non-empty list of tables of parameters; valid: {valid}")
+            raise JobError("empty sweep: points must be a non-empty list of tables of parameters; "
+                           f"valid: {valid}")
         names = tuple(dict.fromkeys(k for p in points for k in p))
         pts = tuple(dict(p) for p in points)
     else:
@@ -146,7 +148,7 @@ def expand(grid: dict | None, points: list | None, m: int) -> tuple[tuple[str, .
 
 
 def _controller_params(point: dict, base: dict, controller: str) -> dict:
-    """What ``controller`` accepts of the base parameters and the point (the point wins)."""
+    """Select what ``controller`` accepts of the base parameters and the point (the point wins)."""
     merged = {**base, **{k: v for k, v in point.items() if k in CONTROLLER_PARAMS}}
     out = params_for(controller, merged)  # from the controller's signature, as a plain estimate does
     if "W_p" in out and np.ndim(out["W_p"]) == 1:
@@ -178,7 +180,8 @@ def plan(sweep: Sweep) -> list[Run]:
                     feasible.append(f)
                 except FaultError as exc:
                     bad.append((f, str(exc)))
-            tag = json.dumps({"c": c, "params": params, "fault_params": fp, "faults": feasible}, sort_keys=True)
+            tag = json.dumps({"c": c, "params": params, "fault_params": fp, "faults": feasible},
+                             sort_keys=True)
             digest = hashlib.sha256(tag.encode()).hexdigest()[:16]
             cfg = replace(base, faults=tuple(feasible), controllers=(c,), params=params, fault_params=fp,
                           out=str(out.parent / f"{out.name}.runs" / f"{c}-{digest}.parquet"))
@@ -247,13 +250,15 @@ def run_sweep(sweep: Sweep, on_run: Callable[[int, int, Run, dict], None] | None
     rows = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=sch.names)
     record = {"kind": "sweep", "plant": plant.name, "plant_hash": plant.content_hash,
               "faults": list(base.faults or plant.faults), "controllers": list(base.controllers),
-              "rays": base.rays if not base.directions else "directions", "outputs": list(base.outputs), "tol": base.tol,
+              "rays": base.rays if not base.directions else "directions", "outputs": list(base.outputs),
+              "tol": base.tol,
               "seed": base.seed, "max_steps": base.max_steps, "r_cap": base.r_cap, "params": base.params,
               "names": list(sweep.names), "points": list(sweep.points),
               "runs": sorted(done_hashes.values())}
     text = json.dumps(record, sort_keys=True, default=str)
-    meta = {"version": __version__, "config": text, "config_hash": hashlib.sha256(text.encode()).hexdigest()[:16],
-            "plant_hash": plant.content_hash, "seed": base.seed, "sweep_params": json.dumps(list(sweep.names)),
+    meta = {"version": __version__, "config": text,
+            "config_hash": hashlib.sha256(text.encode()).hexdigest()[:16], "plant_hash": plant.content_hash,
+            "seed": base.seed, "sweep_params": json.dumps(list(sweep.names)),
             "infeasible": json.dumps(infeasible)}
     write_atomic(to_table(rows, sch, meta), out)
     result = read_sweep(out)
@@ -293,59 +298,54 @@ def sweep_from_table(table: dict, p: Path, **overrides) -> tuple[Sweep, str | No
     return Sweep(base, names, points), figures
 
 
-def sweep_job(table: dict, path: Path, jobs: int | None = None, quiet: bool = False, **overrides) -> pd.DataFrame:
-    """``doa run`` for a ``[sweep]`` job: run it, print one line per run and the summary, write figures."""
-    import typer
+@dataclass(frozen=True)
+class SweepOutcome:
+    """What a ``[sweep]`` job produced.
 
+    The merged rows (``attrs['path']``, ``attrs['computed']``), their :func:`doa.metrics.summarize` table,
+    the figures written and the wall time of the run.
+    """
+
+    rows: pd.DataFrame
+    summary: pd.DataFrame
+    figures: tuple[Path, ...]
+    wall_s: float
+
+
+def sweep_job(table: dict, path: Path, jobs: int | None = None,
+              on_event: Callable[[str, dict], None] | None = None, **overrides) -> SweepOutcome:
+    """``doa run`` for a ``[sweep]`` job: run it, summarize it and write its figures.
+
+    ``on_event(kind, payload)``, if given, is called with ``kind = "run"`` after each (point, controller)
+    estimate; the payload holds ``index``, ``total``, ``controller``, ``point``, ``rows``, ``computed``,
+    ``wall_s`` and ``infeasible`` (the faults not realisable at that point).  The figures and the summary
+    go to the job's ``figures`` folder, or beside the results file, named after it
+    (:func:`doa.sweep_figures.sweep_stem`).
+    """
     from .metrics import summarize
-    from .tables import markdown_table
+    from .sweep_figures import sweep_stem, write_sweep_figures
 
     overrides = {k: (str(v) if isinstance(v, Path) else v) for k, v in overrides.items()}
     sweep, figures = sweep_from_table(table, path, jobs=jobs, **overrides)
 
-    def line(k, total, run, info):
-        if quiet:
-            return
-        point = sweep.points[run.point]
-        bad = f", infeasible: {', '.join(f for f, _ in run.infeasible)}" if run.infeasible else ""
-        typer.echo(f"run {k + 1}/{total} {run.controller:8s} {json.dumps(point)}: {info['rows']} rows, "
-                   f"{info['computed']} searched, {info['wall_s']:.1f} s{bad}", err=True)
+    def report_run(k, total, run, info):
+        if on_event:
+            on_event("run", {"index": k, "total": total, "controller": run.controller,
+                             "point": sweep.points[run.point], **info,
+                             "infeasible": [f for f, _ in run.infeasible]})
 
     t0 = time.perf_counter()
-    df = run_sweep(sweep, on_run=line)
+    df = run_sweep(sweep, on_run=report_run)
     wall = time.perf_counter() - t0
-    if not quiet:
-        typer.echo(markdown_table(summarize(df, df.attrs.get("infeasible"))).rstrip())
-    typer.echo(f"wrote {df.attrs['path']} ({len(df)} rows, {df.attrs['computed']} rays searched, {wall:.1f} s)")
-    if figures:
-        from .sweep_figures import write_sweep_figures
-
-        for pth in write_sweep_figures(df, figures):
-            if pth.suffix == ".png":
-                typer.echo(f"wrote {pth}")
-    return df
+    summary = summarize(df, df.attrs.get("infeasible"))
+    out = Path(df.attrs["path"])
+    folder = Path(figures) if figures else out.parent
+    written = write_sweep_figures(df, folder, stem=sweep_stem(out), table=summary)
+    return SweepOutcome(df, summary, tuple(written), wall)
 
 
 JOB_KINDS["sweep"] = sweep_job
 
 
-def summary_records(table: pd.DataFrame) -> list[dict]:
-    """JSON-ready records of a summary table: NaN as ``None``, infinities as ``"inf"``/``"-inf"``."""
-    def clean(v):
-        if isinstance(v, (float, np.floating)):
-            return None if math.isnan(v) else (str(float(v)) if math.isinf(v) else float(v))
-        return v.item() if isinstance(v, np.generic) else v
-
-    return [{k: clean(v) for k, v in rec.items()} for rec in table.to_dict("records")]
-
-
-def summarize_file(path: str | Path) -> pd.DataFrame:
-    """The :func:`doa.metrics.summarize` table of a results file (sweep or plain estimate)."""
-    from .metrics import summarize
-
-    df = read_sweep(path)
-    return summarize(df, df.attrs.get("infeasible"))
-
-
-__all__ = ["Sweep", "Run", "SWEEP_PARAMS", "expand", "plan", "run_sweep", "read_sweep", "sweep_from_table",
-           "summarize_file", "summary_records"]
+__all__ = ["Sweep", "Run", "SweepOutcome", "SWEEP_PARAMS", "expand", "plan", "run_sweep", "read_sweep",
+           "sweep_from_table", "sweep_job"]
