@@ -256,6 +256,8 @@ def estimate_cmd(
 def _job_events(quiet: bool) -> Callable[[str, dict], None]:
     """Build the ``on_event`` callback of sweep and scenario jobs: one line on stderr per finished run."""
 
+    last = [0.0]
+
     def on_event(kind: str, ev: dict) -> None:
         if quiet:
             return
@@ -267,6 +269,9 @@ def _job_events(quiet: bool) -> Callable[[str, dict], None]:
         elif kind == "method":  # one method of a scenario
             typer.echo(f"method {ev['index'] + 1}/{ev['total']} {ev['key']}: {ev['samples']} samples, "
                        f"{ev['final_status']}, {ev['wall_s']:.1f} s", err=True)
+        elif kind == "margin" and (ev["done"] == ev["total"] or time.monotonic() - last[0] > 5):
+            last[0] = time.monotonic()
+            typer.echo(f"margins {ev['done']}/{ev['total']} {ev['label']}", err=True)
 
     return on_event
 
@@ -290,6 +295,13 @@ def _show_outcome(kind: str, res, quiet: bool) -> None:
         for pth in res.figures:
             typer.echo(f"wrote {pth}")
         typer.echo(f"wrote {res.path} ({len(res.records)} rows)")
+    elif kind == "margin":
+        for name, tab in res.tables.items() if not quiet else ():
+            typer.echo(f"{name}:")
+            typer.echo(markdown_table(tab).rstrip())
+        for pth in res.figures:
+            typer.echo(f"wrote {pth}")
+        typer.echo(f"wrote {res.path} ({len(res.rows)} rows, {res.wall_s:.1f} s)")
 
 
 @app.command("run")
@@ -303,6 +315,7 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
     """Run a batch job file; a rerun computes only the rows not yet stored."""
     from . import jobs as jobmod
     from . import (
+        margins,  # noqa: F401  (registers the [margin] job kind)
         scenarios,  # noqa: F401  (registers the [scenario] job kind)
         sweeps,  # noqa: F401  (registers the [sweep] job kind)
     )
@@ -315,11 +328,8 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
         return
     overrides = {k: v for k, v in (("out", str(out) if out else None), ("backend", backend),
                                    ("scheduler", scheduler)) if v is not None}
-    if kind in ("sweep", "scenario"):  # they return what they did and report progress through on_event
-        res = jobmod.JOB_KINDS[kind](table, path, jobs=jobs, on_event=_job_events(quiet), **overrides)
-        _show_outcome(kind, res, quiet)
-    else:  # kinds that still print for themselves ([margin], doa/cli_margin.py)
-        jobmod.JOB_KINDS[kind](table, path, jobs=jobs, quiet=quiet, **overrides)
+    res = jobmod.JOB_KINDS[kind](table, path, jobs=jobs, on_event=_job_events(quiet), **overrides)
+    _show_outcome(kind, res, quiet)
 
 
 @app.command("plot")
@@ -392,6 +402,24 @@ def bench_cmd(short: bool = typer.Option(False, "--short", help="CI mode: fewer 
 
     res = run_bench(short, memory_rays, walls)
     typer.echo(json.dumps(res, indent=1) if as_json else format_table(res))
+
+
+@app.command("margin")
+@handles_errors
+def margin_cmd(job: Path = typer.Argument(..., help="Margin job file (jobs/margin-*.toml)."),
+               jobs: Optional[int] = typer.Option(None, help="Override the job's worker count."),
+               out: Optional[Path] = typer.Option(None, help="Override the job's results path."),
+               quiet: bool = typer.Option(False, "--quiet", help="No progress and no table.")):
+    """Margins: bisect one scalar per method (x0 scale, stuck position, fault time, limits, reference)."""
+    from . import jobs as jobmod
+    from . import margins  # noqa: F401  (registers the [margin] job kind)
+
+    kind, table, path = jobmod.read_job(job)
+    if kind != "margin":
+        raise JobError(f"{path}: expected a [margin] job, got [{kind}] (run it with doa run)")
+    res = jobmod.JOB_KINDS[kind](table, path, jobs=jobs, out=str(out) if out else None,
+                                 on_event=_job_events(quiet))
+    _show_outcome(kind, res, quiet)
 
 
 def main():

@@ -39,6 +39,10 @@ class ControllerError(DoaError):
     """A controller name, parameter or capability does not fit the request (e.g. a non-estimable one)."""
 
 
+class MarginError(JobError):
+    """A margin job file is invalid."""
+
+
 def unknown_name(kind: str, name: str, valid) -> DoaError:
     """Return the error for an unknown registry name, listing the valid ones."""
     return DoaError(f"unknown {kind} {name!r}; valid: {', '.join(sorted(valid))}")

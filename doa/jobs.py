@@ -94,12 +94,3 @@ def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, 
     cfg = EstimateConfig(**kw)
     cfg.validate()
     return cfg, _typed(p, table, "figures", str, "a folder path", None)
-
-
-def _margin_job(*args, **kwargs):  # the [margin] kind (doa/margins.py), imported on use
-    from .cli_margin import margin_job
-
-    return margin_job(*args, **kwargs)
-
-
-JOB_KINDS["margin"] = _margin_job

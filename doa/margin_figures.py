@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .atomic import save_figure
 from .figures import COLORS, LABELS, pyplot
 
 SCALAR_LABELS = {"x0_scale": "scale s of the start (x0 → s x0)", "stuck_position": "stuck position",
@@ -197,7 +198,7 @@ def write_margin_figures(df: pd.DataFrame, out_dir: str | Path, stem: str, title
     for name, part in df.groupby("margin", sort=False):
         fig = plot_margin(part, (titles or {}).get(name), (labels or {}).get(name))
         path = out_dir / f"{stem}-{slug(str(name))}.png"
-        fig.savefig(path, dpi=130, bbox_inches="tight")
+        save_figure(fig, path, dpi=130, bbox_inches="tight")
         plt.close(fig)
         paths.append(path)
     return paths

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import JobError
+from .errors import MarginError
 from .faultparams import FAULT_PARAMS
 from .plant import Plant, load_plant
 
@@ -53,10 +53,6 @@ SCAN_KEYS = {"name", "scalar", "title", "point", "range", "seek", "tol", "grid",
              "conditions", "x0_scale", "rays", "seed", "outputs", "doa_figures", "scenario", "methods",
              "segment", "accept", "event", "fault"}
 CONDITION_KEYS = {"fault", "label", *FAULT_PARAMS, "stuck_position_deg"}
-
-
-class MarginError(JobError):
-    """A margin job file is invalid."""
 
 
 @dataclass(frozen=True)

@@ -73,7 +73,7 @@ def row_template(scan, plant: str, condition: str, method: str, controller: str,
 
 def margin_frame(rows: list[dict], job, out: str | Path) -> pd.DataFrame:
     """Write ``rows`` to ``out`` (atomic, declared schema) and return them as read back."""
-    from . import __version__
+    from ._version import __version__
 
     df = pd.DataFrame(rows, columns=MARGIN_SCHEMA.names)
     df["fragile"] = df["fragile"].astype("boolean")

@@ -9,20 +9,84 @@ issue leaves open are documented in :mod:`doa.margin_probes`.
 
 from __future__ import annotations
 
+import dataclasses
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 import pandas as pd
 from joblib import Parallel, delayed
 
+from .errors import JobError, MarginError
+from .jobs import JOB_KINDS
 from .margin_estimate import x0_rows
 from .margin_probes import CertifiedProbe, Flip, ScenarioProbe, bisect_row, factor2, find_flip
-from .margin_spec import SCALARS, MarginError, MarginJob, parse_margin_job, read_margin_job
+from .margin_spec import SCALARS, MarginJob, parse_margin_job, read_margin_job
 from .margin_table import MARGIN_SCHEMA, read_margins
 
 __all__ = ["CertifiedProbe", "Flip", "MARGIN_SCHEMA", "MarginError", "MarginJob", "SCALARS", "ScenarioProbe",
            "bisect_row", "factor2", "find_flip", "parse_margin_job", "read_margin_job", "read_margins",
-           "run_margins"]
+           "margin_job", "margin_tables", "run_margins"]
+
+TABLE_COLUMNS = ["margin", "condition", "method", "seek", "decided_by", "threshold", "lo", "hi", "point",
+                 "verdict_point", "verdict_fail", "fragile", "status"]
+
+
+@dataclass
+class MarginOutcome:
+    """What a ``[margin]`` job did: its rows, the tables to show, the files written, its wall time."""
+
+    rows: pd.DataFrame
+    tables: dict[str, pd.DataFrame]
+    path: Path
+    figures: list[Path] = field(default_factory=list)
+    wall_s: float = 0.0
+
+
+def margin_tables(df: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """Tabulate the rows along x0 (or of a scenario) and the extra directions' per-condition min and median."""
+    main = df[df.direction.isna() | (df.direction == "x0")][TABLE_COLUMNS]
+    tables = {"margins": main.astype(object).where(main.notna(), "–")}
+    extra = df[df.direction.notna() & (df.direction != "x0")]
+    if len(extra):
+        tables["other directions (scale relative to |x0|)"] = (
+            extra.groupby(["margin", "condition", "method"], sort=False)
+            .agg(directions=("threshold", "size"), min_threshold=("threshold", "min"),
+                 median_threshold=("threshold", "median"),
+                 not_ok=("status", lambda s: int((s != "ok").sum())), fragile=("fragile", "sum"))
+            .reset_index())
+    return tables
+
+
+def margin_job(table: dict, path: Path, jobs: int | None = None, out: str | None = None,
+               on_event: Callable[[str, dict], None] | None = None, **unsupported) -> MarginOutcome:
+    """Run every scan of a ``[margin]`` job (``doa run``, ``doa margin``); write its Parquet and figures."""
+    from .margin_figures import write_margin_figures
+
+    if unsupported:
+        raise JobError(f"{path}: {', '.join('--' + k for k in sorted(unsupported))} does not apply to margin "
+                       "jobs (they run on the local process pool)")
+    job = parse_margin_job(table, Path(path))
+    if jobs is not None:
+        job = dataclasses.replace(job, jobs=jobs)
+    if out is not None:
+        job = dataclasses.replace(job, out=str(out))
+    progress = None
+    if on_event is not None:
+        def progress(done: int, total: int, label: str) -> None:
+            on_event("margin", {"done": done, "total": total, "label": label})
+    t0 = time.perf_counter()
+    df = run_margins(job, progress=progress)
+    res = Path(df.attrs["path"])
+    figs = Path(job.figures) if job.figures else res.parent
+    labels = {s.name: {m.key: m.label for m in s.scenario.methods}
+              for s in job.scans if s.scenario is not None}
+    written = write_margin_figures(df, figs, res.stem, {s.name: s.title for s in job.scans}, labels)
+    return MarginOutcome(df, margin_tables(df), res, list(written), time.perf_counter() - t0)
+
+
+JOB_KINDS["margin"] = margin_job
 
 
 def run_margins(job: MarginJob, progress: Callable[[int, int, str], None] | None = None) -> pd.DataFrame:

@@ -8,7 +8,7 @@ from typer.testing import CliRunner
 from doa.cli import app
 
 runner = CliRunner()
-COMMANDS = ["plants", "plant", "simulate", "estimate", "run", "plot", "summarize", "report", "bench"]
+COMMANDS = ["plants", "plant", "simulate", "estimate", "run", "plot", "summarize", "report", "bench", "margin"]
 
 
 @pytest.mark.parametrize("cmd", COMMANDS)

@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import typer
 from typer.testing import CliRunner
 
 from doa.bisection import search_ray
@@ -116,7 +115,7 @@ def test_stuck_position_margin_brackets_a_certified_change(tmp_path):
 
 def test_non_estimable_controller_is_recorded_not_run(tmp_path):
     """A controller the estimator refuses gets a row with its status and the reason."""
-    j = job(tmp_path, [{"name": "x0", "scalar": "x0_scale", "tol": TOL, "controllers": ["unconstrained"],
+    j = job(tmp_path, [{"name": "x0", "scalar": "x0_scale", "tol": TOL, "controllers": ["dynamic-fca"],
                         "conditions": [{"fault": "none"}]}])
     r = run_margins(j).iloc[0]
     assert r.status == "not_estimable" and np.isnan(r.threshold) and "estimable" in r.note
@@ -154,9 +153,8 @@ def test_scenario_margin_brackets_a_flip_and_agrees_with_the_certificate(tmp_pat
 
 
 def test_margin_job_through_doa_run_and_margin_command(tmp_path):
-    """``doa run`` dispatches [margin]; margin_command registered on an app gives the same rows."""
-    from doa.cli import app, handles_errors
-    from doa.cli_margin import margin_command
+    """``doa run`` dispatches [margin]; ``doa margin`` gives the same rows."""
+    from doa.cli import app
 
     out = tmp_path / "r.parquet"
     text = (REPO / "jobs/margin-example1.toml").read_text()
@@ -173,10 +171,7 @@ def test_margin_job_through_doa_run_and_margin_command(tmp_path):
     df = read_margins(out)
     assert list(df.direction) == ["x0", *(f"grid:4#{i} θ={90 * i}°" for i in range(4))]
     assert (tmp_path / "r-x0.png").is_file()
-    mini = typer.Typer()
-    mini.command("margin")(handles_errors(margin_command))
-    mini.command("other")(lambda: None)
-    res = CliRunner().invoke(mini, ["margin", str(p), "--out", str(tmp_path / "r2.parquet"), "--quiet"])
+    res = CliRunner().invoke(app, ["margin", str(p), "--out", str(tmp_path / "r2.parquet"), "--quiet"])
     assert res.exit_code == 0, res.output
     assert read_margins(tmp_path / "r2.parquet").threshold.tolist() == pytest.approx(df.threshold.tolist())
     with pytest.raises(ResultsError, match="not a margin results file"):
