@@ -7,6 +7,8 @@ Two builders:
   shared delay line per input (the longest delay that input needs).  For the paper's eq. 34 this gives the
   minimal 14-state realization ``y11, y12, y21, y22, v1[t-1..t-7], v2[t-1..t-3]``.
 * :func:`zoh` — zero-order-hold discretisation of a continuous-time ``(A, B)`` pair (scipy's cont2discrete).
+
+and the position-dependent effectiveness of a cable robot, :func:`cable_effectiveness` (paper eq. 31).
 """
 
 from __future__ import annotations
@@ -88,3 +90,10 @@ def zoh(A, B, Ts: float) -> tuple[np.ndarray, np.ndarray]:
     n = A.shape[0]
     Ad, Bd, *_ = cont2discrete((A, B, np.eye(n), np.zeros((n, B.shape[1]))), Ts, method="zoh")
     return np.asarray(Ad), np.asarray(Bd)
+
+
+def cable_effectiveness(motors: np.ndarray, position: np.ndarray) -> np.ndarray:
+    """Columns ``(p_i - X) / |p_i - X|`` of the planar robot's effectiveness (paper eq. 31), shape (2, m)."""
+    diff = motors - position[None, :]
+    with np.errstate(invalid="ignore", divide="ignore"):  # on a motor: NaN columns, caught by the caller
+        return (diff / np.linalg.norm(diff, axis=1, keepdims=True)).T

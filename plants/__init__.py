@@ -1,0 +1,1 @@
+"""Plant files shipped with doa: this folder is installed as the package data ``doa.plants``."""
