@@ -28,7 +28,7 @@ from .closedloop import ClosedLoop
 from .controllers import check_estimable
 from .errors import JobError, ResultsError
 from .faultparams import apply_fault_params
-from .plant import Plant, load_plant
+from .plant import Plant, plant_label, resolve_plant
 from .rays import Rays, make_rays
 from .results import KEY, read_metadata, read_results, schema, to_table, write_atomic
 from .worker import check_params, params_for, ray_row
@@ -45,7 +45,7 @@ class EstimateConfig:
     ``jobs``, ``out``, ``backend`` and ``scheduler`` only say where and how to run, not what.
     """
 
-    plant: str
+    plant: str | Plant  # a name, a path to a plant file or a Plant (doa.plant.resolve_plant)
     faults: tuple[str, ...] = ()
     controllers: tuple[str, ...] = CONTROLLER_CHOICES
     rays: str = "grid:32"
@@ -80,9 +80,9 @@ class EstimateConfig:
             raise JobError("backend 'dask' needs a scheduler address (--scheduler tcp://HOST:PORT)")
 
     def default_out(self) -> Path:
-        """Default results path under ``results/``."""
+        """Default results path under ``results/``, named after the plant's ``name`` (also given by path)."""
         rays = self.rays.replace(":", "")
-        return Path("results") / f"{self.plant}-{'-'.join(self.faults) or 'all'}-{rays}.parquet"
+        return Path("results") / f"{plant_label(self.plant)}-{'-'.join(self.faults) or 'all'}-{rays}.parquet"
 
 
 @dataclass
@@ -105,7 +105,7 @@ def _file_hash(path: str) -> str:
 def prepare(config: EstimateConfig) -> Prepared:
     """Validate ``config``, load its plant and rays and build every controller once (bad input raises)."""
     config.validate()
-    plant = apply_fault_params(load_plant(config.plant), config.fault_params, config.faults)
+    plant = apply_fault_params(resolve_plant(config.plant), config.fault_params, config.faults)
     faults = config.faults or tuple(plant.faults)
     for f in faults:
         plant.fault(f)

@@ -24,9 +24,20 @@ _state = {"debug": False}
 
 
 @app.callback()
-def _root(debug: bool = typer.Option(False, "--debug", help="Show tracebacks instead of one-line errors.")):
+def _root(debug: bool = typer.Option(False, "--debug", help="Show tracebacks instead of one-line errors."),
+          plants_dir: Optional[list[Path]] = typer.Option(
+              None, "--plants-dir", help="Folder of plant files searched before DOA_PLANTS and the shipped "
+                                         "plants; repeatable.")):
     """doa: feasible constrained control allocation, MPC, and domains of attraction."""
+    from .plant_files import set_plants_dirs
+
     _state["debug"] = debug
+    try:
+        set_plants_dirs(plants_dir or [])
+    except DoaError as exc:
+        if debug:
+            raise
+        _fail(str(exc))
 
 
 def _fail(msg: str) -> None:
@@ -68,44 +79,85 @@ def _floats(text: str, what: str) -> np.ndarray:
 @app.command("plants")
 @handles_errors
 def plants_cmd():
-    """List the plants and their fault scenarios."""
-    from .plant import available_plants, load_plant
-
-    for name in available_plants():
-        p = load_plant(name)
-        typer.echo(f"{name:14s} n={p.n:<3d} d={p.d} m={p.m}  faults: {', '.join(p.faults)}   {p.description}")
-
-
-@app.command("plant")
-@handles_errors
-def plant_cmd(name: str = typer.Argument(..., help="Plant name (plants/NAME.toml) or path to a plant file."),
-              as_json: bool = typer.Option(False, "--json", help="Print the plant as JSON.")):
-    """Show a plant: discrete-time A, B_v, C, B, sampling time, states, limits and faults."""
+    """List the plants on the search path (--plants-dir, DOA_PLANTS, shipped) with their source and faults."""
     from .plant import load_plant
+    from .plant_files import plant_entries
 
-    p = load_plant(name)
-    data = {
-        "name": p.name, "description": p.description, "sampling_time": p.Ts,
+    bad = []
+    rows = [("name", "source", "n", "d", "m", "faults", "description")]
+    for e in plant_entries():
+        source = "package" if e.source == "package" else f"{e.source} {e.path.parent}"
+        if e.shadowed:
+            rows.append((e.name, source, "", "", "", "(shadowed by an earlier folder)", ""))
+            continue
+        try:
+            p = load_plant(e.path)
+        except DoaError as exc:
+            bad.append(str(exc))
+            continue
+        rows.append((e.name, source, str(p.n), str(p.d), str(p.m), ", ".join(p.faults), p.description))
+    widths = [max(len(r[i]) for r in rows) for i in range(6)]
+    for r in rows:
+        typer.echo("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=False)) + "  " + r[6])
+    for msg in bad:  # every file is listed first; an invalid one is an error line each, exit code 2
+        typer.echo(f"doa: error: {msg}", err=True)
+    if bad:
+        raise typer.Exit(2)
+
+
+def _plant_dict(p) -> dict:
+    return {
+        "name": p.name, "description": p.description, "sampling_time": p.Ts, "path": p.path,
         "A": p.A.tolist(), "Bv": p.Bv.tolist(), "C": p.C.tolist(), "B": p.B.tolist(),
         "state_names": list(p.state_names), "output_names": list(p.output_names),
         "actuator_names": list(p.actuator_names),
         "limits": {"lo": p.limits.lo.tolist(), "hi": p.limits.hi.tolist(),
                    "rate": None if p.limits.rate is None else p.limits.rate.tolist()},
-        "faults": {f.name: {"description": f.description, "lo": f.lo.tolist(), "hi": f.hi.tolist(),
-                            "rate": None if f.rate is None else f.rate.tolist(),
-                            "stuck": [{"actuator": i + 1, "position": pos} for i, pos in f.stuck]}
-                   for f in p.faults.values()},
+        "faults": {f.name: f.to_dict() for f in p.faults.values()},
         "controller": {"N": p.defaults.N, "Q": p.defaults.Q.tolist(), "R_v": p.defaults.R_v.tolist(),
                        "R_u": p.defaults.R_u.tolist(), "W_p": p.defaults.W_p.tolist()},
         "content_hash": p.content_hash,
     }
+
+
+def _fault_line(f) -> str:
+    what = []
+    if f.stuck:
+        what.append("stuck " + ", ".join(f"{i + 1} at {pos:g}" for i, pos in f.stuck))
+    if not f.nominal_effectiveness:
+        what.append("effectiveness " + ", ".join(f"{k:g}" for k in f.gains))
+    return f"{f.description}" + (f"  [{'; '.join(what)}]" if what else "")
+
+
+@app.command("plant")
+@handles_errors
+def plant_cmd(name: str = typer.Argument(..., help="Plant name (see doa plants) or path to a plant file."),
+              as_json: bool = typer.Option(False, "--json", help="Print the plant as JSON.")):
+    """Show a plant: discrete-time A, B_v, C, B, sampling time, states, limits and faults."""
+    from .plant import load_plant
+
+    p = load_plant(name)
     if as_json:
-        typer.echo(json.dumps(data, indent=2))
+        typer.echo(json.dumps(_plant_dict(p), indent=2))
         return
+    eig = np.linalg.eigvals(p.A)
     typer.echo(f"{p.name}: {p.description}")
-    typer.echo(f"  n={p.n} states, d={p.d} virtual controls, m={p.m} actuators, k={p.k} outputs, Ts={p.Ts} s")
+    typer.echo(f"  file: {p.path}")
+    typer.echo(f"  n={p.n} states, d={p.d} virtual controls, m={p.m} actuators, k={p.k} outputs, "
+               f"Ts={p.Ts:g} s")
     typer.echo(f"  states: {', '.join(p.state_names)}")
-    typer.echo(f"  faults: {', '.join(p.faults)}   (--json for the matrices)")
+    typer.echo(f"  outputs: {', '.join(p.output_names)}")
+    typer.echo("  actuators: " + ", ".join(f"{a} [{lo:g}, {hi:g}]" for a, lo, hi
+                                          in zip(p.actuator_names, p.limits.lo, p.limits.hi, strict=True)))
+    typer.echo(f"  eigenvalues of A: max |λ| = {np.abs(eig).max():.6g}, "
+               f"{int(np.sum(np.abs(eig) > 1 + 1e-9))} outside the unit circle, "
+               f"{int(np.sum(np.abs(np.abs(eig) - 1) <= 1e-9))} on it")
+    typer.echo(f"  controller: N={p.defaults.N}")
+    typer.echo("  faults:")
+    width = max(len(f) for f in p.faults)
+    for f in p.faults.values():
+        typer.echo(f"    {f.name.ljust(width)}  {_fault_line(f)}")
+    typer.echo("  (--json for the matrices)")
 
 
 # ---------------------------------------------------------------------------------------- simulate

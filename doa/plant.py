@@ -175,7 +175,12 @@ def _from_data(data: dict, where: str, digest: str | None, path: str) -> Plant:
 
 
 def load_plant(name_or_path: str | os.PathLike) -> Plant:
-    """Load and validate a plant by name (on the plant search path, :mod:`doa.plant_files`) or by path."""
+    """Load and validate a plant by name (on the plant search path, :mod:`doa.plant_files`) or by path.
+
+    A :class:`Plant` passes through unchanged (callers may hold either); see :func:`resolve_plant`.
+    """
+    if not isinstance(name_or_path, (str, os.PathLike)):
+        return resolve_plant(name_or_path)
     data, where, digest = read_plant_file(name_or_path)
     return _from_data(data, where, digest, where)
 

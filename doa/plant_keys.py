@@ -82,7 +82,10 @@ def check_keys(table: Mapping, valid: Mapping | set, where: str, prefix: str, ta
     for key in table:
         if key in valid:
             continue
-        close = difflib.get_close_matches(str(key), [str(v) for v in valid], n=1, cutoff=0.6)
+        names = [str(v) for v in valid]
+        close = ([v for v in names if v.lower() == str(key).lower()]
+                 or difflib.get_close_matches(str(key), names, n=1, cutoff=0.6)
+                 or [v for v in names if len(str(key)) >= 2 and v.startswith(str(key))][:1])
         hint = f" (did you mean '{close[0]}'?)" if close else ""
         raise PlantError(f"{where}: unknown key '{prefix}{key}'{hint}; valid keys of {table_name}: "
                          f"{', '.join(valid)}")
