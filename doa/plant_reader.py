@@ -322,3 +322,13 @@ def _read_controller(rd: FieldReader, data: dict, k: int, d: int, m: int) -> dic
             "R_v": rd.weight(ctl.get("R_v", 1.0), "controller.R_v", d),
             "R_u": rd.weight(ctl.get("R_u", 1.0), "controller.R_u", m),
             "W_p": rd.weight(ctl.get("W_p", 1.0), "controller.W_p", m)}
+
+
+def key_tables() -> dict[str, dict[str, str]]:
+    """Every table of a plant definition and its valid keys with their meaning (``docs/plant-format.md``)."""
+    tables = {"Top level": TOP_KEYS}
+    tables.update({f'[model] kind = "{k.name}"': k.keys for k in MODEL_KINDS.values()})
+    tables.update({f'[effectiveness] kind = "{k.name}"': k.keys for k in EFFECTIVENESS_KINDS.values()})
+    tables.update({"[limits]": LIMITS_KEYS, "[faults.NAME]": FAULT_KEYS, "Stuck entries": STUCK_KEYS,
+                   "[controller]": CONTROLLER_KEYS})
+    return tables
