@@ -105,21 +105,6 @@ def plants_cmd():
         raise typer.Exit(2)
 
 
-def _plant_dict(p) -> dict:
-    return {
-        "name": p.name, "description": p.description, "sampling_time": p.Ts, "path": p.path,
-        "A": p.A.tolist(), "Bv": p.Bv.tolist(), "C": p.C.tolist(), "B": p.B.tolist(),
-        "state_names": list(p.state_names), "output_names": list(p.output_names),
-        "actuator_names": list(p.actuator_names),
-        "limits": {"lo": p.limits.lo.tolist(), "hi": p.limits.hi.tolist(),
-                   "rate": None if p.limits.rate is None else p.limits.rate.tolist()},
-        "faults": {f.name: f.to_dict() for f in p.faults.values()},
-        "controller": {"N": p.defaults.N, "Q": p.defaults.Q.tolist(), "R_v": p.defaults.R_v.tolist(),
-                       "R_u": p.defaults.R_u.tolist(), "W_p": p.defaults.W_p.tolist()},
-        "content_hash": p.content_hash,
-    }
-
-
 def _fault_line(f) -> str:
     what = []
     if f.stuck:
@@ -138,7 +123,7 @@ def plant_cmd(name: str = typer.Argument(..., help="Plant name (see doa plants) 
 
     p = load_plant(name)
     if as_json:
-        typer.echo(json.dumps(_plant_dict(p), indent=2))
+        typer.echo(json.dumps(p.to_dict(), indent=2))
         return
     eig = np.linalg.eigvals(p.A)
     typer.echo(f"{p.name}: {p.description}")

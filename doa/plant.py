@@ -109,6 +109,22 @@ class Plant:
         return cable_effectiveness(self.motors, x[list(self.position_states)])
 
 
+    def to_dict(self) -> dict:
+        """Return a JSON-friendly view: matrices, names, limits, faults (1-based actuators), controller, hash."""
+        d = self.defaults
+        return {
+            "name": self.name, "description": self.description, "sampling_time": self.Ts, "path": self.path,
+            "A": self.A.tolist(), "Bv": self.Bv.tolist(), "C": self.C.tolist(), "B": self.B.tolist(),
+            "state_names": list(self.state_names), "output_names": list(self.output_names),
+            "actuator_names": list(self.actuator_names),
+            "limits": {"lo": self.limits.lo.tolist(), "hi": self.limits.hi.tolist(),
+                       "rate": None if self.limits.rate is None else self.limits.rate.tolist()},
+            "faults": {f.name: f.to_dict() for f in self.faults.values()},
+            "controller": {"N": d.N, "Q": d.Q.tolist(), "R_v": d.R_v.tolist(), "R_u": d.R_u.tolist(),
+                           "W_p": d.W_p.tolist()},
+            "content_hash": self.content_hash,
+        }
+
     # ------------------------------------------------------------------------------ from Python
 
     @classmethod
