@@ -110,7 +110,7 @@ class Plant:
 
 
     def to_dict(self) -> dict:
-        """Return a JSON-friendly view: matrices, names, limits, faults (1-based actuators), controller, hash."""
+        """Return a JSON-friendly view: matrices, names, limits, faults (1-based actuators), hash."""
         d = self.defaults
         return {
             "name": self.name, "description": self.description, "sampling_time": self.Ts, "path": self.path,
