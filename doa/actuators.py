@@ -124,7 +124,7 @@ class ActuatorCondition:
         return lo, hi
 
     def B_eff(self, B: np.ndarray) -> np.ndarray:
-        """The effective control effectiveness ``B diag(k)``, shape (d, m) (``B`` itself at nominal gains)."""
+        """Return the effective control effectiveness ``B diag(k)``, shape (d, m) (``B`` at nominal gains)."""
         if self.nominal_effectiveness:
             return B
         return B * self.gains[None, :]
@@ -135,23 +135,23 @@ class ActuatorCondition:
         return self.B_eff(B)[:, s] @ self.u_stuck[s]
 
     def origin_command(self) -> np.ndarray:
-        """A command inside the pinned box closest to zero (the actuators at rest), shape (m,)."""
+        """Return the command inside the pinned box closest to zero (the actuators at rest), shape (m,)."""
         lo, hi = self.pinned()
         return np.clip(np.zeros(self.m), lo, hi)
 
     # ------------------------------------------------------------------------------------- changes
 
     def replace(self, **changes) -> "ActuatorCondition":
-        """This condition with some fields changed (:func:`dataclasses.replace`)."""
+        """Return a copy with some fields changed (:func:`dataclasses.replace`)."""
         return dataclasses.replace(self, **changes)
 
     def with_stuck(self, index: int, position: float) -> "ActuatorCondition":
-        """This condition with one more actuator (0-based ``index``) stuck at ``position``."""
+        """Return a copy with one more actuator (0-based ``index``) stuck at ``position``."""
         stuck = tuple(s for s in self.stuck if s[0] != index) + ((int(index), float(position)),)
         return dataclasses.replace(self, stuck=stuck)
 
     def to_dict(self) -> dict:
-        """A JSON-friendly view (1-based actuator numbers, as in plant files)."""
+        """Return a JSON-friendly view (1-based actuator numbers, as in plant files)."""
         return {"description": self.description, "lo": self.lo.tolist(), "hi": self.hi.tolist(),
                 "rate": None if self.rate is None else self.rate.tolist(),
                 "stuck": [{"actuator": i + 1, "position": p} for i, p in self.stuck],

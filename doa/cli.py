@@ -16,7 +16,7 @@ from typing import Callable, Optional
 import numpy as np
 import typer
 
-from .errors import DoaError
+from .errors import DoaError, JobError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Domain-of-attraction estimation for FCA-MPC versus standard MPC (over-actuated plants).")

@@ -45,7 +45,7 @@ class MarginOutcome:
 
 
 def margin_tables(df: pd.DataFrame) -> dict[str, pd.DataFrame]:
-    """Tabulate the rows along x0 (or of a scenario) and the extra directions' per-condition min and median."""
+    """Tabulate the rows along x0 (or of a scenario) and the other directions' min and median."""
     main = df[df.direction.isna() | (df.direction == "x0")][TABLE_COLUMNS]
     tables = {"margins": main.astype(object).where(main.notna(), "–")}
     extra = df[df.direction.notna() & (df.direction != "x0")]
