@@ -1,12 +1,22 @@
 """Per-ray search for the boundary of the domain of attraction (docs/theory.md §7).
 
 Each simulation is a :class:`~doa.closedloop.ClosedLoop` run that ends as soon as its outcome is certain.
-:func:`search_ray` bisects on ``[r_lo, r_hi]`` with the invariant *r_lo was seen to converge and r_hi to
-diverge (or is r_ncr)* until ``r_hi - r_lo <= tol r_hi``, then checks a few radii below ``r_lo``.
+:func:`search_ray` bisects on ``[r_lo, r_hi]`` with the invariant *r_lo was certified to converge (or is 0)
+and r_hi was seen not to converge (certified divergence, a bounded orbit, an undecided run) or is r_ncr*
+until ``r_hi - r_lo <= tol r_hi``, then checks a few radii below ``r_lo``.
+
+A run that ends its budget uncertified is continued and classified (:meth:`ClosedLoop.classify`,
+:mod:`doa.orbits`): a recurrent orbit is ``bounded`` at once; otherwise it is retried with
+``RETRY_BUDGET`` times the budget and classified again, now also accepting a trendless (bounded) orbit.
+``bounded`` and ``undecided`` runs are not in the domain as far as the search can tell: the bisection
+continues below them, so ``r_lo`` is always the largest radius certified to converge.  The ray is ``ok``
+when the upper end of the final bracket is a certified divergence, a bounded orbit or ``r_ncr``, and
+``undecided`` when it is an unclassified run.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -23,14 +33,20 @@ from .outcomes import (  # noqa: F401  (RAY_STATUSES re-exported)
     SOLVER_FAILED,
     UNDECIDED,
 )
+from .orbits import BOUNDED
 
 STAR_CHECK = (0.25, 0.5, 0.75)  # fractions of r_lo re-simulated to catch non-star-shaped rays
 RETRY_BUDGET = 4  # an undecided run is retried once with this many times the budget
+MAX_HALVINGS = 60  # bisection steps from r_lo = 0 before the ray is given up as undecided
+NOT_IN_DOMAIN = (DIVERGED, BOUNDED, UNDECIDED)
 
 
 @dataclass(frozen=True)
 class RayResult:
-    """Outcome of one ray search (like scipy's RootResults: bracket, status, counters)."""
+    """Outcome of one ray search (like scipy's RootResults: bracket, status, counters).
+
+    ``r_undecided`` / ``r_bounded``: the smallest radius whose run stayed undecided / was a bounded orbit.
+    """
 
     r_lo: float
     r_hi: float
@@ -41,6 +57,7 @@ class RayResult:
     n_bisect: int
     wall_s: float
     r_undecided: float = np.nan
+    r_bounded: float = np.nan
 
 
 def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float = 1e6,
@@ -58,20 +75,28 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
     n_sims = n_steps = n_bisect = 0
     status = OK
     r_ncr = loop.ncr.radius(d)
+    seen = {UNDECIDED: np.nan, BOUNDED: np.nan}  # smallest radius of each outcome
 
     def sim(r):
         nonlocal n_sims, n_steps
         out, steps = loop.run(r * d)
         n_sims += 1
         n_steps += steps
+        if out == UNDECIDED:  # a recurrent orbit is classified at once, anything else gets a longer run
+            out, steps = loop.classify(band=False)
+            n_steps += steps
         if out == UNDECIDED:
             out, steps = loop.run(r * d, RETRY_BUDGET * loop.max_steps)
             n_sims += 1
             n_steps += steps
+            if out == UNDECIDED:
+                out, steps = loop.classify(band=True)
+                n_steps += steps
+        if out in seen:
+            seen[out] = r if math.isnan(seen[out]) else min(seen[out], r)
         return out
 
-    r_lo, r_hi = 0.0, r_ncr
-    r_und = np.nan
+    r_lo, r_hi, upper = 0.0, r_ncr, "r_ncr"
     if not np.isfinite(r_ncr):  # no anti-stable mode excited: expand by doubling
         r = r_start
         while True:
@@ -83,31 +108,32 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
                     break
                 r *= 2
                 continue
-            if out == DIVERGED:
-                r_hi = r
-            elif out == UNDECIDED:
-                status, r_hi, r_und = UNDECIDED, np.inf, r
+            if out in NOT_IN_DOMAIN:
+                r_hi, upper = r, out
             else:
                 status, r_hi = SOLVER_FAILED, np.inf
             break
-    # invariant: r_lo converged (or is 0), r_hi diverged or is r_ncr, r_lo < r_hi
+    # invariant: r_lo converged (or is 0), r_hi not seen to converge or is r_ncr, r_lo < r_hi
     while status == OK and r_hi - r_lo > tol * r_hi:
+        if r_lo == 0 and n_bisect >= MAX_HALVINGS:
+            break
         r = 0.5 * (r_lo + r_hi)
         out = sim(r)
         n_bisect += 1
         if out == CONVERGED:
             r_lo = r
-        elif out == DIVERGED:
-            r_hi = r
-        elif out == UNDECIDED:
-            status, r_und = UNDECIDED, r
+        elif out in NOT_IN_DOMAIN:
+            r_hi, upper = r, out
         else:
             status = SOLVER_FAILED
+    if status == OK and (upper == UNDECIDED or r_lo == 0):
+        status = UNDECIDED
     if status == OK and r_lo > 0:
         for frac in STAR_CHECK:
             out = sim(frac * r_lo)
             if out != CONVERGED:
-                status = NOT_STAR if out == DIVERGED else (UNDECIDED if out == UNDECIDED else SOLVER_FAILED)
-                r_und = frac * r_lo if out == UNDECIDED else r_und
+                status = NOT_STAR if out in (DIVERGED, BOUNDED) else (UNDECIDED if out == UNDECIDED
+                                                                      else SOLVER_FAILED)
                 break
-    return RayResult(r_lo, r_hi, r_ncr, status, n_sims, n_steps, n_bisect, time.perf_counter() - t0, r_und)
+    return RayResult(r_lo, r_hi, r_ncr, status, n_sims, n_steps, n_bisect, time.perf_counter() - t0,
+                     seen[UNDECIDED], seen[BOUNDED])

@@ -6,6 +6,9 @@
 * ``diverged`` — a modal coordinate left its null-controllable interval;
 * ``undecided`` — the step budget ran out (never counted as converged);
 * ``solver_failed:<status>`` — a QP solve failed.
+
+:meth:`ClosedLoop.classify` continues an undecided run and names a recurrent or bounded orbit
+``bounded`` (:mod:`doa.orbits`).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from .controllers.mpc import MPCController
 from .controllers.protocols import OFFSET_TOL, near_origin_law
 from .errors import ControllerError, DoaError, FaultError
 from .fastloop import FusedLoop
+from .orbits import ORBIT_WINDOW, classify_orbit
 from .outcomes import CONVERGED, DIVERGED, SOLVED, UNDECIDED
 from .plant import Plant
 
@@ -32,6 +36,8 @@ class ClosedLoop:
     params : controller parameters (horizon, weights, ...)
     max_steps : step budget of one run
     """
+
+    x_end: np.ndarray | None = None  # last state of the last undecided run (continued by classify)
 
     def __init__(self, plant: Plant, fault_name: str, controller: str, params: dict | None = None,
                  max_steps: int = 2000):
@@ -67,7 +73,9 @@ class ClosedLoop:
         """Simulate from ``x0`` until certain; return ``(outcome, QP steps taken)``."""
         budget = self.max_steps if budget is None else budget
         if self.fused is not None:
-            return self.fused.run(x0, budget)
+            out = self.fused.run(x0, budget)
+            self.x_end = self.fused.x_end if out[0] == UNDECIDED else None
+            return out
         return self.run_steps(x0, budget)
 
     def run_steps(self, x0: np.ndarray, budget: int | None = None) -> tuple[str, int]:
@@ -91,9 +99,44 @@ class ClosedLoop:
                 return mv.status, t + 1
             u = np.minimum(np.maximum(mv.u, lo), hi)
             x = A @ x + ABv @ u
+        self.x_end = x
         if ncr.left(x):
             return DIVERGED, budget
         return UNDECIDED, budget
+
+    def orbit(self, x0: np.ndarray, steps: int) -> tuple[str, np.ndarray]:
+        """Up to ``steps`` states from ``x0`` (one ``controller.step`` each), stopping at a certificate.
+
+        Returns ``(outcome, X)``: ``converged`` when a state is in the terminal ellipsoid (invariant, inside
+        ``X_free``), ``diverged`` when one left the NCR, a solver status, else ``undecided``; ``X`` (T, n)
+        the states before that.
+        """
+        A, ABv, ctl, cert, ncr = self.plant.A, self.ABv, self.ctl, self.cert, self.ncr
+        x = np.array(x0, dtype=float)
+        X = np.empty((steps, x.size))
+        for t in range(steps):
+            if ncr.left(x):
+                return DIVERGED, X[:t]
+            if cert.in_ellipsoid(x):
+                return CONVERGED, X[:t]
+            X[t] = x
+            mv = ctl.step(x)
+            if mv.status != SOLVED:
+                return mv.status, X[: t + 1]
+            x = A @ x + ABv @ np.minimum(np.maximum(mv.u, self.lo), self.hi)
+        return UNDECIDED, X
+
+    def classify(self, band: bool = True, steps: int = ORBIT_WINDOW) -> tuple[str, int]:
+        """Continue the last undecided run for ``steps`` steps and classify it (:mod:`doa.orbits`).
+
+        Returns ``(outcome, steps taken)``: ``converged``/``diverged`` if a certificate is met on the way,
+        ``bounded`` for a recurrent (or, with ``band``, trendless) orbit, else ``undecided``.
+        """
+        out, X = self.orbit(self.x_end, steps)
+        if out != UNDECIDED:
+            return out, len(X)
+        V = np.einsum("ij,jk,ik->i", X, self.cert.P, X) / self.cert.gamma
+        return classify_orbit(X, V, band), steps
 
 
 def _fusable(ctl) -> bool:

@@ -88,10 +88,11 @@ class FusedLoop:
         dot = np.dot
         witness = 0  # index of an X_free margin found negative last time (in_free is false while it is)
         next_try, wait = 0, 1  # roll-out attempts back off after a failure
+        has_ncr = self.n_ncr > 0  # no anti-stable mode: no divergence certificate (the NCR is the space)
         for t in range(budget):
             v = dot(F, xa)
             fast = mn(v[n1:a]) > 0.0
-            if not fast and mn(v[n1:ncr_lo]) <= 0.0:
+            if not fast and has_ncr and mn(v[n1:ncr_lo]) <= 0.0:
                 return DIVERGED, t
             if t >= next_try and dot(free_rows[witness], xa) >= 0.0:
                 fm = dot(free_rows, xa)
@@ -134,6 +135,7 @@ class FusedLoop:
             u = np.minimum(np.maximum(u, self.lo), self.hi)
             xa = np.append(self.A @ x + self.ABv @ u, 1.0)
         x = xa[:n]
+        self.x_end = x  # where an undecided run stopped (continued by ClosedLoop.classify)
         if self.ncr.left(x):
             return DIVERGED, budget
         return UNDECIDED, budget

@@ -11,14 +11,15 @@ controller     string    controller name (``fca``, ``standard``, ...)
 ray            int32     ray index within the job's ray set
 theta          float64   angle in the output plane (grid rays), NaN otherwise
 r_lo           float64   largest radius seen to converge (0 if none)
-r_hi           float64   smallest radius seen to diverge, or r_ncr, or inf (capped/undecided)
+r_hi           float64   smallest radius seen not to converge (diverged, bounded, undecided), or r_ncr, or inf
 r_ncr          float64   null-controllable-region bound along the ray (inf: mode not excited)
 status         string    ok | capped | undecided | not_star_shaped | solver_failed
 n_sims         int32     closed-loop simulations run for this ray
 n_steps        int64     MPC steps (QP solves) over those simulations
 n_bisect       int32     bisection iterations
 wall_s         float64   wall time of the ray search, seconds
-r_undecided    float64   radius of the undecided run that stopped the search, NaN otherwise
+r_undecided    float64   smallest radius whose run stayed undecided (unclassified), NaN otherwise
+r_bounded      float64   smallest radius whose run was a bounded non-converging orbit, NaN otherwise
 d_0..d_{n-1}   float64   unit direction
 x_0..x_{n-1}   float64   boundary point r_lo d
 y_0..y_{k-1}   float64   its output projection C x
@@ -49,7 +50,7 @@ _FIXED = [
     ("plant", pa.string()), ("fault", pa.string()), ("controller", pa.string()), ("ray", pa.int32()),
     ("theta", pa.float64()), ("r_lo", pa.float64()), ("r_hi", pa.float64()), ("r_ncr", pa.float64()),
     ("status", pa.string()), ("n_sims", pa.int32()), ("n_steps", pa.int64()), ("n_bisect", pa.int32()),
-    ("wall_s", pa.float64()), ("r_undecided", pa.float64()),
+    ("wall_s", pa.float64()), ("r_undecided", pa.float64()), ("r_bounded", pa.float64()),
 ]
 
 

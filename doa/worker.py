@@ -59,7 +59,7 @@ def ray_row(plant: Plant, fault: str, controller: str, ray: int, d: np.ndarray, 
     row = {"plant": plant.name, "fault": fault, "controller": controller, "ray": ray, "theta": theta,
            "r_lo": res.r_lo, "r_hi": res.r_hi, "r_ncr": res.r_ncr, "status": res.status,
            "n_sims": res.n_sims, "n_steps": res.n_steps, "n_bisect": res.n_bisect, "wall_s": res.wall_s,
-           "r_undecided": res.r_undecided}
+           "r_undecided": res.r_undecided, "r_bounded": res.r_bounded}
     row.update({f"d_{i}": v for i, v in enumerate(d)})
     row.update({f"x_{i}": v for i, v in enumerate(x)})
     row.update({f"y_{i}": v for i, v in enumerate(y)})
