@@ -25,7 +25,26 @@ from .ncr import (  # noqa: F401  (re-exported: the estimator's certificates liv
     null_controllable_region,
 )
 
-LYAP_COND_MAX = 1e12  # largest condition number of the terminal Lyapunov matrix P (after state scaling)
+LYAP_COND_MAX = 1e12  # largest condition number of the terminal Lyapunov matrix P
+GROWTH_MAX = 1e6  # largest prediction gain max_j ||A^j|| over the horizon (Hessian condition ~ its square)
+
+
+def check_prediction_growth(A: np.ndarray, N: int) -> None:
+    """Refuse a plant whose predictions over ``N`` steps grow beyond :data:`GROWTH_MAX` (one line).
+
+    The condensed MPC Hessian ``S'QS + R`` has a condition number of the order of the square of the largest
+    prediction gain ``max_{j <= N} ||A^j||``; past ``1e6`` its Cholesky factor and the exact active-set
+    solves lose every significant digit (an eigenvalue of 1e3 with ``N = 10`` gives 1e30).
+    """
+    P, growth = np.eye(A.shape[0]), 1.0
+    for _ in range(int(N)):
+        P = A @ P
+        growth = max(growth, float(np.linalg.norm(P, 2)))
+        if not np.isfinite(growth) or growth > GROWTH_MAX:
+            rho = float(np.abs(np.linalg.eigvals(A)).max())
+            raise DoaError(f"plant too unstable for a condensed MPC over horizon N = {N}: prediction gain "
+                           f"max_j ||A^j|| = {growth:.3g} (spectral radius of A {rho:.4g}) exceeds the limit "
+                           f"{GROWTH_MAX:g}; shorten the sampling time or the horizon")
 
 
 @dataclass(eq=False)
@@ -55,7 +74,13 @@ class TerminalCertificate:
             raise DoaError("the origin is on the boundary of X_free (a constraint is active at the "
                            "origin): no terminal set with the origin in its interior")
         n = self.A_cl.shape[0]
-        self.P = solve_discrete_lyapunov(self.A_cl.T, np.eye(n))
+        P = solve_discrete_lyapunov(self.A_cl.T, np.eye(n))
+        self.P = P = 0.5 * (P + P.T)
+        ev = np.linalg.eigvalsh(P)
+        if not np.all(np.isfinite(P)) or ev[0] <= 0 or ev[-1] / ev[0] > LYAP_COND_MAX:
+            raise DoaError(f"terminal Lyapunov matrix of the unconstrained MPC law is ill-conditioned "
+                           f"(condition number {ev[-1] / max(ev[0], 1e-300):.3g}, limit {LYAP_COND_MAX:g}): "
+                           "rescale the plant's states")
         Pinv = np.linalg.inv(self.P)
         scale = np.einsum("ij,jk,ik->i", self.Gx, Pinv, self.Gx)  # g' P^-1 g per row
         keep = scale > 1e-14

@@ -15,7 +15,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .certificates import NullControllableRegion, TerminalCertificate, null_controllable_region
+from .certificates import (
+    NullControllableRegion,
+    TerminalCertificate,
+    check_prediction_growth,
+    null_controllable_region,
+)
 from .controllers import estimable_controllers, is_estimable, make_controller
 from .controllers.base import CondensedMPC
 from .controllers.mpc import MPCController
@@ -46,6 +51,7 @@ class ClosedLoop:
             raise DoaError(f"plant {plant.name!r} has a position-dependent effectiveness B(x) (eq. 31): the estimator's "
                            "certificates assume a constant B; use a plant with a constant effectiveness")
         self.plant = plant
+        check_prediction_growth(plant.A, (params or {}).get("N") or plant.defaults.N)
         self.ctl = make_controller(controller, plant, fault, **(params or {}))
         if not is_estimable(self.ctl):  # the controller declares its capabilities (controllers.Estimable)
             reason = getattr(self.ctl, "not_estimable_reason", "no fixed admissible set of virtual controls, "

@@ -19,9 +19,9 @@ The region is stored as intervals ``lo_i < g_i x < hi_i`` (``hi_i = h(w_i)``, ``
 * :data:`COMPLEX_PAIRS` antipodal pairs of directions, equally spaced in the plane of each complex
   anti-stable pair ``ρ e^{±iθ}`` (``W = [Re ω; Im ω]``, ``L = ρ R(θ)``).  The image ``M V`` of the input
   set is replaced by an outer polygon from its support values (``v_range`` calls, refined adaptively,
-  :func:`image_polygon`), so every support value used is an upper bound of the true one; the series is truncated after ``K`` terms and a
-  rigorous geometric tail bound (:func:`series_support`) is added.  The polygon of ``2 COMPLEX_PAIRS``
-  halfspaces is an outer approximation of the pair's NCR: the divergence test is sound and ``r_ncr`` is an
+  :func:`image_polygon`), so every support value used is an upper bound of the true one; the series is
+  truncated after ``K`` terms and a rigorous geometric tail bound (:func:`series_support`) is added.
+  The polygon of ``2 COMPLEX_PAIRS`` halfspaces is an outer approximation of the pair's NCR: the divergence test is sound and ``r_ncr`` is an
   upper bound of the true radius.  ``r_ncr`` takes :data:`RADIUS_DENSITY` times more directions (it is
   computed once per ray, outside the simulation loop).
 
@@ -85,7 +85,7 @@ class NullControllableRegion:
         An upper bound of the true NCR radius along ``d`` (the intervals contain the true NCR).
         """
         r = np.inf
-        for wd, lo, hi in zip(self.W @ d, self.lo, self.hi):
+        for wd, lo, hi in zip(self.W @ d, self.lo, self.hi, strict=True):
             if wd > 1e-12:
                 r = min(r, hi / wd)
             elif wd < -1e-12:
@@ -133,11 +133,10 @@ def null_controllable_region(A: np.ndarray, Bv: np.ndarray, v_range,
     blocks = [_complex_block(lam[i], vecs[:, i], Bv, v_range, pairs) for i in cpx]
     loop = [(g[::RADIUS_DENSITY], a[::RADIUS_DENSITY], b[::RADIUS_DENSITY]) for g, a, b in blocks]
     dense = tuple(np.concatenate([b[j] for b in blocks]) for j in range(3))
+    eigs = np.concatenate([eigs.astype(complex)] + [np.full(pairs, lam[i]) for i in cpx])
     return NullControllableRegion(np.vstack([W] + [b[0] for b in loop]),
                                   np.concatenate([lo] + [b[1] for b in loop]),
-                                  np.concatenate([hi] + [b[2] for b in loop]),
-                                  np.concatenate([eigs.astype(complex)] + [np.full(pairs, lam[i]) for i in cpx]),
-                                  radius_rows=dense)
+                                  np.concatenate([hi] + [b[2] for b in loop]), eigs, radius_rows=dense)
 
 
 def _check_origin(lo: float, hi: float, what: str) -> None:
@@ -147,8 +146,11 @@ def _check_origin(lo: float, hi: float, what: str) -> None:
 
 
 def complex_basis(lam: complex, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(W, L)`` of a complex pair: ``W = [Re ω; Im ω]`` (phase chosen so the rows are orthogonal, unit
-    Frobenius norm) and ``L = ρ R(θ)`` with ``W A = L W`` for a left eigenvector ``ω`` (``ω A = λ ω``)."""
+    """Real basis ``(W, L)`` of a complex pair with left eigenvector ``ω`` (``ω A = λ ω``).
+
+    ``W = [Re ω; Im ω]`` (phase chosen so the rows are orthogonal, unit Frobenius norm) and ``L = ρ R(θ)``,
+    so that ``W A = L W``.
+    """
     a, b = omega.real, omega.imag
     phi = 0.5 * np.arctan2(-2 * (a @ b), a @ a - b @ b)
     omega = omega * np.exp(1j * phi)
@@ -261,6 +263,7 @@ class PolygonSupport:
         self.radius = max(float(np.linalg.norm(vertices, axis=1).max()), 0.0)
 
     def __call__(self, Y: np.ndarray) -> np.ndarray:
+        """``max_j v_j' y`` for every column ``y`` of ``Y`` (2, D)."""
         return (self.V @ Y).max(axis=0)
 
 
@@ -273,6 +276,6 @@ def _complex_block(lam: complex, omega: np.ndarray, Bv: np.ndarray, v_range, pai
     Y = np.vstack([np.cos(ang), np.sin(ang)])
     h, _, _ = series_support(L, Y, support)
     hi, lo = h[:pairs], -h[pairs:]
-    for a, b in zip(lo, hi):
+    for a, b in zip(lo, hi, strict=True):
         _check_origin(a, b, f"{lam:.4g}")
     return Y[:, :pairs].T @ W, lo, hi

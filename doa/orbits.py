@@ -42,7 +42,7 @@ def period(X: np.ndarray, tol: float = RECURRENCE_TOL) -> int:
 
 
 def classify_orbit(X: np.ndarray, V: np.ndarray, band: bool = True) -> str:
-    """``bounded`` or ``undecided`` for the uncertified states ``X`` (T, n) with Lyapunov levels ``V`` (T,)."""
+    """Classify uncertified states ``X`` (T, n) with Lyapunov levels ``V`` (T,): bounded or undecided."""
     if period(X):
         return BOUNDED
     if band:

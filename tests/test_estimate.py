@@ -160,3 +160,28 @@ def test_estimate_cli_writes_figures_named_after_the_results(tmp_path, monkeypat
         assert res.exit_code == 0, res.output
     for stem in ("grid4", "sphere4"):  # two estimates in one folder keep their own figures
         assert (tmp_path / "results" / f"doa-{stem}-stuck.png").stat().st_size > 0
+
+
+def test_bounded_orbit_does_not_stop_the_search():
+    """ADMIRE, tighter limits, standard MPC, ray 0 of sphere:64 (once ``undecided`` with r_lo = 0).
+
+    The run at r_ncr / 2 settles at an equilibrium other than the origin.  Now the ray has a certified
+    r_lo > 0 and the recorded r_bounded is a radius whose orbit is a fixed point away from the origin.
+    """
+    from doa.bisection import search_ray
+    from doa.orbits import period
+    from doa.rays import make_rays
+
+    plant = load_plant("admire")
+    loop = ClosedLoop(plant, "tighter", "standard")
+    d = make_rays("sphere:64", plant.C, seed=0).D[0]
+    res = search_ray(loop, d)
+    assert res.status == "ok" and 0 < res.r_lo < res.r_hi <= res.r_ncr
+    assert res.r_hi - res.r_lo <= 1e-3 * res.r_hi
+    assert res.r_bounded == res.r_hi
+    assert loop.run(res.r_lo * d)[0] == CONVERGED or loop.classify()[0] == CONVERGED
+    assert loop.run(res.r_bounded * d)[0] == "undecided"
+    out, X = loop.orbit(loop.x_end, 200)
+    assert out == "undecided" and period(X) >= 1
+    x = X[-1]  # a fixed point or cycle of the true closed loop, outside the terminal set
+    assert x @ loop.cert.P @ x > loop.cert.gamma
