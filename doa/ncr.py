@@ -21,9 +21,9 @@ The region is stored as intervals ``lo_i < g_i x < hi_i`` (``hi_i = h(w_i)``, ``
   set is replaced by an outer polygon from its support values (``v_range`` calls, refined adaptively,
   :func:`image_polygon`), so every support value used is an upper bound of the true one; the series is
   truncated after ``K`` terms and a rigorous geometric tail bound (:func:`series_support`) is added.
-  The polygon of ``2 COMPLEX_PAIRS`` halfspaces is an outer approximation of the pair's NCR: the divergence test is sound and ``r_ncr`` is an
-  upper bound of the true radius.  ``r_ncr`` takes :data:`RADIUS_DENSITY` times more directions (it is
-  computed once per ray, outside the simulation loop).
+  The polygon of ``2 COMPLEX_PAIRS`` halfspaces is an outer approximation of the pair's NCR: the
+  divergence test is sound and ``r_ncr`` is an upper bound of the true radius.  ``r_ncr`` takes
+  :data:`RADIUS_DENSITY` times more directions (computed once per ray, outside the simulation loop).
 
 Each block's intervals are exact projections of the joint NCR of all anti-stable modes (the block evolves
 on its own), so their intersection is an outer approximation of the joint NCR (not the joint set itself:
