@@ -24,6 +24,7 @@ import numpy as np
 
 from .closedloop import ClosedLoop
 from .outcomes import (  # noqa: F401  (RAY_STATUSES re-exported)
+    BOUNDED,
     CAPPED,
     CONVERGED,
     DIVERGED,
@@ -33,7 +34,6 @@ from .outcomes import (  # noqa: F401  (RAY_STATUSES re-exported)
     SOLVER_FAILED,
     UNDECIDED,
 )
-from .orbits import BOUNDED
 
 STAR_CHECK = (0.25, 0.5, 0.75)  # fractions of r_lo re-simulated to catch non-star-shaped rays
 RETRY_BUDGET = 4  # an undecided run is retried once with this many times the budget

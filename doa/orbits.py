@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
-BOUNDED = "bounded"
-UNDECIDED = "undecided"
+from .outcomes import BOUNDED, UNDECIDED
+
 ORBIT_WINDOW = 512  # steps of the classifying continuation
 RECURRENCE_TOL = 1e-9  # relative distance for a state to count as revisited
 BAND_TOL = 1e-3  # relative widening of the first half's Lyapunov range for "no trend"

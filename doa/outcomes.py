@@ -3,7 +3,8 @@
 * a controller step or a QP solve: :data:`SOLVED`, or ``"solver_failed:<piqp status>"``
   (:func:`solver_failed`);
 * one estimator run (:class:`doa.closedloop.ClosedLoop`): :data:`CONVERGED`, :data:`DIVERGED`,
-  :data:`UNDECIDED`, or a failed solve's status;
+  :data:`UNDECIDED`, or a failed solve's status; a continued undecided run may be :data:`BOUNDED`
+  (a recurrent or trendless orbit, :mod:`doa.orbits`);
 * one ray (:func:`doa.bisection.search_ray`): one of :data:`RAY_STATUSES`.
 """
 
@@ -13,6 +14,7 @@ SOLVED = "solved"
 SOLVER_FAILED = "solver_failed"
 
 CONVERGED, DIVERGED, UNDECIDED = "converged", "diverged", "undecided"
+BOUNDED = "bounded"
 
 # ray statuses
 OK, CAPPED, NOT_STAR = "ok", "capped", "not_star_shaped"
@@ -24,5 +26,5 @@ def solver_failed(detail: str) -> str:
     return f"{SOLVER_FAILED}:{detail}"
 
 
-__all__ = ["SOLVED", "SOLVER_FAILED", "CONVERGED", "DIVERGED", "UNDECIDED", "OK", "CAPPED", "NOT_STAR",
-           "RAY_STATUSES", "solver_failed"]
+__all__ = ["SOLVED", "SOLVER_FAILED", "CONVERGED", "DIVERGED", "UNDECIDED", "BOUNDED", "OK", "CAPPED",
+           "NOT_STAR", "RAY_STATUSES", "solver_failed"]
