@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import DoaError
+
 
 @dataclass(frozen=True, eq=False)
 class ActuatorCondition:
@@ -156,6 +158,18 @@ class ActuatorCondition:
                 "rate": None if self.rate is None else self.rate.tolist(),
                 "stuck": [{"actuator": i + 1, "position": p} for i, p in self.stuck],
                 "effectiveness": None if self.effectiveness is None else self.gains.tolist()}
+
+
+def check_detection_delay(K) -> int:
+    """Check a detection delay (a non-negative integer number of samples) and return it."""
+    if not isinstance(K, (int, np.integer)) or isinstance(K, bool) or K < 0:
+        raise DoaError(f"detection_delay: got {K!r}, expected a non-negative integer number of samples")
+    return int(K)
+
+
+def nominal_condition(plant) -> ActuatorCondition:
+    """Return the condition designed for before any fault is detected: fault ``none``, else the limits."""
+    return plant.faults.get("none", plant.limits)
 
 
 Fault = ActuatorCondition  # the name the plant files and the paper use ("fault scenario")

@@ -16,7 +16,11 @@ CONVERGED, DIVERGED, UNDECIDED = "converged", "diverged", "undecided"
 
 # ray statuses
 OK, CAPPED, NOT_STAR = "ok", "capped", "not_star_shaped"
-RAY_STATUSES = (OK, CAPPED, UNDECIDED, NOT_STAR, SOLVER_FAILED)
+# ... of a loop whose controller believes another fault or has a solver budget (docs/theory-belief.md):
+NO_EQUILIBRIUM = "no_equilibrium"  # the origin is not a fixed point of the loop: the domain is empty
+NO_CERTIFICATE = "no_certificate"  # the origin is a fixed point, but no terminal set certifies the loop
+OK_SIMULATED = "ok_simulated"  # a bracket whose convergence verdicts are simulated only (solver budget)
+RAY_STATUSES = (OK, CAPPED, UNDECIDED, NOT_STAR, SOLVER_FAILED, NO_EQUILIBRIUM, NO_CERTIFICATE, OK_SIMULATED)
 
 
 def solver_failed(detail: str) -> str:
@@ -25,4 +29,4 @@ def solver_failed(detail: str) -> str:
 
 
 __all__ = ["SOLVED", "SOLVER_FAILED", "CONVERGED", "DIVERGED", "UNDECIDED", "OK", "CAPPED", "NOT_STAR",
-           "RAY_STATUSES", "solver_failed"]
+           "NO_EQUILIBRIUM", "NO_CERTIFICATE", "OK_SIMULATED", "RAY_STATUSES", "solver_failed"]

@@ -4,6 +4,12 @@
 limits (position limits, and with rate limits eq. 9: ``max(lo, u(t-1) - r T) <= u <= min(hi, u(t-1) + r T)``),
 stuck actuators held at their stuck position.  Fault schedules and state resets are data
 (:class:`Event`); the record is a tidy DataFrame, one row per sample.
+
+The plant applies its TRUE condition (``fault``, then the events); the controller is designed for what its
+fault detection knows.  By default it knows at once (rebuilt at every fault event).  With
+``detection_delay = K`` it keeps its previous design for ``K`` samples after each change (from t = 0 the
+``none`` design, :func:`doa.actuators.nominal_condition`); with ``believed`` it is designed for that fault
+of the plant (after the delay) and ignores the events: a fault detection that never sees them.
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from .actuators import check_detection_delay, nominal_condition
 from .controllers import make_controller
 from .errors import DoaError
 from .outcomes import SOLVED
@@ -43,7 +50,12 @@ class Event:
 
 @dataclass(frozen=True)
 class SimulationSpec:
-    """A closed-loop run: plant, controller (name and parameters), start, length, events."""
+    """A closed-loop run: plant, controller (name and parameters), start, length, events.
+
+    ``fault`` is the plant's true condition at t = 0; ``believed`` the fault the controller is designed for
+    (None: the true one, and every event is known); ``detection_delay`` samples between a change and the
+    controller's redesign (module docstring).
+    """
 
     plant: Plant
     controller: str
@@ -55,6 +67,8 @@ class SimulationSpec:
     reference: np.ndarray | None = None  # (steps + N, k) output reference w(t), optional
     enforce_rates: bool = True
     blowup: float = 1e8
+    believed: str | None = None
+    detection_delay: int = 0
 
 
 def simulate(spec: SimulationSpec) -> pd.DataFrame:
@@ -64,7 +78,11 @@ def simulate(spec: SimulationSpec) -> pd.DataFrame:
     """
     plant = spec.plant
     fault = plant.fault(spec.fault)
-    ctl = make_controller(spec.controller, plant, fault, **spec.params)
+    K = check_detection_delay(spec.detection_delay)
+    final = fault if spec.believed is None else plant.fault(spec.believed)
+    ctl = make_controller(spec.controller, plant, nominal_condition(plant) if K else final, **spec.params)
+    redesign = [(K, final)] if K else []  # (sample, condition) the controller is rebuilt for, in order
+    designs = [(0, nominal_condition(plant).name if K else final.name)]
     events = {}
     for ev in spec.events:
         events.setdefault(ev.t, []).append(ev)
@@ -73,8 +91,8 @@ def simulate(spec: SimulationSpec) -> pd.DataFrame:
     if x.shape != (n,):
         raise DoaError(f"x0 has {x.size} entries, expected {n} (the states of plant {plant.name!r})")
     if not np.all(np.isfinite(plant.B_at(x))):
-        raise DoaError(f"x0 = {x.tolist()}: the effectiveness B(x) of plant {plant.name!r} is undefined there "
-                       "(the end effector on a motor, eq. 31)")
+        raise DoaError(f"x0 = {x.tolist()}: the effectiveness B(x) of plant {plant.name!r} is undefined "
+                       "there (the end effector on a motor, eq. 31)")
     u_prev = fault.origin_command()
     N = getattr(ctl, "N", 1)
     rows = []
@@ -90,8 +108,12 @@ def simulate(spec: SimulationSpec) -> pd.DataFrame:
                 fault = fault.with_stuck(ev.actuator, float(u_prev[ev.actuator]))
             elif ev.kind == "reset":
                 x = np.asarray(ev.x if ev.x is not None else spec.x0, dtype=float).copy()
-            if ev.kind in ("fault", "stick"):
-                ctl = make_controller(spec.controller, plant, fault, **spec.params)
+            if ev.kind in ("fault", "stick") and spec.believed is None:
+                redesign.append((t + K, fault))
+        while redesign and redesign[0][0] <= t:
+            cond = redesign.pop(0)[1]
+            ctl = make_controller(spec.controller, plant, cond, **spec.params)
+            designs.append((t, cond.name))
         B = fault.B_eff(plant.B_at(x))
         if not np.all(np.isfinite(B)):  # e.g. the cable robot's end effector on a motor (eq. 31 undefined)
             status = "effectiveness_undefined"
@@ -122,12 +144,13 @@ def simulate(spec: SimulationSpec) -> pd.DataFrame:
     df = pd.DataFrame.from_records(rows, columns=cols)
     df.attrs["final_status"] = status
     df.attrs["x_final"] = x.tolist()
+    df.attrs["designs"] = designs  # (sample, condition) of every controller design used
     return df
 
 
 def cost_js(record: pd.DataFrame, plant: Plant, t_from: int = 0, t_to: int | None = None,
             reference: np.ndarray | None = None) -> float:
-    """The paper's J_s (eq. 28, with the printed product read as the sum) over samples ``[t_from, t_to)``.
+    """Return the paper's J_s (eq. 28, with the printed product read as the sum) over samples ``[t_from, t_to)``.
 
     ``J_s = (1/T) sum_t (y - w)'Q(y - w) + u'R u`` with ``Q`` the plant's output weight, ``R`` its actuator
     weight ``R_u`` and ``T`` the number of samples in the segment.

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+import piqp
 
 from ..fastqp import ActiveSetCache
 from ..outcomes import SOLVED
@@ -76,9 +77,10 @@ class CondensedMPC:
     hi: np.ndarray
     Lw: np.ndarray | None = None
     eps: float = 1e-12  # piqp eps_abs (eps_rel = eps * 1e-2): first moves exact to ~1e-9
+    max_iter: int | None = None  # piqp's iteration limit (None: 500); a budget for solve_budget
 
     def __post_init__(self):
-        self.solver = dense_solver(self.eps, max_iter=500)
+        self.solver = dense_solver(self.eps, max_iter=500 if self.max_iter is None else int(self.max_iter))
         P = np.asfortranarray(self.P)
         c = np.ascontiguousarray(self.c0)
         if self.G is None:
@@ -88,6 +90,7 @@ class CondensedMPC:
         # exact explicit solutions per active set (doa.fastqp); piqp only where no cached set checks
         self.cache = ActiveSetCache(self.P, self.Lx, self.c0, self.G, self.lo, self.hi)
         self._ref_cache: ActiveSetCache | None = None
+        self._polish: ActiveSetCache | None = None  # exact KKT polish of budgeted solves (solve_budget)
         # unconstrained minimiser z(x) = Kz x + kz
         self.Kz = -np.linalg.solve(self.P, self.Lx)
         self.kz = -np.linalg.solve(self.P, self.c0)
@@ -132,6 +135,32 @@ class CondensedMPC:
         self.solver.update(c=c)
         status = status_of(self.solver.solve())
         return self.solver.result.x.copy(), status
+
+    def solve_budget(self, x: np.ndarray, ref: np.ndarray | None = None) -> tuple[np.ndarray, str]:
+        """Return piqp's iterate after at most ``max_iter`` iterations, finished or not (no cache lookup).
+
+        Status ``"solved"`` also when the iteration limit stopped piqp (the caller projects the iterate onto
+        its admissible set); ``"solver_failed:<piqp status>"`` for any other stop.  When piqp converged
+        within the budget its answer is polished to the exact KKT point of its active set (one solve, as an
+        exact step does after piqp), so a budget large enough gives the exact controller's move.
+        """
+        c = self.Lx @ x + self.c0
+        if ref is not None:
+            c = c + self.Lw @ ref
+        self.solver.update(c=c)
+        st = self.solver.solve()
+        if st not in (piqp.PIQP_SOLVED, piqp.PIQP_MAX_ITER_REACHED):
+            return self.solver.result.x.copy(), status_of(st)
+        z = self.solver.result.x.copy()
+        if st == piqp.PIQP_SOLVED and ref is None:
+            if self._polish is None:  # a private set store: never looked up before piqp runs
+                self._polish = ActiveSetCache(self.P, self.Lx, self.c0, self.G, self.lo, self.hi, max_sets=64)
+            r = self.solver.result
+            e, v = (self._polish.learn(x, r.z_bl, r.z_bu, r.s_bl, r.s_bu) if self.G is None else
+                    self._polish.learn(x, r.z_l, r.z_u, r.s_l, r.s_u))
+            if e is not None:
+                z = v[: self._polish.nz].copy()
+        return z, SOLVED
 
     def ref_cache(self) -> ActiveSetCache:
         """Return the active-set cache over the extended parameter ``[x; ref]`` (built on first use)."""
@@ -178,7 +207,11 @@ def condensed_cost(plant: Plant, Bin: np.ndarray, Q: np.ndarray, R: np.ndarray, 
 
 
 def condense(plant: Plant, Bin: np.ndarray, Q: np.ndarray, R: np.ndarray, N: int,
-             z_star: np.ndarray, w: np.ndarray | None, G, lo, hi) -> CondensedMPC:
-    """:func:`condensed_cost` with the constraints ``lo <= G z <= hi`` (box bounds when ``G`` is None)."""
+             z_star: np.ndarray, w: np.ndarray | None, G, lo, hi,
+             max_iter: int | None = None) -> CondensedMPC:
+    """:func:`condensed_cost` with the constraints ``lo <= G z <= hi`` (box bounds when ``G`` is None).
+
+    ``max_iter`` is piqp's iteration limit (a solver budget, :meth:`CondensedMPC.solve_budget`).
+    """
     cost = condensed_cost(plant, Bin, Q, R, N, z_star, w)
-    return CondensedMPC(cost.P, cost.Lx, cost.c0, G, lo, hi, Lw=cost.Lw)
+    return CondensedMPC(cost.P, cost.Lx, cost.c0, G, lo, hi, Lw=cost.Lw, max_iter=max_iter)

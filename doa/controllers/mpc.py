@@ -18,7 +18,9 @@ import numpy as np
 from ..actuators import ActuatorCondition as Fault
 from ..allocation import Polytope, build_allocator, pseudo_inverse
 from ..errors import DoaError, FaultError
+from ..outcomes import SOLVED
 from ..plant import Plant
+from ..qpsolver import dense_solver, status_of
 from .base import condense
 from .protocols import Move, attainable_range, register
 
@@ -32,15 +34,61 @@ def check_mpc_params(N, Q_scale, R_scale) -> None:
             raise DoaError(f"{name}: got {val!r}, expected a positive finite number")
 
 
+def check_budget(max_iter) -> None:
+    """Check a solver budget: None (exact solves) or a positive integer number of piqp iterations."""
+    if max_iter is not None and (not isinstance(max_iter, (int, np.integer)) or isinstance(max_iter, bool)
+                                 or max_iter < 1):
+        raise DoaError(f"max_iter: got {max_iter!r}, expected a positive integer number of QP iterations per "
+                       "sample (or none for exact solves)")
+
+
+PROJ_TOL = 1e-10  # feasibility and multiplier tolerance of an exact projection's KKT point
+
+
+def project_polytope(v: np.ndarray, G: np.ndarray, h: np.ndarray, guess: np.ndarray) -> np.ndarray:
+    """Return the Euclidean projection of ``v`` onto ``{w : G w <= h}`` (shape (d,)), exact to rounding.
+
+    An interior-point answer ``guess`` is accurate only to the square root of its tolerance on this
+    problem (its objective is quadratic in the error), so its nearly active rows are taken as the active set
+    and the equality-constrained projection is solved exactly; that KKT point is accepted when it is
+    feasible with non-negative multipliers, else every active set of at most ``d`` rows is tried (``guess``
+    is returned only if none is a KKT point, which rounding alone can cause).
+    """
+    def kkt(S):
+        Gs = G[S]
+        lam = np.linalg.lstsq(Gs @ Gs.T, Gs @ v - h[S], rcond=None)[0]
+        w = v - Gs.T @ lam
+        scale = 1.0 + np.abs(h).max()
+        return w if np.all(G @ w - h <= PROJ_TOL * scale) and np.all(lam >= -PROJ_TOL * scale) else None
+
+    slack = h - G @ guess
+    w = kkt(np.flatnonzero(slack <= 1e-4 * (1.0 + np.abs(h))))
+    if w is not None:
+        return w
+    from itertools import combinations
+
+    for k in range(1, v.size + 1):  # the KKT point of a strictly convex QP is unique: the first found
+        for S in combinations(range(G.shape[0]), k):
+            w = kkt(list(S))
+            if w is not None:
+                return w
+    return guess
+
+
 class MPCController:
     """Shared step and unconstrained-law logic; subclasses set ``qp``, ``E``, ``e0``, ``B`` and ``v_range``.
 
     Estimable (:class:`~doa.controllers.protocols.Estimable`): ``A_cl``, ``a_cl`` and :meth:`free_region` come
     from the QP's unconstrained minimiser, ``v_range`` from the subclass's admissible set.
+
+    With a solver budget ``max_iter`` a step takes piqp's iterate after at most that many iterations (the
+    exact active-set cache bypassed) and projects its first move onto the admissible set
+    (:meth:`project_first`): the box for ``standard``, the feasible-region polytope for ``fca``.
     """
 
     name = "mpc"
     estimable = True
+    max_iter: int | None = None
 
     def _finish(self, plant: Plant):
         self.plant = plant
@@ -52,7 +100,12 @@ class MPCController:
 
     def step(self, x: np.ndarray, u_prev: np.ndarray | None = None, ref: np.ndarray | None = None) -> Move:
         """Solve the QP at ``x`` (tracking ``ref``, stacked (N k,), if given) and return the first move."""
-        z, status = self.qp.solve(x, ref)
+        if self.max_iter is None:
+            z, status = self.qp.solve(x, ref)
+        else:
+            z, status = self.qp.solve_budget(x, ref)
+            if status == SOLVED:
+                z, status = self.project_first(z)
         u = self.E @ z + self.e0
         return Move(self.v_d_of(z, u), u, status)
 
@@ -73,12 +126,15 @@ class FCAMPC(MPCController):
     N : horizon (default: the plant's); Q_scale, R_scale : multiply Q and R_v
     W_p : (m, m) allocation weight (default: the plant's)
     Q : (k, k), R : (d, d) weights overriding the plant's Q and R_v
+    max_iter : solver budget: at most this many piqp iterations per sample (None: exact solves)
     """
 
     def __init__(self, plant: Plant, fault: Fault, N: int | None = None, Q_scale: float = 1.0,
                  R_scale: float = 1.0, W_p: np.ndarray | None = None, Q: np.ndarray | None = None,
-                 R: np.ndarray | None = None):
+                 R: np.ndarray | None = None, max_iter: int | None = None):
         check_mpc_params(N, Q_scale, R_scale)
+        check_budget(max_iter)
+        self.max_iter = max_iter
         df = plant.defaults
         Q = df.Q if Q is None else np.asarray(Q, dtype=float)
         R = df.R_v if R is None else np.asarray(R, dtype=float)
@@ -102,7 +158,8 @@ class FCAMPC(MPCController):
         lo = np.tile(self.alloc.lo[h] - self.alloc.u0[h], self.N)
         hi = np.tile(self.alloc.hi[h] - self.alloc.u0[h], self.N)
         self.qp = condense(plant, plant.Bv, Q_scale * Q, R_scale * R, self.N, np.zeros(d), None,
-                           G, lo, hi)
+                           G, lo, hi, max_iter)
+        self._proj = None  # the projection QP of a budgeted step (built on first use)
         self.E = np.hstack([self.alloc.F, np.zeros((plant.m, (self.N - 1) * d))])
         self.e0 = self.alloc.u0
         self._finish(plant)
@@ -110,6 +167,32 @@ class FCAMPC(MPCController):
     def v_d_of(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Return the desired virtual control: the first predicted move."""
         return z[: self.plant.d]
+
+    def project_first(self, z: np.ndarray) -> tuple[np.ndarray, str]:
+        """``z`` with its first move ``v`` replaced by its Euclidean projection onto the feasible region.
+
+        A point already inside is kept as is; otherwise the small QP ``min |w - v|^2`` subject to
+        ``lo <= F_h w <= hi`` (d variables) is solved by piqp and polished to its exact KKT point
+        (:func:`project_polytope`), so the allocated command is inside the actuator box.
+        """
+        d = self.plant.d
+        h = self.alloc.healthy
+        Fh, lo, hi = self.alloc.F[h], self.alloc.lo[h] - self.alloc.u0[h], self.alloc.hi[h] - self.alloc.u0[h]
+        v = z[:d]
+        g = Fh @ v
+        if np.all(g >= lo) and np.all(g <= hi):
+            return z, SOLVED
+        if self._proj is None:
+            self._proj = dense_solver(1e-12)
+            self._proj.setup(np.eye(d), -v, None, None, np.asfortranarray(Fh), lo, hi, None, None)
+        else:
+            self._proj.update(c=-v)
+        status = status_of(self._proj.solve())
+        if status != SOLVED:
+            return z, f"{status}(projection)"
+        z = z.copy()
+        z[:d] = project_polytope(v, np.vstack([Fh, -Fh]), np.concatenate([hi, -lo]), self._proj.result.x)
+        return z, SOLVED
 
     def v_range(self, c: np.ndarray) -> tuple[float, float]:
         """``(min, max)`` of ``c'v`` over the feasible region (LP)."""
@@ -124,14 +207,17 @@ class StandardMPC(MPCController):
     ----------
     target : ``"steady"`` (input cost on ``u - u*``, offset-free, docs/theory.md §3) or ``"zero"`` (``u'Ru``)
     N, Q_scale, R_scale, Q (k, k), R (m, m) : horizon and weights as for ``fca`` (R overrides R_u)
+    max_iter : solver budget as for ``fca`` (the first move clipped to the box)
     """
 
     def __init__(self, plant: Plant, fault: Fault, N: int | None = None, Q_scale: float = 1.0,
                  R_scale: float = 1.0, target: str = "steady", Q: np.ndarray | None = None,
-                 R: np.ndarray | None = None):
+                 R: np.ndarray | None = None, max_iter: int | None = None):
         if target not in ("steady", "zero"):
             raise DoaError(f"unknown standard-MPC target {target!r}; valid: steady, zero")
         check_mpc_params(N, Q_scale, R_scale)
+        check_budget(max_iter)
+        self.max_iter = max_iter
         df = plant.defaults
         self.N = df.N if N is None else int(N)
         self.B = fault.B_eff(plant.B)
@@ -160,11 +246,18 @@ class StandardMPC(MPCController):
                                  f"outside [{fault.lo[i]:.4g}, {fault.hi[i]:.4g}]")
         self.u_star = u_star
         self.qp = condense(plant, plant.Bv @ Bsa, Q_scale * Q, Rh, self.N, u_star, plant.Bv @ self.v_st,
-                           None, np.tile(self.lo_h, self.N), np.tile(self.hi_h, self.N))
+                           None, np.tile(self.lo_h, self.N), np.tile(self.hi_h, self.N), max_iter)
         self.E = np.zeros((m, self.N * mh))
         self.E[np.flatnonzero(h), np.arange(mh)] = 1.0
         self.e0 = u_st
         self._finish(plant)
+
+    def project_first(self, z: np.ndarray) -> tuple[np.ndarray, str]:
+        """``z`` with its first move clipped to the box (the Euclidean projection onto a box)."""
+        mh = self.lo_h.size
+        z = z.copy()
+        z[:mh] = np.clip(z[:mh], self.lo_h, self.hi_h)
+        return z, SOLVED
 
     def v_d_of(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Return ``B u``: standard MPC commands the actuators directly."""
