@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Callable
 
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 from joblib import Parallel, delayed, parallel_config
 
@@ -34,6 +35,8 @@ from .results import KEY, read_metadata, read_results, schema, to_table, write_a
 from .worker import check_params, params_for, ray_row
 
 CONTROLLER_CHOICES = ("fca", "standard")
+# after the schema's fixed columns: the fault the controller was designed for and the detection delay
+BELIEF_COLUMNS = {"believed": pa.string(), "detection_delay": pa.int64()}
 PART_ROWS = 64  # rows per part file (also flushed every PART_SECONDS)
 PART_SECONDS = float(os.environ.get("DOA_FLUSH_SECONDS", "2.0"))  # at most this long between part files
 
@@ -57,6 +60,9 @@ class EstimateConfig:
     r_cap: float = 1e6
     params: dict = field(default_factory=dict)
     fault_params: dict = field(default_factory=dict)  # doa.faultparams: stuck actuator/position, limit scale
+    believed: str | None = None  # the fault the controllers are designed for (None: each true fault)
+    detection_delay: int = 0  # samples of the `none` design before the believed one (doa.closedloop)
+    rates: bool = False  # apply the faults' rate limits in the closed loop (eq. 9)
     jobs: int = 2
     out: str | None = None
     backend: str = "loky"
@@ -74,6 +80,14 @@ class EstimateConfig:
             raise JobError(f"r_cap: got {self.r_cap!r}, expected a positive radius")
         for c in self.controllers:  # registered and estimable (aliases are expanded by resolve_controllers)
             check_estimable(c, "controllers")
+        if self.believed is not None and not isinstance(self.believed, str):
+            raise JobError(f"believed: got {self.believed!r}, expected a fault name of the plant")
+        if not isinstance(self.detection_delay, int) or isinstance(self.detection_delay, bool) or \
+                self.detection_delay < 0:
+            raise JobError(f"detection_delay: got {self.detection_delay!r}, expected a non-negative integer "
+                           "number of samples")
+        if not isinstance(self.rates, bool):
+            raise JobError(f"rates: got {self.rates!r}, expected true or false")
         if self.backend not in ("loky", "dask"):
             raise JobError(f"backend: got {self.backend!r}, expected one of loky, dask")
         if self.backend == "dask" and not self.scheduler:
@@ -107,13 +121,13 @@ def prepare(config: EstimateConfig) -> Prepared:
     config.validate()
     plant = apply_fault_params(resolve_plant(config.plant), config.fault_params, config.faults)
     faults = config.faults or tuple(plant.faults)
-    for f in faults:
+    for f in (*faults, *([config.believed] if config.believed else [])):
         plant.fault(f)
     rays = make_rays(config.rays, plant.C, config.seed, config.outputs, config.directions)
     check_params(config.controllers, config.params)
     for f in faults:  # builds controllers and certificates: a fault that cannot be realised fails here
         for c in config.controllers:
-            ClosedLoop(plant, f, c, params_for(c, config.params), config.max_steps)
+            ClosedLoop(plant, f, c, params_for(c, config.params), config.max_steps, **belief_args(config))
     record = {
         "plant": plant.name, "plant_hash": plant.content_hash, "faults": list(faults),
         "controllers": list(config.controllers), "rays": rays.spec, "outputs": list(config.outputs),
@@ -121,6 +135,7 @@ def prepare(config: EstimateConfig) -> Prepared:
         "tol": config.tol, "seed": config.seed, "max_steps": config.max_steps, "r_cap": config.r_cap,
         "params": config.params,
         **({"fault_params": config.fault_params} if config.fault_params else {}),
+        **belief_args(config, only_set=True),  # in the hash only when set: older hashes stay valid
     }
     digest = hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()[:16]
     tasks = [(f, c, i) for f in faults for c in config.controllers for i in range(len(rays.D))]
@@ -172,7 +187,7 @@ def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None
     out = Path(config.out) if config.out else config.default_out()
     check_writable(out)
     plant, rays = prep.plant, prep.rays
-    sch = schema(plant.n, plant.k)
+    sch = schema(plant.n, plant.k, BELIEF_COLUMNS)
     meta = {"version": __version__, "config": json.dumps(prep.record, sort_keys=True, default=str),
             "config_hash": prep.config_hash, "plant_hash": plant.content_hash, "seed": config.seed}
     done = stored_rows(out, prep.config_hash)
@@ -200,7 +215,8 @@ def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None
     if todo:
         out.parent.mkdir(parents=True, exist_ok=True)
         calls = (delayed(ray_row)(plant, f, c, i, rays.D[i], float(rays.theta[i]), config.params,
-                                  config.tol, config.max_steps, config.r_cap) for f, c, i in todo)
+                                  config.tol, config.max_steps, config.r_cap, **belief_args(config))
+                 for f, c, i in todo)
         with _backend(config):
             # consecutive rays share the worker's active-set cache: batches of up to 16, at least 4 per worker
             batch = max(1, min(16, len(todo) // (4 * config.jobs)))
@@ -221,7 +237,7 @@ def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None
             replaced = old if old != prep.config_hash else None
         except ResultsError:
             replaced = "not a doa results file"
-    rows = stored_rows(out, prep.config_hash)
+    rows = with_belief_columns(stored_rows(out, prep.config_hash), config)
     order = {f: i for i, f in enumerate(prep.faults)}, {c: i for i, c in enumerate(config.controllers)}
     rows = rows.assign(_f=rows.fault.map(order[0]), _c=rows.controller.map(order[1]))
     rows = rows.sort_values(["_f", "_c", "ray"]).drop(columns=["_f", "_c"]).reset_index(drop=True)
@@ -238,6 +254,28 @@ def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None
     if replaced:
         result.attrs["replaced"] = replaced
     return result
+
+
+def belief_args(config: EstimateConfig, only_set: bool = False) -> dict:
+    """Return the closed loop's ``believed``, ``detection_delay``, ``rates`` (``only_set``: if set)."""
+    args = {"believed": config.believed, "detection_delay": config.detection_delay, "rates": config.rates}
+    if only_set:
+        return {k: v for k, v in args.items() if v not in (None, 0, False)}
+    return args
+
+
+def with_belief_columns(rows: pd.DataFrame, config: EstimateConfig) -> pd.DataFrame:
+    """``rows`` with the ``believed`` and ``detection_delay`` columns (filled in for rows stored before them).
+
+    Stored rows share the configuration hash, so they were computed with this configuration's belief.
+    """
+    if not len(rows):
+        return rows
+    believed = rows.fault if config.believed is None else pd.Series(config.believed, index=rows.index)
+    have = rows["believed"] if "believed" in rows else pd.Series(None, index=rows.index, dtype=object)
+    delay = rows["detection_delay"] if "detection_delay" in rows else pd.Series(None, index=rows.index)
+    return rows.assign(believed=have.fillna(believed),
+                       detection_delay=delay.fillna(config.detection_delay).astype("int64"))
 
 
 def check_writable(out: Path) -> None:

@@ -273,6 +273,10 @@ def estimate_cmd(
     backend: str = typer.Option("loky", help="loky (local processes) or dask."),
     scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address for --backend dask."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress and no summary table."),
+    believed_fault: Optional[str] = typer.Option(None, help="Fault the controllers are designed for "
+                                                 "(default: each --fault, instant exact knowledge)."),
+    detection_delay: int = typer.Option(0, help="Samples of the 'none' design before the believed one."),
+    rates: bool = typer.Option(False, "--rates", help="Apply the faults' rate limits in the closed loop."),
 ):
     """Estimate domains of attraction by bisection over rays; write Parquet, figures and a summary."""
     from .batch import CONTROLLER_CHOICES, EstimateConfig
@@ -285,7 +289,8 @@ def estimate_cmd(
     cfg = EstimateConfig(plant=plant, faults=tuple(fault or ()), controllers=controllers, rays=rays,
                          outputs=parse_outputs(outputs, p.k), directions=str(directions) if directions else None,
                          tol=tol, seed=seed, max_steps=max_steps, jobs=jobs,
-                         out=str(out) if out else None, backend=backend, scheduler=scheduler)
+                         out=str(out) if out else None, backend=backend, scheduler=scheduler,
+                         believed=believed_fault, detection_delay=detection_delay, rates=rates)
     out_path = Path(cfg.out) if cfg.out else cfg.default_out()
     _run_estimate(cfg, out_path.parent if figure else None, quiet)
 

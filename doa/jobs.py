@@ -16,6 +16,9 @@ A job file holds one top-level table naming its kind.  ``[estimate]`` keys mirro
     out = "results/figs10-12.parquet"         # relative paths are relative to the working directory
     figures = "results/figs10-12"             # optional: write the figures there (default: none)
     backend = "loky"                          # or "dask" with scheduler = "tcp://HOST:PORT"
+    believed = "none"                         # optional: the fault the controllers are designed for
+    detection_delay = 0                       # optional: samples of the none design first
+    rates = false                             # optional: apply the rate limits (eq. 9)
 
 Other kinds register themselves in :data:`JOB_KINDS`.
 """
@@ -31,7 +34,8 @@ from .controllers import resolve_controllers
 from .errors import JobError
 
 ESTIMATE_KEYS = {"plant", "faults", "controllers", "rays", "outputs", "directions", "tol", "seed",
-                 "max_steps", "r_cap", "params", "jobs", "out", "figures", "backend", "scheduler"}
+                 "max_steps", "r_cap", "params", "jobs", "out", "figures", "backend", "scheduler",
+                 "believed", "detection_delay", "rates"}
 
 JOB_KINDS: dict[str, Callable] = {}
 
@@ -89,6 +93,9 @@ def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, 
         out=_typed(p, table, "out", str, "a path", None),
         backend=_typed(p, table, "backend", str, "loky or dask", "loky"),
         scheduler=_typed(p, table, "scheduler", str, "a scheduler address", None),
+        believed=_typed(p, table, "believed", str, "a fault name of the plant", None),
+        detection_delay=_typed(p, table, "detection_delay", int, "a non-negative number of samples", 0),
+        rates=_typed(p, table, "rates", bool, "true or false", False),
     )
     kw.update({k: v for k, v in overrides.items() if v is not None})
     cfg = EstimateConfig(**kw)

@@ -150,7 +150,7 @@ def simulate(spec: SimulationSpec) -> pd.DataFrame:
 
 def cost_js(record: pd.DataFrame, plant: Plant, t_from: int = 0, t_to: int | None = None,
             reference: np.ndarray | None = None) -> float:
-    """Return the paper's J_s (eq. 28, with the printed product read as the sum) over samples ``[t_from, t_to)``.
+    """Return the paper's J_s (eq. 28, the printed product read as the sum) over ``[t_from, t_to)``.
 
     ``J_s = (1/T) sum_t (y - w)'Q(y - w) + u'R u`` with ``Q`` the plant's output weight, ``R`` its actuator
     weight ``R_u`` and ``T`` the number of samples in the segment.

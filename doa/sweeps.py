@@ -44,7 +44,7 @@ import pandas as pd
 import pyarrow as pa
 
 from ._version import __version__
-from .batch import EstimateConfig, estimate
+from .batch import BELIEF_COLUMNS, EstimateConfig, estimate
 from .closedloop import ClosedLoop
 from .errors import FaultError, JobError
 from .faultparams import FAULT_PARAMS, apply_fault_params, check_fault_params
@@ -245,7 +245,7 @@ def run_sweep(sweep: Sweep, on_run: Callable[[int, int, Run, dict], None] | None
         if on_run:
             on_run(k, len(runs), run, info)
     plant = load_plant(base.plant)
-    extra = {name: COLUMN_TYPES[name] for name in sweep.names}
+    extra = {**BELIEF_COLUMNS, **{name: COLUMN_TYPES[name] for name in sweep.names}}
     sch = schema(plant.n, plant.k, extra)
     rows = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=sch.names)
     record = {"kind": "sweep", "plant": plant.name, "plant_hash": plant.content_hash,

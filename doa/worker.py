@@ -37,21 +37,24 @@ _LOOPS: OrderedDict = OrderedDict()  # per-process cache of built closed loops (
 MAX_LOOPS = 4  # a sweep visits many (point, fault, controller) loops; 4 keeps a worker well under loky's 300 MB leak guard
 
 
-def _loop(plant: Plant, fault: str, controller: str, params: dict, max_steps: int) -> ClosedLoop:
-    key = (plant.content_hash, fault, controller, json.dumps(params, sort_keys=True, default=str), max_steps)
+def _loop(plant: Plant, fault: str, controller: str, params: dict, max_steps: int, **belief) -> ClosedLoop:
+    key = (plant.content_hash, fault, controller, json.dumps(params, sort_keys=True, default=str), max_steps,
+           json.dumps(belief, sort_keys=True))
     if key in _LOOPS:
         _LOOPS.move_to_end(key)
     else:
-        _LOOPS[key] = ClosedLoop(plant, fault, controller, params, max_steps)
+        _LOOPS[key] = ClosedLoop(plant, fault, controller, params, max_steps, **belief)
         while len(_LOOPS) > MAX_LOOPS:
             _LOOPS.popitem(last=False)
     return _LOOPS[key]
 
 
 def ray_row(plant: Plant, fault: str, controller: str, ray: int, d: np.ndarray, theta: float,
-            params: dict, tol: float, max_steps: int, r_cap: float) -> dict:
+            params: dict, tol: float, max_steps: int, r_cap: float, believed: str | None = None,
+            detection_delay: int = 0, rates: bool = False) -> dict:
     """Search one ray and return its row (the unit of work a worker does)."""
-    loop = _loop(plant, fault, controller, params_for(controller, params), max_steps)
+    loop = _loop(plant, fault, controller, params_for(controller, params), max_steps, believed=believed,
+                 detection_delay=detection_delay, rates=rates)
     res = search_ray(loop, d, tol=tol, r_cap=r_cap)
     x = res.r_lo * d
     y = plant.C @ x
@@ -59,7 +62,7 @@ def ray_row(plant: Plant, fault: str, controller: str, ray: int, d: np.ndarray, 
     row = {"plant": plant.name, "fault": fault, "controller": controller, "ray": ray, "theta": theta,
            "r_lo": res.r_lo, "r_hi": res.r_hi, "r_ncr": res.r_ncr, "status": res.status,
            "n_sims": res.n_sims, "n_steps": res.n_steps, "n_bisect": res.n_bisect, "wall_s": res.wall_s,
-           "r_undecided": res.r_undecided}
+           "r_undecided": res.r_undecided, "believed": believed or fault, "detection_delay": detection_delay}
     row.update({f"d_{i}": v for i, v in enumerate(d)})
     row.update({f"x_{i}": v for i, v in enumerate(x)})
     row.update({f"y_{i}": v for i, v in enumerate(y)})
