@@ -60,9 +60,10 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
     n_sims = n_steps = n_bisect = 0
     status = OK
     r_ncr = loop.ncr.radius(d)
-    if loop.status is not None:  # no terminal set for this loop (doa.belief): nothing can be certified
-        r_hi = 0.0 if loop.status == NO_EQUILIBRIUM else r_ncr  # no_equilibrium: the domain is empty
-        return RayResult(0.0, r_hi, r_ncr, loop.status, 0, 0, 0, time.perf_counter() - t0)
+    no_domain = getattr(loop, "status", None)  # no terminal set for this loop (doa.belief): nothing certain
+    if no_domain is not None:
+        r_hi = 0.0 if no_domain == NO_EQUILIBRIUM else r_ncr  # no_equilibrium: the domain is empty
+        return RayResult(0.0, r_hi, r_ncr, no_domain, 0, 0, 0, time.perf_counter() - t0)
 
     def sim(r):
         nonlocal n_sims, n_steps
@@ -115,6 +116,6 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
                 status = NOT_STAR if out == DIVERGED else (UNDECIDED if out == UNDECIDED else SOLVER_FAILED)
                 r_und = frac * r_lo if out == UNDECIDED else r_und
                 break
-    if status == OK and not loop.certified:
+    if status == OK and not getattr(loop, "certified", True):
         status = OK_SIMULATED  # convergence seen in simulation only (a solver budget): not certified
     return RayResult(r_lo, r_hi, r_ncr, status, n_sims, n_steps, n_bisect, time.perf_counter() - t0, r_und)
