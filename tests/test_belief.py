@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from doa import EstimateConfig, estimate
 from doa.batch import prepare
-from doa.belief import NO_EQUILIBRIUM, attainable_range
+from doa.belief import NO_EQUILIBRIUM, true_attainable_range
 from doa.bisection import CONVERGED, DIVERGED, search_ray
 from doa.cli import app
 from doa.closedloop import ClosedLoop
@@ -153,7 +153,7 @@ def test_the_divergence_bound_is_the_true_attainable_set(mimo):
     """
     rng = np.random.default_rng(0)
     for fault in mimo.faults:
-        vr = attainable_range(mimo.fault(fault), mimo.B)
+        vr = true_attainable_range(mimo.fault(fault), mimo.B)
         std = make_controller("standard", mimo, mimo.fault(fault))
         for c in rng.normal(size=(20, mimo.d)):
             assert np.allclose(vr(c), std.v_range(c), rtol=1e-12, atol=1e-12)

@@ -5,10 +5,11 @@ import pytest
 from scipy.optimize import minimize
 
 from doa.bisection import search_ray
-from doa.closedloop import OK_SIMULATED, ClosedLoop, _fusable
+from doa.closedloop import ClosedLoop, _fusable
 from doa.controllers import make_controller
 from doa.controllers.mpc import project_polytope
 from doa.errors import DoaError
+from doa.outcomes import OK_SIMULATED
 from doa.plant import load_plant
 from doa.rays import make_rays
 

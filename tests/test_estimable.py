@@ -47,8 +47,8 @@ def test_estimable_controllers_are_declared(mimo):
 
 def test_controller_params_are_the_constructor_arguments():
     """The public parameter lookup reads the constructor signature."""
-    assert controller_params("fca") == ["N", "Q_scale", "R_scale", "W_p", "Q", "R"]
-    assert controller_params("standard") == ["N", "Q_scale", "R_scale", "target", "Q", "R"]
+    assert controller_params("fca") == ["N", "Q_scale", "R_scale", "W_p", "Q", "R", "max_iter"]
+    assert controller_params("standard") == ["N", "Q_scale", "R_scale", "target", "Q", "R", "max_iter"]
     assert {"allocator", "N", "Q_scale", "allocator_params"} <= set(controller_params("unconstrained"))
     with pytest.raises(DoaError, match="unknown controller 'pid'; valid: dynamic-fca, fca, standard"):
         controller_params("pid")
