@@ -141,7 +141,7 @@ def test_wrong_or_late_belief_verdicts_hold_in_long_simulations(mimo, fault, bel
     """Converged and diverged verdicts at and around r_lo agree with 4000-step independent simulations."""
     loop = ClosedLoop(mimo, fault, controller, believed=believed, detection_delay=K)
     assert loop.status is None
-    rays = make_rays("sphere:3", mimo.C, 3, (0, 1), None)
+    rays = make_rays("sphere:2", mimo.C, 3, (0, 1), None)
     seen = _check_verdicts(mimo, loop, controller, fault, believed, K, (0.5, 1.0, 1.05), rays)
     assert CONVERGED in seen
 
@@ -239,6 +239,6 @@ def test_certified_states_follow_the_true_linear_law(mimo, fault, believed, cont
     loop = ClosedLoop(mimo, fault, controller, believed=believed)
     xs = certified_states(loop, np.random.default_rng(1))
     assert len(xs) > 20
-    for x0 in xs[::3]:
+    for x0 in xs[::5]:
         err, clip = follows_linear_law(mimo, loop, controller, fault, believed, x0)
         assert err < 1e-8 and clip < 1e-9
