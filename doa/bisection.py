@@ -28,8 +28,10 @@ from .outcomes import (  # noqa: F401  (RAY_STATUSES re-exported)
     CAPPED,
     CONVERGED,
     DIVERGED,
+    NO_EQUILIBRIUM,
     NOT_STAR,
     OK,
+    OK_SIMULATED,
     RAY_STATUSES,
     SOLVER_FAILED,
     UNDECIDED,
@@ -75,6 +77,10 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
     n_sims = n_steps = n_bisect = 0
     status = OK
     r_ncr = loop.ncr.radius(d)
+    no_domain = getattr(loop, "status", None)  # no terminal set for this loop (doa.belief): nothing certain
+    if no_domain is not None:
+        r_hi = 0.0 if no_domain == NO_EQUILIBRIUM else r_ncr  # no_equilibrium: the domain is empty
+        return RayResult(0.0, r_hi, r_ncr, no_domain, 0, 0, 0, time.perf_counter() - t0)
     seen = {UNDECIDED: np.nan, BOUNDED: np.nan}  # smallest radius of each outcome
 
     def sim(r):
@@ -135,5 +141,7 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
                 status = NOT_STAR if out in (DIVERGED, BOUNDED) else (UNDECIDED if out == UNDECIDED
                                                                       else SOLVER_FAILED)
                 break
+    if status == OK and not getattr(loop, "certified", True):
+        status = OK_SIMULATED  # convergence seen in simulation only (a solver budget): not certified
     return RayResult(r_lo, r_hi, r_ncr, status, n_sims, n_steps, n_bisect, time.perf_counter() - t0,
                      seen[UNDECIDED], seen[BOUNDED])
