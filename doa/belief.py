@@ -1,7 +1,7 @@
 """Certificates of a closed loop whose controller is designed for another actuator condition (or rates).
 
 The plant applies its TRUE condition (its effective ``B``, its pinned box, its rate limits); the controller
-is designed for the condition its fault detection BELIEVES.  What remains certain (docs/theory-belief.md):
+is designed for the condition its fault detection BELIEVES.  What remains certain (docs/theory.md §11):
 
 * divergence: the null-controllable region of the TRUE attainable set ``{B_eff u : u in the pinned box}``
   bounds every controller, since every applied ``u`` is clipped into that box (:func:`attainable_range`);

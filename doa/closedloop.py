@@ -49,7 +49,7 @@ class ClosedLoop:
     rates : apply the true condition's rate limits (eq. 9); the actuators start at rest, ``u(-1)``
 
     With ``believed`` the plant's fault, ``detection_delay = 0`` and ``rates = False`` this is the loop of
-    instant, exact knowledge, built from the same objects as always (docs/theory-belief.md).  Otherwise the
+    instant, exact knowledge, built from the same objects as always (docs/theory.md §11).  Otherwise the
     divergence certificate and ``r_ncr`` come from the true attainable set, and convergence from the terminal
     set of the believed controller on the true plant (:class:`doa.belief.LoopCertificate`); ``status`` is
     ``no_equilibrium`` or ``no_certificate`` when there is none (``cert`` is then None and no run converges).

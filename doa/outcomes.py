@@ -18,7 +18,7 @@ BOUNDED = "bounded"
 
 # ray statuses
 OK, CAPPED, NOT_STAR = "ok", "capped", "not_star_shaped"
-# ... of a loop whose controller believes another fault or has a solver budget (docs/theory-belief.md):
+# ... of a loop whose controller believes another fault or has a solver budget (docs/theory.md §11):
 NO_EQUILIBRIUM = "no_equilibrium"  # the origin is not a fixed point of the loop: the domain is empty
 NO_CERTIFICATE = "no_certificate"  # the origin is a fixed point, but no terminal set certifies the loop
 OK_SIMULATED = "ok_simulated"  # a bracket whose convergence verdicts are simulated only (solver budget)
