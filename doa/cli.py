@@ -155,14 +155,21 @@ def simulate_cmd(
     fault: Optional[str] = typer.Option(None, help="Fault scenario (default: the plant's first)."),
     controller: str = typer.Option("fca", help="Controller name (fca, standard, ...)."),
     x0: Optional[str] = typer.Option(None, help="Initial state, comma-separated (n values)."),
-    y0: Optional[str] = typer.Option(None, help="Initial output instead: x0 = C⁺ y0 (default 0.1 on each output)."),
+    y0: Optional[str] = typer.Option(None, help="Initial output instead: x0 = C⁺ y0 (default 0.1 on each "
+                                                "output)."),
     steps: int = typer.Option(200, min=1, help="Number of samples."),
     target: Optional[str] = typer.Option(None, help="standard MPC input target: steady (default) or zero."),
     out: Path = typer.Option(Path("results/simulate.parquet"), help="Trajectory Parquet file."),
+    figure: bool = typer.Option(True, "--figure/--no-figure", help="Write the figure beside the Parquet."),
 ):
-    """Simulate one closed loop, write the trajectory as Parquet and print a summary."""
+    """Simulate one closed loop, write the trajectory (Parquet with metadata, 1-based columns) and its figure.
+
+    The file's columns and metadata are documented in :mod:`doa.simulation_files`; ``doa plot FILE`` redraws
+    the figure (``<stem>.png`` and ``.svg`` beside the file).
+    """
     from .plant import load_plant
     from .simulation import SimulationSpec, cost_js, simulate
+    from .simulation_files import read_simulation, write_simulation
 
     p = load_plant(plant)
     fault = fault or next(iter(p.faults))
@@ -177,15 +184,20 @@ def simulate_cmd(
             raise DoaError(f"--y0: got {y.size} values, expected {p.k} (the outputs of {p.name})")
         x = np.linalg.pinv(p.C) @ y
     params = {"target": target} if target else {}
-    rec = simulate(SimulationSpec(p, controller, fault, x, steps, params=params))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    rec.attrs = {}
-    rec.to_parquet(out, index=False)
+    spec = SimulationSpec(p, controller, fault, x, steps, params=params)
+    rec = simulate(spec)
+    write_simulation(rec, spec, out)
     xf = np.array(rec[[f"x_{i}" for i in range(p.n)]].iloc[-1])
     typer.echo(f"{p.name} / {fault} / {controller}: {len(rec)} samples, status {rec.status.iloc[-1]}, "
                f"|x(T)| = {np.linalg.norm(xf):.3e}, J_s = {cost_js(rec, p):.6g}, "
                f"solve median {rec.solve_us.median():.0f} us")
     typer.echo(f"wrote {out}")
+    if figure:
+        from .simulation_figures import write_simulation_figures
+
+        for pth in write_simulation_figures(read_simulation(out), out.parent, stem=out.stem):
+            if pth.suffix == ".png":
+                typer.echo(f"wrote {pth}")
 
 
 # ---------------------------------------------------------------------------------------- estimate
@@ -376,18 +388,26 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
 
 @app.command("plot")
 @handles_errors
-def plot_cmd(results: Path = typer.Argument(..., help="Results Parquet written by doa estimate/run."),
+def plot_cmd(results: Path = typer.Argument(..., help="Parquet written by doa estimate, run or simulate."),
              out_dir: Optional[Path] = typer.Option(None, help="Folder for the figures (default: beside the "
                                                               "results file).")):
-    """Figs. 10-12 (one figure per fault, NCR bounds dashed) or a sweep's metrics, and the summary.
+    """Figs. 10-12 (one figure per fault, NCR bounds dashed), a sweep's metrics, or a simulation's trajectory.
 
     The files are named after the results file (``doa-<stem>-<fault>.png``, ``<stem>-vs-<param>.png``,
     ``...-summary.md``), so two results files never overwrite each other's figures.
     """
     from .results import read_results
+    from .simulation_files import is_simulation_file
 
-    df = read_results(results)
     folder = out_dir if out_dir is not None else results.parent
+    if results.is_file() and is_simulation_file(results):  # a doa simulate file: its trajectory figure
+        from .simulation_figures import write_simulation_figures
+        from .simulation_files import read_simulation
+
+        for pth in write_simulation_figures(read_simulation(results), folder, stem=results.stem):
+            typer.echo(f"wrote {pth}")
+        return
+    df = read_results(results)
     if df.attrs.get("sweep_params"):  # a sweep: metrics against the swept parameters
         from .sweep_figures import sweep_stem, write_sweep_figures
 

@@ -36,7 +36,7 @@ def test_simulate_writes_a_trajectory(tmp_path):
                               "--out", str(out)])
     assert res.exit_code == 0, res.output
     df = pd.read_parquet(out)
-    assert len(df) == 50 and (df.u_1 == 0.5).all()
+    assert len(df) == 50 and (df.u_2 == 0.5).all()  # actuator 2 (1-based, as in the plant file)
 
 
 @pytest.mark.parametrize("args, message", [
