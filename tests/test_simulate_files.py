@@ -33,6 +33,7 @@ def _simulate_cli(tmp_path, *args):
 
 
 def test_metadata_round_trip_through_the_cli(tmp_path):
+    """The file's metadata equals what was simulated, read by read_simulation, pandas and pyarrow."""
     out = _simulate_cli(tmp_path, "--plant", "thrusters3", "--fault", "stuck", "--controller", "standard",
                         "--x0", "0.4,-0.2,0.1,0", "--steps", "40")
     plant = load_plant("thrusters3")
@@ -56,7 +57,7 @@ def test_metadata_round_trip_through_the_cli(tmp_path):
 
 
 def test_columns_are_one_based_and_obey_the_plant(tmp_path):
-    """u_2 is actuator 2 of the plant file; v = B diag(k) u and x+ = A x + B_v v hold on the file's columns."""
+    """Columns u_1..u_m are the plant's actuators: v = B diag(k) u and x+ = A x + B_v v hold on them."""
     out = _simulate_cli(tmp_path, "--plant", "thrusters3", "--fault", "weak", "--controller", "fca",
                         "--y0", "0.6,-0.4", "--steps", "30")
     plant = load_plant("thrusters3")
@@ -70,11 +71,13 @@ def test_columns_are_one_based_and_obey_the_plant(tmp_path):
     k = np.array([0.5, 1.0, 1.0])  # [faults.weak] effectiveness of plants/thrusters3.toml: actuator 1 at 0.5
     np.testing.assert_allclose(v, u @ (plant.B * k).T, atol=1e-12)
     np.testing.assert_allclose(x[1:], x[:-1] @ plant.A.T + v[:-1] @ plant.Bv.T, atol=1e-12)
-    lo, hi = df[[f"lo_{i}" for i in range(1, m + 1)]].to_numpy(), df[[f"hi_{i}" for i in range(1, m + 1)]].to_numpy()
+    lo = df[[f"lo_{i}" for i in range(1, m + 1)]].to_numpy()
+    hi = df[[f"hi_{i}" for i in range(1, m + 1)]].to_numpy()
     assert np.all(lo <= u + 1e-12) and np.all(u <= hi + 1e-12)
 
 
 def test_stuck_actuator_is_its_plant_file_number(tmp_path):
+    """The plant file's stuck actuator 2 is the column u_2 (and its limits lo_2 = hi_2)."""
     out = _simulate_cli(tmp_path, "--plant", "mimo2x5", "--fault", "stuck", "--controller", "standard",
                         "--steps", "20")
     df = read_simulation(out)  # plants/mimo2x5.toml: stuck = [{actuator = 2, position = 0.5}]
@@ -83,6 +86,7 @@ def test_stuck_actuator_is_its_plant_file_number(tmp_path):
 
 
 def test_record_columns_and_named_columns(tmp_path):
+    """The file renames back to the in-memory record exactly, and to the plant's names."""
     plant = load_plant("thrusters3")
     spec = SimulationSpec(plant, "fca", "stuck", np.array([0.3, 0.2, 0.0, 0.0]), 25)
     rec = simulate(spec)
@@ -100,6 +104,7 @@ def test_record_columns_and_named_columns(tmp_path):
 
 
 def test_named_columns_refuses_duplicate_names(tmp_path):
+    """Two actuators of one name would make two columns of one name: refused."""
     plant = load_plant("thrusters3")
     spec = SimulationSpec(plant, "fca", "none", np.zeros(4), 3)
     df = read_simulation(write_simulation(simulate(spec), spec, tmp_path / "s.parquet"))
@@ -109,6 +114,7 @@ def test_named_columns_refuses_duplicate_names(tmp_path):
 
 
 def test_reference_and_array_parameters_are_stored(tmp_path):
+    """A reference becomes w_* columns; a matrix parameter is stored as a nested list."""
     plant = load_plant("mimo2x5")
     steps = 15
     ref = np.column_stack([np.linspace(0, 0.1, steps + 20), np.zeros(steps + 20)])
@@ -120,6 +126,7 @@ def test_reference_and_array_parameters_are_stored(tmp_path):
 
 
 def test_units_come_from_the_plant_when_declared():
+    """Declared signal units land on their 1-based columns; undeclared ones are absent."""
     fake = SimpleNamespace(n=1, k=2, m=2, output_units=("m", "rad"), actuator_units=("N", ""))
     units = _plant_units(fake)
     assert units["y_1"] == "m" and units["y_2"] == "rad" and units["u_1"] == "N" and units["lo_1"] == "N"
@@ -127,6 +134,7 @@ def test_units_come_from_the_plant_when_declared():
 
 
 def test_plot_draws_a_simulate_file_beside_it(tmp_path, monkeypatch):
+    """`doa plot` on a simulate file writes <stem>.png/.svg beside it, labelled from the plant."""
     monkeypatch.chdir(tmp_path)
     out = _simulate_cli(tmp_path, "--plant", "thrusters3", "--fault", "stuck", "--steps", "30")
     res = runner.invoke(app, ["plot", str(out)])
@@ -141,6 +149,7 @@ def test_plot_draws_a_simulate_file_beside_it(tmp_path, monkeypatch):
 
 
 def test_simulate_writes_its_figure_by_default(tmp_path):
+    """`doa simulate` writes its figure beside the Parquet unless --no-figure."""
     out = tmp_path / "a" / "traj.parquet"
     res = runner.invoke(app, ["simulate", "--plant", "thrusters3", "--steps", "10", "--out", str(out)])
     assert res.exit_code == 0, res.output
@@ -148,6 +157,7 @@ def test_simulate_writes_its_figure_by_default(tmp_path):
 
 
 def test_plot_refuses_a_file_without_metadata(tmp_path):
+    """A Parquet without doa metadata (an old simulate file) is one error line, exit 2."""
     bare = tmp_path / "bare.parquet"
     pd.DataFrame({"t": [0, 1], "u_0": [0.0, 1.0]}).to_parquet(bare)
     res = runner.invoke(app, ["plot", str(bare)])
@@ -155,6 +165,7 @@ def test_plot_refuses_a_file_without_metadata(tmp_path):
 
 
 def test_read_simulation_refuses_other_files(tmp_path):
+    """read_simulation names the file it refuses."""
     bare = tmp_path / "bare.parquet"
     pd.DataFrame({"t": [0]}).to_parquet(bare)
     with pytest.raises(ResultsError, match="not a doa simulation file"):
