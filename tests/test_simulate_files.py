@@ -172,3 +172,24 @@ def test_read_simulation_refuses_other_files(tmp_path):
         read_simulation(bare)
     with pytest.raises(ResultsError, match="not found"):
         read_simulation(tmp_path / "missing.parquet")
+
+
+def test_readme_documents_the_schema_and_metadata():
+    """The README's simulation-file table and metadata list name exactly what the writer writes."""
+    import re
+
+    from doa.simulation_files import simulation_metadata, simulation_schema
+
+    from .conftest import REPO
+
+    readme = (REPO / "README.md").read_text()
+    section = readme[readme.index("### Simulation files"):readme.index("## Job files")]
+    cells = "".join(line.split("|")[1] for line in section.splitlines() if line.startswith("| `"))
+    documented = {re.sub(r"_1$", "", chunk.split()[0]) for chunk in re.findall(r"`([^`]+)`", cells)}
+    written = {re.sub(r"_\d+$", "", c) for c in simulation_schema(2, 2, 2, 3).names}
+    assert documented == written
+    plant = load_plant("thrusters3")
+    spec = SimulationSpec(plant, "fca", "none", np.zeros(4), 2)
+    keys = set(simulation_metadata(spec, simulate(spec))) - {"schema", "version"}
+    listed = section[section.index("Metadata"):section.index("(file column")]
+    assert {chunk.split()[0] for chunk in re.findall(r"`([^`]+)`", listed)} - {"doa.*"} == keys
