@@ -191,5 +191,5 @@ def test_readme_documents_the_schema_and_metadata():
     plant = load_plant("thrusters3")
     spec = SimulationSpec(plant, "fca", "none", np.zeros(4), 2)
     keys = set(simulation_metadata(spec, simulate(spec))) - {"schema", "version"}
-    listed = section[section.index("Metadata"):section.index("(file column")]
+    listed = section[section.index("Parquet schema):"):section.index("(file column")]
     assert {chunk.split()[0] for chunk in re.findall(r"`([^`]+)`", listed)} - {"doa.*"} == keys
