@@ -23,7 +23,9 @@ solve_us            float64   wall time of the controller's step, microseconds
 ==================  ========  ================================================================
 
 Key-value metadata (``doa.<key>``; JSON for lists and mappings): ``kind`` (``simulation``), ``schema``,
-``version``, ``plant``, ``plant_hash``, ``fault``, ``controller``, ``params``, ``x0``, ``steps`` (asked
+``version``, ``plant``, ``plant_hash``, ``fault`` (the true condition at t = 0), ``controller``,
+``params``, ``believed`` (the fault the controller was designed for; empty: the true one),
+``detection_delay`` (samples), ``x0``, ``steps`` (asked
 for), ``samples`` (recorded: a run stops early on a failed solve or a blow-up), ``final_status``,
 ``x_final``, ``Ts``, ``enforce_rates``, ``events``, ``state_names``, ``output_names``,
 ``actuator_names``, ``units`` (file column to unit).  The same mapping is stored under ``PANDAS_ATTRS``,
@@ -54,8 +56,8 @@ INDEXED = {fam for fam, _ in FAMILIES} | {"w"}
 # families named after the plant's states, outputs or actuators by :func:`named_columns`
 NAME_SOURCES = {"x": "state_names", "y": "output_names", "ucmd": "actuator_names", "u": "actuator_names",
                 "lo": "actuator_names", "hi": "actuator_names", "w": "output_names"}
-_JSON_KEYS = ("params", "x0", "steps", "samples", "x_final", "Ts", "enforce_rates", "events", "state_names",
-              "output_names", "actuator_names", "units")
+_JSON_KEYS = ("params", "detection_delay", "x0", "steps", "samples", "x_final", "Ts", "enforce_rates",
+              "events", "state_names", "output_names", "actuator_names", "units")
 _UNIT_SOURCES = {"x": "state_units", "y": "output_units", "w": "output_units", "ucmd": "actuator_units",
                  "u": "actuator_units", "lo": "actuator_units", "hi": "actuator_units"}
 
@@ -109,6 +111,7 @@ def simulation_metadata(spec, record: pd.DataFrame) -> dict:
         "kind": KIND, "schema": SCHEMA_VERSION, "version": __version__,
         "plant": plant.name, "plant_hash": plant.content_hash, "fault": spec.fault,
         "controller": spec.controller, "params": dict(spec.params),
+        "believed": spec.believed or "", "detection_delay": int(spec.detection_delay),
         "x0": np.asarray(spec.x0, dtype=float).tolist(), "steps": int(spec.steps), "samples": len(record),
         "final_status": str(record.attrs.get("final_status", "")),
         "x_final": [float(v) for v in record.attrs.get("x_final", [])],

@@ -4,9 +4,12 @@ The plant: two coupled states ``p`` (unstable, pole +0.3 1/s) and ``w`` (stable,
 three reversible actuators through v = B u (the third one acts on both states), limits [-1, 1], sampled
 at 0.1 s with a zero-order hold.  Fault ``stuck``: actuator 3 stuck at +0.3.
 
-The estimator certifies divergence with one real anti-stable mode (the null-controllable-region bound),
-so this plant has one.  Any linear plant will work once the estimator handles plants without a real
-anti-stable mode (today ``doa estimate --plant thrusters3``, a double integrator, fails).
+Any linear plant works (``Plant.from_control`` takes any python-control or scipy state space).  This one
+has a real anti-stable mode, so every ray ends ``ok`` with a certified bracket after a few simulations and
+the script finishes in seconds.  A plant without one (the double integrator of
+``plants/thrusters3.toml``, every eigenvalue on the unit circle) has no finite bound: its rays certify a
+converging radius, then stop ``undecided`` at the step budget (``doa estimate --plant thrusters3 --fault
+stuck --rays grid:8``: 16 rays, all undecided, 33 s on two cores).
 
 The script checks the estimate against theory and exits non-zero when a check fails:
 standard MPC's NCR bound along each ray equals the bound computed here from the unstable mode alone

@@ -39,8 +39,9 @@ def test_metadata_round_trip_through_the_cli(tmp_path):
     plant = load_plant("thrusters3")
     rec = simulate(SimulationSpec(plant, "standard", "stuck", np.array([0.4, -0.2, 0.1, 0.0]), 40))
     expected = {"kind": "simulation", "plant": "thrusters3", "plant_hash": plant.content_hash,
-                "fault": "stuck", "controller": "standard", "params": {}, "x0": [0.4, -0.2, 0.1, 0.0],
-                "steps": 40, "samples": 40, "final_status": "solved", "Ts": 0.1, "enforce_rates": True,
+                "fault": "stuck", "controller": "standard", "params": {}, "believed": "",
+                "detection_delay": 0, "x0": [0.4, -0.2, 0.1, 0.0], "steps": 40, "samples": 40,
+                "final_status": "solved", "Ts": 0.1, "enforce_rates": True,
                 "events": [], "state_names": ["x", "y", "xdot", "ydot"], "output_names": ["x", "y"],
                 "actuator_names": ["thruster_x", "thruster_y", "thruster_diag"]}
     df = read_simulation(out)
@@ -113,16 +114,20 @@ def test_named_columns_refuses_duplicate_names(tmp_path):
         named_columns(df)
 
 
-def test_reference_and_array_parameters_are_stored(tmp_path):
-    """A reference becomes w_* columns; a matrix parameter is stored as a nested list."""
+def test_reference_belief_and_array_parameters_are_stored(tmp_path):
+    """A reference becomes w_* columns; a matrix parameter a nested list; the belief and delay are kept."""
     plant = load_plant("mimo2x5")
     steps = 15
     ref = np.column_stack([np.linspace(0, 0.1, steps + 20), np.zeros(steps + 20)])
     W_p = np.diag([1.0, 2.0, 1.0, 1.0, 1.0])
-    spec = SimulationSpec(plant, "fca", "none", np.zeros(plant.n), steps, reference=ref, params={"W_p": W_p})
+    spec = SimulationSpec(plant, "fca", "stuck", np.zeros(plant.n), steps, reference=ref, params={"W_p": W_p},
+                          believed="none", detection_delay=3)
     df = read_simulation(write_simulation(simulate(spec), spec, tmp_path / "r.parquet"))
     np.testing.assert_array_equal(df.w_1, ref[df.t, 0])
     assert df.attrs["params"]["W_p"] == W_p.tolist()
+    assert df.attrs["fault"] == "stuck" and df.attrs["believed"] == "none"
+    assert df.attrs["detection_delay"] == 3
+    assert (df.u_2 == 0.5).all()  # the true condition: actuator 2 stuck, whatever the controller believes
 
 
 def test_units_come_from_the_plant_when_declared():
