@@ -15,7 +15,6 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linprog
 
 from .actuators import ActuatorCondition
 from .errors import DoaError, FaultError
@@ -65,6 +64,8 @@ class Polytope:
 
     def support(self, c: np.ndarray) -> float:
         """``max c'v`` over the polytope (scipy's HiGHS LP)."""
+        from scipy.optimize import linprog  # imported here: scipy.optimize costs ~0.15 s at start-up
+
         res = linprog(-c, A_ub=self.G, b_ub=self.g, bounds=[(None, None)] * self.dim, method="highs")
         if res.status != 0:
             raise DoaError(f"support LP failed: {res.message}")
@@ -75,6 +76,8 @@ class Polytope:
         norms = np.linalg.norm(self.G, axis=1)
         c = np.zeros(self.dim + 1)
         c[-1] = -1.0
+        from scipy.optimize import linprog
+
         res = linprog(c, A_ub=np.hstack([self.G, norms[:, None]]), b_ub=self.g,
                       bounds=[(None, None)] * self.dim + [(0, None)], method="highs")
         if res.status != 0:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .bench_targets import format_targets, fused_step, plain_vs_process, sweep_extrapolation, targets
 from .bisection import search_ray
 from .closedloop import ClosedLoop
 from .controllers import controller_names, make_controller
@@ -318,15 +319,23 @@ def run_bench(short: bool = False, memory_rays: int | None = None, walls: bool =
                        "load_avg": [round(v, 2) for v in os.getloadavg()]}}
     res.update(step_benchmarks(n_states, n_rays, n_cvx, PLANTS[:1] if short else PLANTS))
     res["throughput"] = throughput(rays="grid:4" if short else "grid:32")
+    res["fused_step"] = fused_step(reps=2000 if short else 20000)
     res["plain_loop"] = plain_loop(n_rays=1, steps=400, tol=1e-2) if short else plain_loop()
     res["walls"] = wall_benchmarks(short, memory_rays) if walls else []
+    if walls:  # whole processes: the 42-ray comparison of the targets (smaller in short mode)
+        res["plain_vs_process"] = (plain_vs_process(("stuck",), 2, 1e-2, 1, 200, 1) if short
+                                   else plain_vs_process())
+    res["sweep"] = (sweep_extrapolation((0.0,), 2, 64) if short else sweep_extrapolation())
+    res["targets"] = targets(res)
+    res["machine"]["load_avg_end"] = [round(v, 2) for v in os.getloadavg()]
     res["bench_wall_s"] = round(time.perf_counter() - t0, 1)
     return res
 
 
 def format_table(res: dict) -> str:
-    """The figures as Markdown tables (what the README's Benchmarks section shows)."""
-    lines = ["| plant | controller | method | n | median µs | p95 µs |", "|---|---|---|---|---|---|"]
+    """The figures as Markdown tables (what the README's Benchmarks section shows), the targets first."""
+    lines = format_targets(res["targets"]) + [""] if res.get("targets") else []
+    lines += ["| plant | controller | method | n | median µs | p95 µs |", "|---|---|---|---|---|---|"]
     for r in res["steps"]:
         if "error" in r:
             lines.append(f"| {r['plant']} | {r['controller']} | {r['method']} | – | {r['error']} | |")

@@ -29,7 +29,8 @@ class FusedLoop:
     ----------
     A : (n, n); ABv : (n, m) ``B_v B``; lo, hi : (m,) actuator limits (stuck ones pinned)
     ctl : an MPC controller (``qp`` a :class:`~doa.controllers.base.CondensedMPC`, ``u = E z + e0``)
-    ncr : :class:`~doa.certificates.NullControllableRegion`; cert : :class:`~doa.certificates.TerminalCertificate`
+    ncr : :class:`~doa.certificates.NullControllableRegion`
+    cert : :class:`~doa.certificates.TerminalCertificate`
     """
 
     def __init__(self, A, ABv, lo, hi, ctl, ncr, cert):
@@ -50,29 +51,41 @@ class FusedLoop:
         fixed = (np.abs(self.E).max(axis=1) == 0) & (lo == hi) & (self.e0 == lo)
         self.clip_idx = np.flatnonzero(~fixed)
         self.last_row = np.hstack([np.zeros((1, n)), one])
+        self.fixed_rows = np.vstack([self.last_row, ncr_rows])  # the same in every entry's fused matrix
         self.n_ncr = ncr_rows.shape[0]
         self.n_free = free_rows.shape[0]
         self.rollout = Rollout(cert)
 
     def fused(self, e: Entry) -> tuple:
-        """``(F, a, q0, a)`` for entry ``e``: ``v = F [x; 1]``; ``v[:n+1]`` is ``[x+; 1]``, ``v[n+1:a]`` must be
-        > 0 (NCR, QP, clip margins), ``v[q0:a]`` are the QP and clip margins.  The X_free margins, the same
-        for every entry, stay in ``self.free_rows`` (kept out of the per-entry matrices to bound memory)."""
+        """Return ``(F, a, q0, a)`` for entry ``e`` (built once, kept in ``e.aux``).
+
+        ``v = F [x; 1]``; ``v[:n+1]`` is ``[x+; 1]``, ``v[n+1:a]`` must be > 0 (NCR, QP, clip margins),
+        ``v[q0:a]`` are the QP and clip margins.  The X_free margins, the same for every entry, stay in
+        ``self.free_rows`` (kept out of the per-entry matrices to bound memory).
+        """
         if e.aux is not None:
             return e.aux
-        n = self.n
+        n, n1, i = self.n, self.n + 1, self.clip_idx
         E, e0, ABv = self.E, self.e0, self.ABv
         Ux = E @ e.Zx
         u0 = E @ e.z0 + e0
         nz = e.Zx.shape[0]
-        x_rows = np.hstack([self.A + ABv @ Ux, (ABv @ u0)[:, None]])
-        qp_rows = np.hstack([e.Mx[nz:], e.m0[nz:, None]])
-        i = self.clip_idx
-        clip_rows = np.vstack([np.hstack([Ux[i], (u0[i] - self.lo[i] + CLIP_TOL)[:, None]]),
-                               np.hstack([-Ux[i], (self.hi[i] - u0[i] + CLIP_TOL)[:, None]])])
-        F = np.ascontiguousarray(np.vstack([x_rows, self.last_row, self.ncr_rows, qp_rows, clip_rows]))
-        b = n + 1 + self.n_ncr + qp_rows.shape[0] + clip_rows.shape[0]
-        e.aux = (F, b, n + 1 + self.n_ncr, b)
+        q0 = n1 + self.n_ncr
+        nq = e.Mx.shape[0] - nz
+        b = q0 + nq + 2 * i.size
+        F = np.empty((b, n1))  # rows [x+; 1; NCR; QP; clip], columns [x 1]
+        F[:n, :n] = self.A + ABv @ Ux
+        F[:n, n] = ABv @ u0
+        F[n:q0] = self.fixed_rows
+        F[q0:q0 + nq, :n] = e.Mx[nz:]
+        F[q0:q0 + nq, n] = e.m0[nz:]
+        c = q0 + nq
+        Ui = Ux[i]
+        F[c:c + i.size, :n] = Ui
+        F[c:c + i.size, n] = u0[i] - self.lo[i] + CLIP_TOL
+        np.negative(Ui, out=F[c + i.size:, :n])
+        F[c + i.size:, n] = self.hi[i] - u0[i] + CLIP_TOL
+        e.aux = (F, b, q0, b)
         return e.aux
 
     def run(self, x0: np.ndarray, budget: int) -> tuple[str, int]:
@@ -159,7 +172,7 @@ class Rollout:
         self.lo, self.hi, self.steps = cert.lo, cert.hi, cert.rollout
 
     def certifies(self, x: np.ndarray) -> bool:
-        """True iff the roll-out from ``x`` enters the ellipsoid before it leaves ``X_free`` (within the limit)."""
+        """Whether the roll-out from ``x`` enters the ellipsoid before leaving ``X_free`` (in the limit)."""
         k, n = self.chunk, self.n
         for s0 in range(0, self.steps, k):
             X = (self.Phi @ x).reshape(k, n)

@@ -53,13 +53,16 @@ class Entry:
     succ : the entries accepted after this one when it stopped checking, most recent first (at most
     ``SUCCESSORS``): a trajectory's next active set
     aux : slot for a caller's derived data (e.g. a fused closed-loop map), dropped with the entry
+    sides, free, signed : the key as int8 sides, the inactive rows and the active rows whose multiplier
+    sign is checked (kept so that a primal-dual step does not recompute them)
     """
 
-    __slots__ = ("key", "Mx", "m0", "Zx", "z0", "nfree", "succ", "aux")
+    __slots__ = ("key", "Mx", "m0", "Zx", "z0", "nfree", "succ", "aux", "sides", "free", "signed")
 
-    def __init__(self, key, Mx, m0, nz, nfree):
+    def __init__(self, key, Mx, m0, nz, nfree, sides=None, free=None, signed=None):
         self.key, self.Mx, self.m0, self.nfree = key, Mx, m0, nfree
         self.Zx, self.z0 = Mx[:nz], m0[:nz]
+        self.sides, self.free, self.signed = sides, free, signed  # int8 sides, inactive, sign-checked rows
         self.succ: list[Entry] = []  # the active sets that followed this one, most recent first
         self.aux = None
 
@@ -139,7 +142,7 @@ class ActiveSetCache:
         out[nz:nz + nf, -1] += self.hi[free] + self.primal_tol
         out[nz + nf:nz + 2 * nf, -1] -= self.lo[free] - self.primal_tol
         out[nz + 2 * nf:, -1] += self.dual_tol
-        e = Entry(key, np.ascontiguousarray(out[:, :-1]), out[:, -1].copy(), nz, nf)
+        e = Entry(key, np.ascontiguousarray(out[:, :-1]), out[:, -1].copy(), nz, nf, sides.copy(), free, d)
         self.sets[key] = e
         self.nbytes += 2 * (e.Mx.nbytes + e.m0.nbytes)
         while len(self.sets) > self.max_sets or (self.nbytes > MAX_BYTES and len(self.sets) > 1):
@@ -193,14 +196,12 @@ class ActiveSetCache:
 
     def step_sides(self, e: Entry, v: np.ndarray) -> np.ndarray:
         """Sides after adding the violated inactive rows of ``e`` at ``v`` and dropping wrong-signed ones."""
-        sides = np.frombuffer(e.key, dtype=np.int8).copy()
+        sides = e.sides.copy()
         nz, nf = self.nz, e.nfree
-        free = np.flatnonzero(sides == 0)
-        rows = np.flatnonzero(sides)
+        free = e.free
         sides[free[v[nz:nz + nf] < 0]] = 1
         sides[free[v[nz + nf:nz + 2 * nf] < 0]] = -1
-        rows = rows[~self.eq[rows]]
-        sides[rows[v[nz + 2 * nf:] < 0]] = 0
+        sides[e.signed[v[nz + 2 * nf:] < 0]] = 0
         return sides
 
     def learn(self, x: np.ndarray, z_lo: np.ndarray, z_hi: np.ndarray, s_lo: np.ndarray,

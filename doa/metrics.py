@@ -30,8 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from scipy.special import gammaln, logsumexp
-from scipy.stats import norm
+from scipy.special import gammaln, logsumexp, ndtri  # ndtri: scipy.stats.norm.ppf without scipy.stats
 
 N_BOOT = 2000  # bootstrap resamples
 LEVEL = 0.95  # confidence level of every interval
@@ -131,7 +130,7 @@ def wilson(k: int, n: int) -> tuple[float, float]:
     """Wilson score interval at level :data:`LEVEL` for ``k`` successes out of ``n``."""
     if n == 0:
         return np.nan, np.nan
-    z = float(norm.ppf(0.5 + LEVEL / 2))
+    z = float(ndtri(0.5 + LEVEL / 2))
     p = k / n
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)

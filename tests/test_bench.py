@@ -35,3 +35,33 @@ def test_bench_cli_json_short_without_walls():
     assert res["mode"] == "short"
     assert {"steps", "ratios", "throughput", "walls", "machine"} <= set(res)
     assert np.isfinite([r["steps_per_s"] for r in res["throughput"]]).all()
+
+
+def test_targets_compare_each_figure_with_its_target():
+    from doa.bench_targets import format_targets, targets
+
+    res = {"throughput": [{"controller": "fca", "us_per_step": 0.8, "rays": "grid:32"},
+                          {"controller": "standard", "us_per_step": 3.0, "rays": "grid:32"}],
+           "walls": [{"what": "estimate mimo2x5 stuck grid:32", "speedup_2_over_1": 1.35,
+                      "jobs1": {"wall_s": 2.7}, "jobs2": {"wall_s": 2.0}},
+                     {"what": "run jobs/figs10-12.toml", "speedup_2_over_1": 1.5,
+                      "jobs1": {"wall_s": 15.0}, "jobs2": {"wall_s": 10.0}}],
+           "ratios": [{"plant": "admire", "controller": "standard", "piqp_over_step": 12.0}],
+           "sweep": {"rays": "sphere:4096", "runs": 18, "cores": 2, "extrapolated_s": 200.0}}
+    met = {r["what"].split(":")[0].split(" (")[0]: r["met"] for r in targets(res)}
+    assert met["MPC steps inside an estimate"] is False  # standard above 1 µs
+    assert met["estimate mimo2x5 stuck grid"] is True  # 1.35 >= 1.3
+    assert met["run jobs/figs10-12.toml"] is False  # 1.5 < 1.8
+    assert met["ADMIRE standard step vs the straightforward piqp step"] is True
+    assert met["stuck sweep at sphere"] is False
+    assert "| ✗ |" in "\n".join(format_targets(targets(res)))
+
+
+def test_fused_step_and_sweep_rows_are_measured():
+    from doa.bench_targets import fused_step, sweep_extrapolation
+
+    rows = fused_step(reps=50)
+    assert {r["controller"] for r in rows} == {"fca", "standard"}
+    assert all(r["numpy_us"] > 0 and r["rows"] > r["cols"] for r in rows)
+    sw = sweep_extrapolation((0.0,), 1, 8, n_positions=9)
+    assert sw["extrapolated_s"] > 0 and set(sw["s_per_ray"]) == {"fca", "standard"}

@@ -125,3 +125,40 @@ def test_fused_loop_equals_the_step_by_step_loop(mimo, controller):
         assert fused == plain
         outcomes.add(fused[0])
     assert {"converged", "diverged"} <= outcomes
+
+
+def _search_fields(res):
+    return (res.r_lo, res.r_hi, res.r_ncr, res.status, res.n_sims, res.n_steps, res.n_bisect)
+
+
+@pytest.mark.parametrize("plant_name,fault,rays", [("mimo2x5", "none", 3), ("mimo2x5", "tighter", 3),
+                                                   ("mimo2x5", "stuck", 3), ("admire", None, 2)])
+def test_fused_estimate_rows_equal_the_step_by_step_reference(plant_name, fault, rays):
+    """Whole ray searches (every bisection decision) with the fused loop equal those one step at a time."""
+    from doa.bisection import search_ray
+    from doa.plant import load_plant
+    from doa.rays import make_rays
+
+    plant = load_plant(plant_name)
+    fault = fault or ("stuck" if "stuck" in plant.faults else next(iter(plant.faults)))
+    D = make_rays("grid:8", plant.C, 0, (0, 1), None).D[1::3][:rays]
+    for c in ("fca", "standard"):
+        fused, plain = ClosedLoop(plant, fault, c), ClosedLoop(plant, fault, c)
+        plain.fused = None  # ClosedLoop.run falls back to run_steps
+        for d in D:
+            assert _search_fields(search_ray(fused, d)) == _search_fields(search_ray(plain, d))
+
+
+def test_primal_dual_step_uses_the_entry_sides():
+    """The sides kept in an entry are its key, and a PDAS step from them adds violated rows, drops wrong signs."""
+    cache = ActiveSetCache(np.eye(2), -np.eye(2), np.zeros(2), None, -np.ones(2), np.ones(2))
+    e = cache.unconstrained
+    assert e.sides.tobytes() == e.key and list(e.free) == [0, 1] and e.signed.size == 0
+    x = np.array([3.0, 0.5])  # z_u = x: row 0 above its upper bound
+    v = e.Mx @ x + e.m0
+    sides = cache.step_sides(e, v)
+    assert list(sides) == [1, 0]
+    f = cache.build(sides)
+    assert f.sides.tobytes() == f.key and list(f.free) == [1] and list(f.signed) == [0]
+    np.testing.assert_allclose(cache.check(f, x), [1.0, 0.5])
+    assert list(cache.step_sides(f, f.Mx @ np.array([0.2, 0.5]) + f.m0)) == [0, 0]  # wrong-signed: dropped
