@@ -150,7 +150,7 @@ def test_fused_estimate_rows_equal_the_step_by_step_reference(plant_name, fault,
 
 
 def test_primal_dual_step_uses_the_entry_sides():
-    """The sides kept in an entry are its key, and a PDAS step from them adds violated rows, drops wrong signs."""
+    """An entry keeps its key as sides; a PDAS step from them adds violated rows and drops wrong signs."""
     cache = ActiveSetCache(np.eye(2), -np.eye(2), np.zeros(2), None, -np.ones(2), np.ones(2))
     e = cache.unconstrained
     assert e.sides.tobytes() == e.key and list(e.free) == [0, 1] and e.signed.size == 0
