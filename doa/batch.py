@@ -37,6 +37,8 @@ from .worker import check_params, params_for, ray_row
 CONTROLLER_CHOICES = ("fca", "standard")
 # after the schema's fixed columns: the fault the controller was designed for and the detection delay
 BELIEF_COLUMNS = {"believed": pa.string(), "detection_delay": pa.int64()}
+# relative CPU cost of a ray per controller (mimo2x5 stuck grid:32, one process: standard 0.67 s, fca 0.26 s)
+RAY_COST = {"standard": 2.6, "fca": 1.0}
 PART_ROWS = 64  # rows per part file (also flushed every PART_SECONDS)
 PART_SECONDS = float(os.environ.get("DOA_FLUSH_SECONDS", "2.0"))  # at most this long between part files
 
@@ -193,6 +195,8 @@ def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None
     done = stored_rows(out, prep.config_hash)
     have = set(map(tuple, done[KEY].itertuples(index=False))) if len(done) else set()
     todo = [(f, c, i) for f, c, i in prep.tasks if (plant.name, f, c, i) not in have]
+    # largest first: the costly controllers' rays go out first so the cheap ones fill both cores at the end
+    todo.sort(key=lambda t: -RAY_COST.get(t[1], 1.0))
     total = len(prep.tasks)
     if progress:
         progress(total - len(todo), total)
