@@ -1,5 +1,8 @@
-"""Benchmarks: MPC step times, the straightforward piqp and cvxpy steps on the same states, estimate wall
-times with 1 and 2 workers, throughput and peak memory (``doa bench``, ``python -m doa.bench``).
+"""Benchmarks: step times, piqp and cvxpy baselines, wall times, throughput, memory and the speed targets.
+
+``doa bench`` or ``python -m doa.bench``: MPC step times, the straightforward piqp and cvxpy steps on the
+same states, estimate wall times with 1 and 2 workers, throughput, peak memory and the rows of the speed
+targets (:mod:`doa.bench_targets`).
 
 Step times are measured on the states an estimate really visits: the bisection of a few rays is run once
 step by step and its states recorded; then each method solves that sequence in order (the active-set
@@ -44,7 +47,7 @@ class _Recorder:
 
 
 def estimate_states(loop: ClosedLoop, rays: np.ndarray, limit: int) -> np.ndarray:
-    """The states (in order) at which the bisection of ``rays`` calls the controller, at most ``limit``."""
+    """Return the states (in order) where the bisection of ``rays`` asks the controller, at most ``limit``."""
     states: list = []
     ctl, fused = loop.ctl, loop.fused
     loop.ctl, loop.fused = _Recorder(ctl, states), None
@@ -75,7 +78,7 @@ def _summary(us: np.ndarray) -> dict:
 
 
 def _cvxpy_step(ctl):
-    """A cvxpy Parameter-based formulation of ``ctl``'s condensed QP; None when cvxpy is missing."""
+    """Build a cvxpy Parameter-based formulation of ``ctl``'s condensed QP; None when cvxpy is missing."""
     try:
         import cvxpy as cp
     except ImportError:
@@ -127,7 +130,8 @@ def step_benchmarks(n_states: int, n_rays: int, cvxpy_states: int, plants=PLANTS
             if c == "fca":
                 fca_states = states
             t_step = _time_steps(fresh.step, states)
-            rows.append({"plant": name, "fault": fault, "controller": c, "method": "step", **_summary(t_step)})
+            rows.append({"plant": name, "fault": fault, "controller": c, "method": "step",
+                         **_summary(t_step)})
             qp = getattr(ctl := loop.ctl, "qp", None)
             if qp is None or not hasattr(qp, "solve_piqp"):
                 continue
@@ -137,7 +141,8 @@ def step_benchmarks(n_states: int, n_rays: int, cvxpy_states: int, plants=PLANTS
                 return ctl.E @ z + ctl.e0
 
             t_piqp = _time_steps(piqp_step, states)
-            rows.append({"plant": name, "fault": fault, "controller": c, "method": "piqp", **_summary(t_piqp)})
+            rows.append({"plant": name, "fault": fault, "controller": c, "method": "piqp",
+                         **_summary(t_piqp)})
             ratio = {"plant": name, "controller": c,
                      "piqp_over_step": round(float(np.median(t_piqp) / np.median(t_step)), 1)}
             if cvxpy_states:
@@ -157,7 +162,7 @@ def step_benchmarks(n_states: int, n_rays: int, cvxpy_states: int, plants=PLANTS
 
 
 def throughput(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = "grid:32") -> list[dict]:
-    """Steps and piqp solves per second over a whole (single-process) estimate, per controller."""
+    """Count steps and piqp solves per second over a whole (single-process) estimate, per controller."""
     plant = load_plant(plant_name)
     D = make_rays(rays, plant.C, 0, (0, 1), None).D
     out = []
@@ -167,8 +172,9 @@ def throughput(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = "g
         steps = sum(search_ray(loop, d).n_steps for d in D)
         wall = time.perf_counter() - t0
         st = loop.ctl.qp.cache.stats()
-        out.append({"plant": plant_name, "fault": fault, "rays": rays, "controller": c, "wall_s": round(wall, 3),
-                    "steps": steps, "steps_per_s": round(steps / wall), "us_per_step": round(wall / steps * 1e6, 2),
+        out.append({"plant": plant_name, "fault": fault, "rays": rays, "controller": c,
+                    "wall_s": round(wall, 3), "steps": steps, "steps_per_s": round(steps / wall),
+                    "us_per_step": round(wall / steps * 1e6, 2),
                     "piqp_solves": st["misses"], "piqp_solves_per_s": round(st["misses"] / wall, 1),
                     "cache": st})
     return out
@@ -176,7 +182,7 @@ def throughput(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = "g
 
 def plain_loop(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = "grid:32", n_rays: int = 2,
                steps: int = 2000, tol: float = 1e-3) -> list[dict]:
-    """The estimate the plain way, beside ours on the same rays: seconds per ray.
+    """Time the estimate the plain way, beside ours on the same rays: seconds per ray.
 
     Plain: piqp on every step (:meth:`CondensedMPC.solve_piqp`), fixed-length simulations of ``steps``
     samples with no certificate (converged when ``|x_T| <= 1e-6 |x_0|``; a run stops early only when
@@ -229,18 +235,21 @@ def plain_loop(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = "g
         ours_r = [search_ray(fresh, d, tol=tol).r_lo for d in pick]
         ours = (time.perf_counter() - t0) / len(pick)
         out.append({"plant": plant_name, "fault": fault, "controller": c, "rays_timed": len(pick),
-                    "steps_per_sim": steps, "plain_s_per_ray": round(plain, 3), "ours_s_per_ray": round(ours, 4),
-                    "ratio": round(plain / ours, 1),
-                    "max_rel_diff_r_lo": float(np.max(np.abs(np.subtract(plain_r, ours_r)) / np.maximum(ours_r, 1e-300))),
+                    "steps_per_sim": steps, "plain_s_per_ray": round(plain, 3),
+                    "ours_s_per_ray": round(ours, 4), "ratio": round(plain / ours, 1),
+                    "max_rel_diff_r_lo": float(np.max(np.abs(np.subtract(plain_r, ours_r))
+                                                      / np.maximum(ours_r, 1e-300))),
                     f"plain_s_extrapolated_{rays}": round(plain * len(D), 1),
                     f"ours_s_extrapolated_{rays}": round(ours * len(D), 2)})
     return out
 
 
 def _peak_tree_rss(proc: subprocess.Popen) -> tuple[float, float, float]:
-    """Wait for ``proc``; return peak summed RSS and summed PSS of its process tree and peak RSS of one
-    process, MB.  RSS counts the shared libraries (numpy, scipy, ...) once per process; PSS shares them
-    out, so the PSS sum is the tree's real footprint (Linux; NaN where the platform has no PSS)."""
+    """Wait for ``proc``; return the peak summed RSS and PSS of its process tree and of one process, MB.
+
+    RSS counts the shared libraries (numpy, scipy, ...) once per process; PSS shares them out, so the PSS
+    sum is the tree's real footprint (Linux; NaN where the platform has no PSS).
+    """
     try:
         import psutil
     except ImportError:
@@ -270,8 +279,9 @@ def _peak_tree_rss(proc: subprocess.Popen) -> tuple[float, float, float]:
 
 def _run_cli(args: list[str], cwd: str) -> dict:
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-c", "from doa.cli import main; main()", *args], cwd=cwd, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, env={**os.environ, "PYTHONHASHSEED": "0"})
+    proc = subprocess.Popen([sys.executable, "-c", "from doa.cli import main; main()", *args], cwd=cwd,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            env={**os.environ, "PYTHONHASHSEED": "0"})
     peak_sum, peak_pss, peak_one = _peak_tree_rss(proc)
     wall = time.perf_counter() - t0
     err = proc.stderr.read().decode() if proc.stderr else ""
@@ -300,8 +310,8 @@ def wall_benchmarks(short: bool, memory_rays: int) -> list[dict]:
             runs.append(row)
         if memory_rays:
             out = str(Path(tmp) / "memory.parquet")
-            r = _run_cli(["estimate", "--plant", "mimo2x5", "--fault", "stuck", "--rays", f"grid:{memory_rays}",
-                          "--jobs", "2", "--out", out], tmp)
+            r = _run_cli(["estimate", "--plant", "mimo2x5", "--fault", "stuck", "--rays",
+                          f"grid:{memory_rays}", "--jobs", "2", "--out", out], tmp)
             runs.append({"what": f"estimate mimo2x5 stuck grid:{memory_rays}", "jobs2": r})
     return runs
 
@@ -323,7 +333,7 @@ def run_bench(short: bool = False, memory_rays: int | None = None, walls: bool =
     res["plain_loop"] = plain_loop(n_rays=1, steps=400, tol=1e-2) if short else plain_loop()
     res["walls"] = wall_benchmarks(short, memory_rays) if walls else []
     if walls:  # whole processes: the 42-ray comparison of the targets (smaller in short mode)
-        res["plain_vs_process"] = (plain_vs_process(("stuck",), 2, 1e-2, 1, 200, 1) if short
+        res["plain_vs_process"] = (plain_vs_process(("stuck",), 2, 1e-2, 1, 200, 1, ("fca",)) if short
                                    else plain_vs_process())
     res["sweep"] = (sweep_extrapolation((0.0,), 2, 64) if short else sweep_extrapolation())
     res["targets"] = targets(res)
@@ -333,36 +343,40 @@ def run_bench(short: bool = False, memory_rays: int | None = None, walls: bool =
 
 
 def format_table(res: dict) -> str:
-    """The figures as Markdown tables (what the README's Benchmarks section shows), the targets first."""
+    """Format the figures as Markdown tables (the README's Benchmarks section), the targets first."""
     lines = format_targets(res["targets"]) + [""] if res.get("targets") else []
     lines += ["| plant | controller | method | n | median µs | p95 µs |", "|---|---|---|---|---|---|"]
     for r in res["steps"]:
         if "error" in r:
             lines.append(f"| {r['plant']} | {r['controller']} | {r['method']} | – | {r['error']} | |")
         else:
-            lines.append(f"| {r['plant']} | {r['controller']} | {r['method']} | {r['n']} | {r['median_us']} | "
-                         f"{r['p95_us']} |")
+            lines.append(f"| {r['plant']} | {r['controller']} | {r['method']} | {r['n']} | "
+                         f"{r['median_us']} | {r['p95_us']} |")
     lines += ["", "| plant | controller | piqp / step | cvxpy / step |", "|---|---|---|---|"]
     for r in res["ratios"]:
         lines.append(f"| {r['plant']} | {r['controller']} | {r['piqp_over_step']}× | "
                      f"{str(r['cvxpy_over_step']) + '×' if 'cvxpy_over_step' in r else '–'} |")
-    lines += ["", "| estimate (one process) | controller | steps | steps/s | µs/step | piqp solves | piqp/s |",
-              "|---|---|---|---|---|---|---|"]
+    lines += ["", "| estimate (one process) | controller | steps | steps/s | µs/step | piqp solves | "
+              "piqp/s |", "|---|---|---|---|---|---|---|"]
     for r in res["throughput"]:
         lines.append(f"| {r['plant']} {r['fault']} {r['rays']} | {r['controller']} | {r['steps']} | "
-                     f"{r['steps_per_s']} | {r['us_per_step']} | {r['piqp_solves']} | {r['piqp_solves_per_s']} |")
+                     f"{r['steps_per_s']} | {r['us_per_step']} | {r['piqp_solves']} | "
+                     f"{r['piqp_solves_per_s']} |")
     if res.get("plain_loop"):
-        lines += ["", "| plain loop vs ours | controller | plain s/ray | ours s/ray | ratio |", "|---|---|---|---|---|"]
+        lines += ["", "| plain loop vs ours | controller | plain s/ray | ours s/ray | ratio |",
+                  "|---|---|---|---|---|"]
         for r in res["plain_loop"]:
-            lines.append(f"| {r['plant']} {r['fault']} ({r['rays_timed']} rays, {r['steps_per_sim']} steps/sim) | "
-                         f"{r['controller']} | {r['plain_s_per_ray']} | {r['ours_s_per_ray']} | {r['ratio']}× |")
+            lines.append(f"| {r['plant']} {r['fault']} ({r['rays_timed']} rays, {r['steps_per_sim']} "
+                         f"steps/sim) | {r['controller']} | {r['plain_s_per_ray']} | {r['ours_s_per_ray']} | "
+                         f"{r['ratio']}× |")
     if res["walls"]:
-        lines += ["", "| run | --jobs 1 s | --jobs 2 s | speed-up | peak RSS MB (tree, jobs 2) | peak PSS MB (tree, jobs 2) |",
-                  "|---|---|---|---|---|---|"]
+        lines += ["", "| run | --jobs 1 s | --jobs 2 s | speed-up | peak RSS MB (tree, jobs 2) | "
+                  "peak PSS MB (tree, jobs 2) |", "|---|---|---|---|---|---|"]
         for r in res["walls"]:
             j1, j2 = r.get("jobs1", {}), r["jobs2"]
             lines.append(f"| {r['what']} | {j1.get('wall_s', '–')} | {j2['wall_s']} | "
-                         f"{r.get('speedup_2_over_1', '–')} | {j2['peak_rss_mb']} | {j2.get('peak_pss_mb', '–')} |")
+                         f"{r.get('speedup_2_over_1', '–')} | {j2['peak_rss_mb']} | "
+                         f"{j2.get('peak_pss_mb', '–')} |")
     return "\n".join(lines)
 
 
@@ -371,9 +385,11 @@ def main(argv: list[str] | None = None) -> None:
     import argparse
 
     ap = argparse.ArgumentParser(prog="python -m doa.bench", description=__doc__.splitlines()[0])
-    ap.add_argument("--short", action="store_true", help="CI mode: fewer states, the smoke job, no 1024-ray run")
+    ap.add_argument("--short", action="store_true",
+                    help="CI mode: fewer states, the smoke job, no 1024-ray run")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
-    ap.add_argument("--memory-rays", type=int, default=None, help="rays of the peak-memory estimate (0: skip)")
+    ap.add_argument("--memory-rays", type=int, default=None,
+                    help="rays of the peak-memory estimate (0: skip)")
     ap.add_argument("--no-walls", action="store_true", help="skip the estimate wall-time runs")
     a = ap.parse_args(argv)
     res = run_bench(a.short, a.memory_rays, not a.no_walls)

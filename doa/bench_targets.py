@@ -139,7 +139,8 @@ def _cli_wall(args: list[str]) -> float:
 
 
 def plain_vs_process(faults=("none", "tighter", "stuck"), n_dirs: int = 14, tol: float = 1e-4,
-                     plain_rays: int = 1, steps: int = 2000, repeats: int = 3) -> list[dict]:
+                     plain_rays: int = 1, steps: int = 2000, repeats: int = 3,
+                     controllers=("fca", "standard")) -> list[dict]:
     """Whole ``doa estimate`` process (``--jobs 1``, one controller) vs the plain loop on its rays.
 
     The plain loop is timed on ``plain_rays`` rays per fault (spread over the grid) and extrapolated to
@@ -150,7 +151,7 @@ def plain_vs_process(faults=("none", "tighter", "stuck"), n_dirs: int = 14, tol:
     pick = D[:: max(1, len(D) // plain_rays)][:plain_rays]
     out = []
     with tempfile.TemporaryDirectory() as tmp:
-        for c in ("fca", "standard"):
+        for c in controllers:
             plain = sum(plain_seconds_per_ray(plant, f, c, pick, tol, steps) for f in faults) / len(faults)
             args = ["estimate", "--plant", "mimo2x5", *[a for f in faults for a in ("--fault", f)],
                     "--controller", c, "--rays", f"grid:{n_dirs}", "--tol", str(tol), "--jobs", "1",
