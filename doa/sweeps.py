@@ -13,10 +13,16 @@ explicit list::
     N = [3, 5, 8, 10, 15, 20]
     # or, instead of [sweep.grid]:  points = [{N = 3, Q_scale = 2.0}, {N = 10}]
 
-Parameters (:data:`SWEEP_PARAMS`): controller parameters ``N``, ``Q_scale``, ``R_scale`` (both
-controllers), ``W_p`` (FCA-MPC's allocator weight: m positive diagonal entries, or an m×m matrix) and
+Parameters (:data:`SWEEP_PARAMS`): controller parameters ``N``, ``Q_scale``, ``R_scale``, ``max_iter``
+(both controllers; ``max_iter`` a solver budget in piqp iterations per sample, or ``"exact"`` for exact
+solves), ``W_p`` (FCA-MPC's allocator weight: m positive diagonal entries, or an m×m matrix) and
 ``target`` (standard MPC's steady-state target, ``steady`` or ``zero``); fault parameters of
-:mod:`doa.faultparams` (``stuck_actuator``, ``stuck_position``, ``limit_scale``).
+:mod:`doa.faultparams` (``stuck_actuator``, ``stuck_position``, ``limit_scale``,
+``effectiveness_actuator``, ``effectiveness``); what the controller knows (:data:`BELIEF_PARAMS`:
+``believed``, a fault of the plant, derived by the point's fault parameters when it is one of the job's
+faults, and ``detection_delay``, samples; the :class:`~doa.batch.EstimateConfig` fields of those names).
+A parameter enters a run's configuration hash only when it is set, so sweeps that do not use the newer
+parameters keep their hashes (and their stored rows).
 
 Every (point, controller) is one :func:`doa.batch.estimate` with only the parameters that controller
 accepts, in its own results file ``<out>.runs/<controller>-<digest>.parquet``; its configuration hash covers
@@ -31,9 +37,7 @@ holds every row with one column per swept parameter, and the metadata ``doa.swee
 from __future__ import annotations
 
 import hashlib
-import itertools
 import json
-import math
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -41,26 +45,25 @@ from typing import Callable
 
 import numpy as np
 import pandas as pd
-import pyarrow as pa
 
 from ._version import __version__
-from .batch import BELIEF_COLUMNS, EstimateConfig, estimate
+from .batch import BELIEF_COLUMNS, EstimateConfig, belief_args, estimate
 from .closedloop import ClosedLoop
 from .errors import FaultError, JobError
-from .faultparams import FAULT_PARAMS, apply_fault_params, check_fault_params
+from .faultparams import FAULT_PARAMS, apply_fault_params
 from .jobs import ESTIMATE_KEYS, JOB_KINDS, estimate_config
 from .plant import load_plant
 from .results import read_results, schema, to_table, write_atomic
+from .sweep_points import (  # noqa: F401  (re-exported: the sweep parameters live there)
+    BELIEF_PARAMS,
+    COLUMN_TYPES,
+    CONTROLLER_PARAMS,
+    EXACT,
+    SWEEP_PARAMS,
+    check_value,
+    expand,
+)
 from .worker import params_for
-
-# sweepable controller parameters and the controllers that take them (the README's table); which ones a
-# controller really receives is read from its signature (doa.worker.params_for)
-BOTH = ("fca", "standard")
-CONTROLLER_PARAMS = {"N": BOTH, "Q_scale": BOTH, "R_scale": BOTH, "W_p": ("fca",), "target": ("standard",)}
-SWEEP_PARAMS = (*CONTROLLER_PARAMS, *FAULT_PARAMS)
-COLUMN_TYPES = {"N": pa.int64(), "Q_scale": pa.float64(), "R_scale": pa.float64(), "W_p": pa.string(),
-                "target": pa.string(), "stuck_actuator": pa.int64(), "stuck_position": pa.float64(),
-                "limit_scale": pa.float64()}
 
 
 @dataclass(frozen=True)
@@ -85,71 +88,11 @@ class Run:
 # ------------------------------------------------------------------------------------------ points
 
 
-def _positive(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
-
-
-def check_value(name: str, value, m: int) -> None:
-    """Validate one swept value (``m`` actuators) with the bad value in the message."""
-    if name not in SWEEP_PARAMS:
-        raise JobError(f"unknown sweep parameter {name!r}; valid: {', '.join(SWEEP_PARAMS)}")
-    if name == "N" and not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
-        raise JobError(f"sweep parameter N: got {value!r}, expected a positive integer horizon")
-    if name in ("Q_scale", "R_scale") and not _positive(value):
-        raise JobError(f"sweep parameter {name}: got {value!r}, expected a positive finite scale")
-    if name == "target" and value not in ("steady", "zero"):
-        raise JobError(f"sweep parameter target: got {value!r}, expected one of steady, zero")
-    if name == "W_p":
-        W = np.asarray(value, dtype=object)
-        ok = W.shape in ((m,), (m, m)) and all(_positive(w) or (W.ndim == 2 and isinstance(w, (int, float))
-                                                                and not isinstance(w, bool)) for w in W.flat)
-        if ok and W.ndim == 2:
-            Wf = W.astype(float)
-            ok = np.allclose(Wf, Wf.T) and np.linalg.eigvalsh(Wf).min() > 0
-        if not ok:
-            raise JobError(f"sweep parameter W_p: got {value!r}, expected {m} positive diagonal weights "
-                           f"or a symmetric positive definite {m}x{m} matrix")
-    if name in FAULT_PARAMS:
-        check_fault_params({name: value}, m)
-
-
-def expand(grid: dict | None, points: list | None, m: int) -> tuple[tuple[str, ...], tuple[dict, ...]]:
-    """Parameter names and points of a sweep: the Cartesian product of ``grid`` or the list ``points``."""
-    valid = ", ".join(SWEEP_PARAMS)
-    if grid is not None and points is not None:
-        raise JobError("a sweep takes either [sweep.grid] (Cartesian product) or points = [...], not both")
-    if grid is not None:
-        if not isinstance(grid, dict) or not grid:
-            raise JobError(f"empty sweep: [sweep.grid] names no parameter; valid: {valid}")
-        for name, values in grid.items():
-            if name not in SWEEP_PARAMS:
-                raise JobError(f"unknown sweep parameter {name!r}; valid: {valid}")
-            if not isinstance(values, list) or not values:
-                raise JobError(f"empty sweep: parameter {name!r} needs a non-empty list of values, "
-                               f"got {values!r}")
-        names = tuple(grid)
-        pts = tuple(dict(zip(names, combo, strict=True)) for combo in itertools.product(*grid.values()))
-    elif points is not None:
-        if not isinstance(points, list) or not points or not all(isinstance(p, dict) and p for p in points):
-            raise JobError("empty sweep: points must be a non-empty list of tables of parameters; "
-                           f"valid: {valid}")
-        names = tuple(dict.fromkeys(k for p in points for k in p))
-        pts = tuple(dict(p) for p in points)
-    else:
-        raise JobError(f"empty sweep: give [sweep.grid] or points = [...]; valid parameters: {valid}")
-    for p in pts:
-        for name, value in p.items():
-            check_value(name, value, m)
-    keys = [json.dumps(p, sort_keys=True) for p in pts]
-    if len(set(keys)) != len(keys):
-        dup = next(k for k in keys if keys.count(k) > 1)
-        raise JobError(f"sweep point {dup} appears twice")
-    return names, pts
-
-
 def _controller_params(point: dict, base: dict, controller: str) -> dict:
     """Select what ``controller`` accepts of the base parameters and the point (the point wins)."""
     merged = {**base, **{k: v for k, v in point.items() if k in CONTROLLER_PARAMS}}
+    if merged.get("max_iter") == EXACT:
+        del merged["max_iter"]  # exact solves: the parameter left out, as in a plain estimate
     out = params_for(controller, merged)  # from the controller's signature, as a plain estimate does
     if "W_p" in out and np.ndim(out["W_p"]) == 1:
         out["W_p"] = np.diag(np.asarray(out["W_p"], dtype=float)).tolist()
@@ -171,19 +114,23 @@ def plan(sweep: Sweep) -> list[Run]:
     for i, point in enumerate(sweep.points):
         fp = {k: v for k, v in point.items() if k in FAULT_PARAMS}
         plant = apply_fault_params(plant0, fp, faults)
+        belief = {k: v for k, v in point.items() if k in BELIEF_PARAMS}
         for c in base.controllers:
             params = _controller_params(point, base.params, c)
+            cfg = replace(base, controllers=(c,), params=params, fault_params=fp, **belief)
             feasible, bad = [], []
             for f in faults:
                 try:
-                    ClosedLoop(plant, f, c, params, base.max_steps)
+                    ClosedLoop(plant, f, c, params, base.max_steps, **belief_args(cfg))
                     feasible.append(f)
                 except FaultError as exc:
                     bad.append((f, str(exc)))
-            tag = json.dumps({"c": c, "params": params, "fault_params": fp, "faults": feasible},
-                             sort_keys=True)
-            digest = hashlib.sha256(tag.encode()).hexdigest()[:16]
-            cfg = replace(base, faults=tuple(feasible), controllers=(c,), params=params, fault_params=fp,
+            key = {"c": c, "params": params, "fault_params": fp, "faults": feasible}
+            set_belief = belief_args(cfg, only_set=True)
+            if set_belief:  # only when set: the run files of sweeps without it keep their names
+                key["belief"] = set_belief
+            digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+            cfg = replace(cfg, faults=tuple(feasible),
                           out=str(out.parent / f"{out.name}.runs" / f"{c}-{digest}.parquet"))
             runs.append(Run(i, c, cfg, tuple(bad)))
     return runs
@@ -197,6 +144,8 @@ def _column_value(name: str, value):
         return None
     if name == "W_p":
         return json.dumps(value)
+    if name == "max_iter":
+        return str(value)  # a budget or "exact"
     return value
 
 
@@ -223,9 +172,13 @@ def run_sweep(sweep: Sweep, on_run: Callable[[int, int, Run, dict], None] | None
     frames, infeasible, done_hashes, computed = [], [], {}, 0
     for k, run in enumerate(runs):
         point = sweep.points[run.point]
-        cols = {name: _column_value(name, point.get(name)) for name in sweep.names}
+        # believed and detection_delay are columns of every row already (the estimate writes them)
+        cols = {name: _column_value(name, point.get(name)) for name in sweep.names
+                if name not in BELIEF_PARAMS}
         for fault, reason in run.infeasible:
-            infeasible.append({**cols, "fault": fault, "controller": run.controller, "reason": reason})
+            known = {"believed": run.config.believed or fault, "detection_delay": run.config.detection_delay}
+            infeasible.append({**cols, **{k: known[k] for k in sweep.names if k in BELIEF_PARAMS},
+                               "fault": fault, "controller": run.controller, "reason": reason})
         info = {"computed": 0, "rows": 0, "wall_s": 0.0}
         if run.config.faults:
             seen = []
@@ -253,6 +206,7 @@ def run_sweep(sweep: Sweep, on_run: Callable[[int, int, Run, dict], None] | None
               "rays": base.rays if not base.directions else "directions", "outputs": list(base.outputs),
               "tol": base.tol,
               "seed": base.seed, "max_steps": base.max_steps, "r_cap": base.r_cap, "params": base.params,
+              **belief_args(base, only_set=True),  # only when set: older sweeps keep their hash
               "names": list(sweep.names), "points": list(sweep.points),
               "runs": sorted(done_hashes.values())}
     text = json.dumps(record, sort_keys=True, default=str)
@@ -290,9 +244,9 @@ def sweep_from_table(table: dict, p: Path, **overrides) -> tuple[Sweep, str | No
         base, figures = estimate_config(rest, p, **overrides)
     except JobError as exc:  # same keys as [estimate]: name the table this job uses
         raise JobError(str(exc).replace("[estimate]", "[sweep]").replace("'estimate.", "'sweep.")) from None
-    m = load_plant(base.plant).m
+    plant = load_plant(base.plant)
     try:
-        names, points = expand(table.get("grid"), table.get("points"), m)
+        names, points = expand(table.get("grid"), table.get("points"), plant.m, tuple(plant.faults))
     except JobError as exc:
         raise JobError(f"{p}: {exc}") from None
     return Sweep(base, names, points), figures

@@ -24,7 +24,8 @@ def test_cartesian_product_in_the_order_written():
 
 @pytest.mark.parametrize("grid, points, match", [
     ({"horizon": [3]}, None, r"unknown sweep parameter 'horizon'; valid: N, Q_scale, R_scale, W_p, target, "
-                             r"stuck_actuator, stuck_position, limit_scale"),
+                             r"max_iter, stuck_actuator, stuck_position, limit_scale, effectiveness_actuator, "
+                             r"effectiveness, believed, detection_delay$"),
     ({}, None, "empty sweep.*valid: N, Q_scale"),
     ({"N": []}, None, "empty sweep: parameter 'N'"),
     (None, [], "empty sweep.*valid: N"),
@@ -37,10 +38,23 @@ def test_cartesian_product_in_the_order_written():
     ({"stuck_actuator": [6]}, None, r"stuck_actuator: got 6, expected an actuator index in 1..5"),
     ({"limit_scale": [0.0]}, None, "limit_scale: got 0.0"),
     ({"N": [3, 3]}, None, "appears twice"),
+    ({"max_iter": [0]}, None, "max_iter: got 0, expected a positive integer number of QP iterations per "
+                              "sample or 'exact'"),
+    ({"max_iter": ["fast"]}, None, "max_iter: got 'fast'"),
+    ({"max_iter": [2.5]}, None, "max_iter: got 2.5"),
+    ({"detection_delay": [-1]}, None, "detection_delay: got -1, expected a non-negative integer"),
+    ({"detection_delay": [1.5]}, None, "detection_delay: got 1.5"),
+    ({"detection_delay": [True]}, None, "detection_delay: got True"),
+    ({"believed": ["stuk"]}, None, "believed: got 'stuk', expected one of none, stuck"),
+    ({"believed": [3]}, None, "believed: got 3, expected one of none, stuck"),
+    ({"effectiveness": [1.5]}, None, r"effectiveness: got 1.5, expected an effectiveness gain in \[0, 1\]"),
+    ({"effectiveness_actuator": [2]}, None, "effectiveness_actuator: got 2 without effectiveness"),
 ])
 def test_bad_sweeps_are_clear_errors(grid, points, match):
-    with pytest.raises(JobError, match=match):
-        expand(grid, points, m=5)
+    """Each bad sweep is a one-line error naming the parameter, the value and what was expected."""
+    with pytest.raises(JobError, match=match) as exc:
+        expand(grid, points, m=5, fault_names=("none", "stuck"))
+    assert "\n" not in str(exc.value)
 
 
 def test_fault_parameters_derive_the_fault(mimo):
@@ -185,3 +199,122 @@ def test_sweep_job_reports_through_its_callback_and_prints_nothing(tmp_path, sca
     assert {p.name for p in res.figures} == {"lim-vs-limit_scale.png", "lim-vs-limit_scale.svg", "lim-summary.md"}
     assert all(p.parent == tmp_path / "out" for p in res.figures)  # beside the results file
     assert list(res.summary.columns[:3]) == ["limit_scale", "fault", "controller"]
+
+
+# ------------------------------------------------------------------ what the controller knows, budgets, gains
+
+WEAK = '[faults.weak]\ndescription = "actuator 2 at half effectiveness"\neffectiveness = [1.0, 0.5, 1.0]\n'
+ROW = ["fault", "controller", "ray", "r_lo", "r_hi", "r_ncr", "status", "n_sims", "n_steps", "n_bisect",
+       "believed", "detection_delay"]
+
+
+@pytest.fixture
+def knowing(tmp_path, scalar_plant_file):
+    """``(sweep(grid, points, faults), plain(**config))`` on the scalar plant with a fault ``weak`` too."""
+    from doa import EstimateConfig, estimate
+
+    plant = scalar_plant_file(lam=1.5, N=5, Q=10.0)
+    plant.write_text(plant.read_text() + WEAK)
+    dirs = tmp_path / "dirs.csv"
+    dirs.write_text("1\n-1\n")
+    common = {"plant": str(plant), "directions": str(dirs), "tol": 1e-3, "jobs": 1}
+
+    def sweep(grid=None, points=None, faults=("weak",)):
+        table = {**common, "faults": list(faults), "out": str(tmp_path / "sweep.parquet")}
+        table.update({"grid": grid} if grid is not None else {"points": points})
+        return run_sweep(sweep_from_table(table, tmp_path / "job.toml")[0])
+
+    def plain(name="plain", **kw):
+        return estimate(EstimateConfig(**{**common, "out": str(tmp_path / f"{name}.parquet"), **kw}))
+
+    return sweep, plain
+
+
+def _rows(df):
+    return df[ROW].reset_index(drop=True)
+
+
+def test_each_sweep_point_equals_a_plain_estimate_with_its_settings(knowing):
+    """Delay, budget, belief and gain reach the estimate exactly as the estimate's own options do."""
+    sweep, plain = knowing
+    points = [{"detection_delay": 3}, {"max_iter": 4}, {"believed": "none"},
+              {"effectiveness": 0.25, "believed": "none"}, {"max_iter": "exact"}]
+    df = sweep(points=points)
+    assert df.attrs["sweep_params"] == ["detection_delay", "max_iter", "believed", "effectiveness"]
+    same = [(df.detection_delay == 3, plain("d", faults=("weak",), detection_delay=3)),
+            (df.max_iter == "4", plain("b", faults=("weak",), params={"max_iter": 4})),
+            ((df.believed == "none") & df.effectiveness.isna(), plain("w", faults=("weak",), believed="none")),
+            (df.effectiveness == 0.25, plain("e", faults=("weak",), believed="none",
+                                             fault_params={"effectiveness": 0.25})),
+            (df.max_iter == "exact", plain("x", faults=("weak",)))]
+    for mask, ref in same:
+        assert mask.sum() == 4 and _rows(df[mask]).equals(_rows(ref))
+    assert (df[df.max_iter == "4"].status == "ok_simulated").all()  # budgeted: verdicts by simulation
+    assert (df[df.believed == "none"].believed == "none").all() and df.detection_delay.dtype == np.int64
+    # the settings matter here (else the comparison above could not fail)
+    exact = df[df.max_iter == "exact"].r_lo.to_numpy()
+    for mask, _ in same[:4]:
+        assert not np.array_equal(df[mask].r_lo.to_numpy(), exact) or \
+            not np.array_equal(df[mask].n_steps.to_numpy(), df[df.max_iter == "exact"].n_steps.to_numpy())
+
+
+def test_detection_delay_zero_is_no_delay_with_the_same_hash(knowing):
+    """``detection_delay = 0`` is the estimate of instant knowledge: same rows, same configuration hash."""
+    sweep, plain = knowing
+    df = sweep(grid={"detection_delay": [0, 2]}, faults=("stuck",))
+    ref = plain(faults=("stuck",))
+    assert _rows(df[df.detection_delay == 0]).equals(_rows(ref))
+    for c in ("fca", "standard"):  # each run of K = 0 is the plain estimate of its controller, same hash
+        assert plain(c, faults=("stuck",), controllers=(c,)).attrs["config_hash"] in df.attrs["config"]["runs"]
+    late = df[df.detection_delay == 2]
+    assert (late.n_steps.to_numpy() != ref.n_steps.to_numpy()).any()  # the delay changes the runs
+
+
+def test_gain_one_is_the_nominal_fault_and_a_gain_is_the_plant_files_fault(knowing):
+    """``effectiveness = 1`` turns ``weak`` back into ``none``; 0.5 is ``weak`` itself (same rows)."""
+    sweep, plain = knowing
+    df = sweep(grid={"effectiveness": [1.0, 0.5, 0.0]})
+    cols = [c for c in ROW if c not in ("fault", "believed")]
+    nominal, weak = plain("n", faults=("none",)), plain("k", faults=("weak",))
+    assert df[df.effectiveness == 1.0][cols].reset_index(drop=True).equals(nominal[cols])
+    assert _rows(df[df.effectiveness == 0.5]).equals(_rows(weak))
+    assert (nominal.r_ncr.to_numpy() > weak.r_ncr.to_numpy()).all()  # the gain matters: v in [-3, 3] vs 2.5
+    lost = df[df.effectiveness == 0.0]  # actuator 2 lost: v in [-2, 2], the NCR of x+ = 1.5 x + v is |x| < 4
+    np.testing.assert_allclose(lost.r_ncr.to_numpy(), 4.0, rtol=1e-5)
+
+
+def test_belief_and_budget_columns_and_infeasible_points(knowing):
+    """Swept belief columns keep the results' types; infeasible points carry their belief values."""
+    sweep, _ = knowing
+    df = sweep(grid={"limit_scale": [1.0, 0.2], "detection_delay": [0, 1]}, faults=("stuck",))
+    stored = read_sweep(df.attrs["path"])
+    assert stored.detection_delay.dtype == np.int64 and stored.attrs["sweep_params"] == ["limit_scale",
+                                                                                        "detection_delay"]
+    bad = stored.attrs["infeasible"]
+    assert sorted((b["detection_delay"], b["controller"]) for b in bad) == [(0, "fca"), (0, "standard"),
+                                                                            (1, "fca"), (1, "standard")]
+    from doa.metrics import summarize
+
+    table = summarize(stored, bad)
+    assert list(table.columns[:4]) == ["limit_scale", "detection_delay", "fault", "controller"]
+    assert table.note.fillna("").str.startswith("infeasible").sum() == 4
+
+
+def test_sweeps_without_the_new_parameters_keep_their_run_names_and_hashes():
+    """The run files of jobs/horizon-sweep.toml are named as before (the belief enters only when set)."""
+    import hashlib
+
+    from doa.batch import prepare
+    from doa.jobs import read_job
+    from doa.sweeps import plan
+
+    from .conftest import REPO
+
+    sweep, _ = sweep_from_table(*read_job(REPO / "jobs/horizon-sweep.toml")[1:])
+    for run in plan(sweep)[:4]:
+        legacy = json.dumps({"c": run.controller, "params": run.config.params, "fault_params": {},
+                             "faults": list(run.config.faults)}, sort_keys=True)
+        digest = hashlib.sha256(legacy.encode()).hexdigest()[:16]
+        assert run.config.out.endswith(f"{run.controller}-{digest}.parquet")
+        record = prepare(run.config).record
+        assert not {"believed", "detection_delay", "rates"} & set(record)
