@@ -1,18 +1,29 @@
-"""The paper's §4 claims, each judged from the measured tables of the report (data in, verdicts out).
+"""Every claim of the paper (abstract, §1, §3.3, §4, §5), judged from the measurements, with its margin.
 
-:func:`claims` takes the scenario tables of Examples 1 and 2 (:func:`doa.scenarios.scenario_tables`) and
-the :func:`doa.metrics.summarize` table of the Figs. 10-12 estimate, and returns one :class:`Claim` per
-statement of the paper with what was measured; :mod:`doa.report` prints them as its claims table.
+Data in, verdicts out.  :class:`Evidence` bundles what the report measured: the scenario tables of Examples 1
+and 2 at the paper's point and at the factor-2 neighbours of their scalar (x0 ×½ and ×2, reference period
+×½ and ×2), the margin results (:mod:`doa.margins`), the Figs. 10-12 estimates (slice, projection, matched
+weight) and the sweeps.  :func:`claims` returns one :class:`Claim` per statement of the paper:
+
+* ``verdict`` — ``yes`` / ``no`` / ``partly`` at the paper's point (the report's Examples as run);
+* ``margin`` — the parameter range over which that verdict holds, read from the margin results (the
+  threshold where a method's verdict flips) or from the factor-2 runs and the sweeps;
+* ``fragile`` — the verdict flips within a factor 2 of the chosen point (a margin row flagged ``fragile``,
+  or a different verdict at ×½ or ×2); ``None`` when the claim has no scalar to vary (a property that
+  holds by construction).
+
+:func:`summary` writes the report's summary sentence from the table (counts, fragile rows), never the
+reverse.  The claims themselves are in :mod:`doa.claims_examples` (Examples 1-2) and
+:mod:`doa.claims_domain` (domains of attraction and the abstract's general statements).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+import numpy as np
 import pandas as pd
-
-from .metrics import shoelace
 
 
 def fmt(v, digits=4) -> str:
@@ -26,140 +37,164 @@ def fmt(v, digits=4) -> str:
 
 @dataclass
 class Claim:
-    """One claim of the paper's §4 and what we measured."""
+    """One claim of the paper, the verdict at its point, what was measured and the margin of the verdict."""
 
     where: str
     claim: str
-    reproduced: str  # "yes" | "no" | "partly"
+    verdict: str  # "yes" | "no" | "partly"
     measured: str
+    margin: str
+    fragile: bool | None = None
     note: str = ""
 
+    @property
+    def reproduced(self) -> str:
+        """The verdict (the name the first claims table used)."""
+        return self.verdict
 
-def _row(tab: pd.DataFrame, key: str) -> pd.Series:
+
+@dataclass
+class Evidence:
+    """What the claims are judged from (every field computed by the report from stored results).
+
+    ``ex1`` maps an x0 scale (0.5, 1, 2) to the Example 1 tables (``scenario_tables``: keys "1", "2", "3");
+    ``ex2`` a reference period (s) to the Example 2 table (key "E2"); ``stuck5`` the Table 3 of the -5° run;
+    ``margins`` the rows of every margin file; ``slice``/``projection`` the Figs. 10-12 estimates with the
+    matched-weight FCA-MPC as controller ``fca-lq``; ``sweeps`` the summaries of the horizon and stuck sweeps;
+    ``volumes`` vol(P)/vol(AMS); ``regions`` the Fig. 9 polygons.
+    """
+
+    ex1: dict
+    ex2: dict
+    margins: pd.DataFrame
+    stuck5: pd.DataFrame | None = None
+    slice: pd.DataFrame | None = None
+    projection: pd.DataFrame | None = None
+    sweeps: dict = field(default_factory=dict)
+    volumes: pd.DataFrame | None = None
+    regions: list = field(default_factory=list)
+    point_x0: float = 1.0
+    point_period: float = 20.0
+
+
+def row(tab: pd.DataFrame, key: str) -> pd.Series:
+    """Return the row of method ``key`` in a scenario table."""
     return tab[tab.key == key].iloc[0]
 
 
-def claims(tabs1: dict, tab2: pd.DataFrame, slow: pd.DataFrame, doa: pd.DataFrame,
-           stuck5: pd.DataFrame | None = None, est: pd.DataFrame | None = None) -> list[Claim]:
-    """Judge the paper's §4 claims from the measured tables (``stuck5``: Table 3 of the -5° run).
+# ------------------------------------------------------------------------------------------ margins
 
-    ``doa`` is the :func:`doa.metrics.summarize` table of the Figs. 10-12 estimate ``est``.
-    """
-    return [*_example1_claims(tabs1, stuck5), *_example2_claims(tab2, slow), *_domain_claims(doa, est)]
-
-
-def _example1_claims(tabs1: dict, stuck5: pd.DataFrame | None) -> list[Claim]:
-    out = []
-    t1, t2, t3 = tabs1["1"], tabs1["2"], tabs1["3"]
-    segs = {"fault-free": t1, "tighter": t2, "stuck": t3}
-
-    def st(key):
-        return ", ".join(f"{n}: {_row(t, key).stability}" for n, t in segs.items())
-
-    ok = all(_row(t, "standard").stability == "stable" for t in segs.values())
-    out.append(Claim("§4.1, Fig. 2", "MPC without control allocation keeps stability in all three conditions",
-                     "yes" if ok else "no", st("standard")))
-    ok = all(_row(t, "fca").stability == "stable" for t in segs.values())
-    out.append(Claim("§4.1, Fig. 3", "FCA-MPC keeps stability in all three conditions", "yes" if ok else "no",
-                     st("fca")))
-    worse = [float(_row(t, "fca").J_s) >= float(_row(t, "standard").J_s) for t in segs.values()]
-    out.append(Claim("§4.1, Tables 1-3",
-                     "FCA-MPC has a slightly worse cost than standard MPC (J_s FCA ≥ standard)",
-                     "yes" if all(worse) else ("partly" if any(worse) else "no"),
-                     ", ".join(f"{n}: {fmt(float(_row(t, 'fca').J_s) / float(_row(t, 'standard').J_s), 3)}×"
-                               for n, t in segs.items()) + " (J_s FCA / standard)"))
-    for n, t, where in (("tighter", t2, "Table 2"), ("stuck", t3, "§4.1, Fig. 4(a), Table 3")):
-        s = _row(t, "qp").stability
-        sens = (f"; stuck at −5° instead (`example1-admire-stuck5`): {_row(stuck5, 'qp').stability}"
-                if n == "stuck" and stuck5 is not None else "")
-        note = ("the actuator sticks at its position at t = 50 s, which is ≈ 0 after the transient of the "
-                "30 s reset has decayed; with three healthy actuators for three virtual controls the QP "
-                "allocator can still produce the small v the regulator asks for" if n == "stuck" else "")
-        out.append(Claim(where, f"Unconstrained MPC + QP is unstable in the {n} condition"
-                         + (" (loses stability after the actuator sticks)" if n == "stuck" else ""),
-                         "yes" if s == "unstable" else "no", f"{n}: {s}" + sens, note))
-    dq = max(float(_row(t, "qp").max_v_discrepancy) for t in segs.values())
-    df_ = max(float(_row(t, "fca").max_v_discrepancy) for t in segs.values())
-    out.append(Claim("§4.1, Fig. 4(b)",
-                     "Unconstrained MPC + QP shows a discrepancy between desired and produced v; "
-                     "FCA-MPC none", "yes" if dq > 1e-6 and df_ < 1e-9 else "no",
-                     f"max ‖v_d − Bu‖∞: QP {fmt(dq)}, FCA {fmt(df_)}"))
-    js = [float(_row(t1, k).J_s) for k in ("standard", "fca", "qp")]
-    spread = max(js) / min(js) - 1
-    out.append(Claim("§4.1", "In fault-free operation all strategies have the same performance "
-                     "(paper: 5.61-5.71, spread 1.8%)", "yes" if spread < 0.05 else "no",
-                     f"J_s {', '.join(fmt(j) for j in js)}: spread {100 * spread:.1f}%"))
-    inc = [float(_row(t2, k).J_s) > float(_row(t1, k).J_s) for k in ("standard", "fca")]
-    out.append(Claim("§4.1", "Tightening the range increases J_s (standard and FCA)",
-                     "yes" if all(inc) else "no",
-                     ", ".join(f"{k}: {fmt(float(_row(t2, k).J_s) / float(_row(t1, k).J_s), 3)}×"
-                               for k in ("standard", "fca"))))
-    faster = [float(_row(t, "fca").median_us) < float(_row(t, "standard").median_us) for t in segs.values()]
-    out.append(Claim("§4.1", "FCA-MPC needs less computation time than standard MPC",
-                     "yes" if all(faster) else ("partly" if any(faster) else "no"),
-                     ", ".join(f"{n}: {fmt(float(_row(t, 'fca').median_us), 3)} vs "
-                               f"{fmt(float(_row(t, 'standard').median_us), 3)} µs" for n, t in segs.items()),
-                     "medians of the controller step on this machine (both QPs on piqp with the exact "
-                     "active-set cache); the margin is a few per cent: both steps are dominated by the same "
-                     "Python overhead, not by the QP dimension (2N vs 5N variables)"))
-    return out
+SCALAR_TEXT = {
+    "x0_scale": "x0 ×",
+    "limit_scale": "limits ×",
+    "stuck_position": "stuck at",
+    "event_time": "stick at",
+    "ref_period": "period",
+    "ref_radius": "radius",
+}
 
 
-def _example2_claims(tab2: pd.DataFrame, slow: pd.DataFrame) -> list[Claim]:
-    r = {k: tab2[tab2.key == k].iloc[0] for k in tab2.key}
-    sl = {k: slow[slow.key == k].iloc[0] for k in slow.key}
-    gap = {k: float(r[k].max_v_discrepancy) for k in ("dqp-eq32", "dfca-eq32", "dfca-eq33")}
-    js = {k: float(r[k].J_s) for k in ("dqp-eq32", "dfca-eq32")}
-    return [
-        Claim("§4.2, Fig. 6(b)", "Dynamic QP allocation: discrepancy between desired and actual v (eq. 32)",
-              "yes" if gap["dqp-eq32"] > 1e-6 else "no", f"max ‖v_d − Bu‖∞ = {fmt(gap['dqp-eq32'])}"),
-        Claim("§4.2, Fig. 7(b)", "Dynamic FCA: no mismatch between desired and actual v",
-              "yes" if max(gap["dfca-eq32"], gap["dfca-eq33"]) < 1e-9 else "no",
-              f"max ‖v_d − Bu‖∞ = {fmt(gap['dfca-eq32'])} (eq. 32), {fmt(gap['dfca-eq33'])} (eq. 33)"),
-        Claim("§4.2, Fig. 7(a)", "Dynamic FCA improves the transient response over dynamic QP (eq. 32)",
-              "yes" if js["dfca-eq32"] < js["dqp-eq32"] else "no",
-              f"J_s {fmt(js['dfca-eq32'])} (FCA) vs {fmt(js['dqp-eq32'])} (dynamic QP)"),
-        Claim("§4.2", "With eq. 33, dynamic QP allocation leads to closed-loop instability",
-              "yes" if r["dqp-eq33"].stability == "unstable" else "no",
-              f"{r['dqp-eq33'].stability} (period-80 s reference: {sl['dqp-eq33'].stability})"),
-        Claim("§4.2, Fig. 8", "With eq. 33, dynamic FCA-MPC maintains stability",
-              "yes" if r["dfca-eq33"].stability != "unstable" else "no",
-              f"{r['dfca-eq33'].stability} (period-80 s reference: {sl['dfca-eq33'].stability})",
-              "both schemes fail together on the 20 s circle and succeed together on the 80 s one: "
-              "the rate limits of eq. 33 (≤ 0.0005 N per sample) decide, not the allocator"),
+class Margins:
+    """The margin rows along x0 (or of a scenario) and the extra directions, looked up by scan and method."""
+
+    def __init__(self, df: pd.DataFrame):
+        df = df if len(df) else pd.DataFrame(columns=["margin", "direction", "method", "condition", "seek"])
+        main = df.direction.isna() | (df.direction == "x0")
+        self.main, self.extra = df[main], df[~main]
+
+    def get(self, scan: str, method: str, condition: str | None = None, seek: str | None = None):
+        """Return the row of ``scan`` for ``method`` (and condition, seek), or None."""
+        m = self.main
+        sel = (m.margin == scan) & (m.method == method)
+        if condition is not None:
+            sel &= m.condition == condition
+        if seek is not None:
+            sel &= m.seek == seek
+        hit = m[sel]
+        return hit.iloc[0] if len(hit) else None
+
+    def directions(self, condition: str, method: str) -> np.ndarray:
+        """Thresholds of the extra directions of an x0 scan (NaN where not ok)."""
+        e = self.extra
+        part = e[(e.condition == condition) & (e.method == method)].sort_values("direction")
+        return np.where(part.status == "ok", part.threshold.to_numpy(float), np.nan)
+
+
+def range_text(r) -> str:
+    """Return the range over which a method's verdict holds, e.g. ``x0 × ≤ 1.08``."""
+    if r is None:
+        return "not measured"
+    name = SCALAR_TEXT.get(r.scalar, r.scalar)
+    unit = "" if r.unit in ("× x0", "× limits", "") else f" {r.unit}"
+    if r.status == "beyond_range":
+        return f"{name} {'≤' if r.seek == 'largest' else '≥'} {fmt(r.threshold, 3)}{unit} (end of the range)"
+    if r.status == "fails_everywhere":
+        lo, hi = fmt(r.lo, 3), fmt(r.hi, 3)
+        return f"nowhere in {name} {lo} … {hi}{unit}"
+    if not np.isfinite(r.threshold):
+        return str(r.status).replace("_", " ")
+    op = "≤" if r.seek == "largest" else "≥"
+    extra = "" if r.status == "ok" else f" ({r.status})"
+    return f"{name} {op} {fmt(r.threshold, 3)}{unit}{extra}"
+
+
+def interval_text(rows) -> str:
+    """Return a two-sided holding interval from a (largest, smallest) pair of rows."""
+    big, small = rows
+    if big is None or small is None:
+        return range_text(big or small)
+    name = SCALAR_TEXT.get(big.scalar, big.scalar)
+    unit = "" if big.unit in ("× x0", "× limits", "") else f" {big.unit}"
+    return f"{name} {fmt(small.threshold, 3)} … {fmt(big.threshold, 3)}{unit}"
+
+
+def any_fragile(rows) -> bool | None:
+    """Return True when any row is fragile, None when no row says (all missing or undefined)."""
+    flags = [
+        bool(r.fragile) for r in rows if r is not None and r.fragile is not None and not pd.isna(r.fragile)
     ]
+    return any(flags) if flags else None
 
 
-def _domain_claims(doa: pd.DataFrame, est: pd.DataFrame | None) -> list[Claim]:
-    fca = doa[doa.controller == "fca"].set_index("fault")
-    ratios = {f: float(fca.loc[f, "area_fca_over_standard"]) for f in fca.index}
-    larger = [v > 1 for v in ratios.values()]
-    out = [Claim("§3.3, §4.3, Figs. 10-12",
-                 "FCA enlarges the domain of attraction compared with standard MPC",
-                 "yes" if all(larger) else ("partly" if any(larger) else "no"),
-                 "projected area ratio FCA/standard: "
-                 + ", ".join(f"{f} {fmt(v, 3)}" for f, v in ratios.items()),
-                 "P ⊆ AMS: FCA's null-controllable region is inside standard MPC's (docs/theory.md §4)")]
-    if est is None:
-        return out
-    # compare faults on the rays bounded under every fault and controller
-    bounded = est.groupby("ray").status.apply(lambda s: bool((s == "ok").all()))
-    rays = set(bounded[bounded].index)
-    area = {}
-    for (f, c), part in est[est.ray.isin(rays)].groupby(["fault", "controller"]):
-        part = part.sort_values("theta")
-        area[(f, c)] = shoelace(part[["y_0", "y_1"]].to_numpy())
-    red = [(c, {f: area[(f, c)] / area[("none", c)] for f in ("tighter", "stuck") if (f, c) in area})
-           for c in ("fca", "standard") if ("none", c) in area]
-    smaller = {c: float((est[est.controller == c].pivot_table(index="ray", columns="fault", values="r_lo")
-                         .pipe(lambda w: (w["stuck"] < w["none"])[w.index.isin(rays)])).mean())
-               for c in ("fca", "standard")}
-    ok = all(v < 1 for _, d in red for v in d.values())
-    out.append(Claim("§4.3", "Actuator faults reduce the domain of attraction", "yes" if ok else "no",
-                     "; ".join(f"{c}: " + ", ".join(f"{f}/none {fmt(v, 3)}" for f, v in d.items())
-                               for c, d in red)
-                     + "; rays where the stuck domain is smaller: "
-                     + ", ".join(f"{c} {100 * v:.0f} %" for c, v in smaller.items()),
-                     f"projected areas over the {len(rays)} of {est.ray.nunique()} rays bounded under every "
-                     "fault and controller"))
-    return out
+def factor2(verdicts: dict) -> bool | None:
+    """Fragile from verdicts at the point and its factor-2 neighbours: ``{scale: verdict}``."""
+    vals = [v for v in verdicts.values() if v is not None]
+    return None if len(vals) < 2 else len(set(vals)) > 1
+
+
+def at_scales(verdicts: dict, unit: str = "x0 ×", suffix: str = "") -> str:
+    """``x0 ×0.5: yes, x0 ×1: no, x0 ×2: no`` (the verdict at each measured scale)."""
+    return ", ".join(f"{unit}{fmt(s, 3)}{suffix}: {v}" for s, v in sorted(verdicts.items()))
+
+
+# ------------------------------------------------------------------------------------------ assembly
+
+
+def claims(ev: Evidence) -> list[Claim]:
+    """Judge every claim of the paper from ``ev`` (abstract, §1, §3.3, §4.1-4.3, §5, in the paper's order)."""
+    from .claims_domain import domain_claims, general_claims
+    from .claims_examples import example1_claims, example2_claims
+
+    return [*general_claims(ev), *example1_claims(ev), *example2_claims(ev), *domain_claims(ev)]
+
+
+def summary(rows: list[Claim]) -> str:
+    """Return the report's summary sentence, computed from the claims table."""
+    n = len(rows)
+    count = {v: sum(c.verdict == v for c in rows) for v in ("yes", "partly", "no")}
+    num = {id(c): f"C{i + 1}" for i, c in enumerate(rows)}
+
+    def ids(sel):
+        return ", ".join(num[id(c)] for c in sel) or "none"
+
+    fragile = [c for c in rows if c.fragile]
+    firm_yes = [c for c in rows if c.verdict == "yes" and c.fragile is not True]
+    firm_no = [c for c in rows if c.verdict == "no" and c.fragile is not True]
+    text = (
+        f"Of the paper's {n} claims (C1-C{n} below), {count['yes']} hold at the paper's point, "
+        f"{count['partly']} hold in part and {count['no']} do not; {len(fragile)} of these verdicts are "
+        f"fragile, flipping within a factor 2 of the chosen point ({ids(fragile)}).  Firm (not fragile) "
+        f"confirmations: {len(firm_yes)} ({ids(firm_yes)}); firm refutations: {len(firm_no)} "
+        f"({ids(firm_no)})."
+    )
+    return text

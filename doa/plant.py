@@ -75,6 +75,9 @@ class Plant:
     content_hash: str = ""
     path: str = ""
     notes: dict = field(default_factory=dict)
+    output_units: tuple[str, ...] = ()  # empty: not given (figures then print no unit)
+    actuator_units: tuple[str, ...] = ()
+    virtual_units: tuple[str, ...] = ()
 
     @property
     def n(self) -> int:
@@ -116,7 +119,8 @@ class Plant:
             "name": self.name, "description": self.description, "sampling_time": self.Ts, "path": self.path,
             "A": self.A.tolist(), "Bv": self.Bv.tolist(), "C": self.C.tolist(), "B": self.B.tolist(),
             "state_names": list(self.state_names), "output_names": list(self.output_names),
-            "actuator_names": list(self.actuator_names),
+            "actuator_names": list(self.actuator_names), "output_units": list(self.output_units),
+            "actuator_units": list(self.actuator_units), "virtual_units": list(self.virtual_units),
             "limits": {"lo": self.limits.lo.tolist(), "hi": self.limits.hi.tolist(),
                        "rate": None if self.limits.rate is None else self.limits.rate.tolist()},
             "faults": {f.name: f.to_dict() for f in self.faults.values()},

@@ -33,6 +33,10 @@ TOP_KEYS = {
     "sampling_time": "sampling time Ts in seconds (> 0); the ZOH step of continuous models",
     "output_names": "k names of the outputs `y = C x` (default `y1 … yk`)",
     "actuator_names": "m names of the actuators (default `u1 … um`)",
+    "output_units": ("k units of the outputs, as figures label their axes (`rad`, `rad/s` and `rad/s^2` are "
+                     "drawn in degrees; optional, default none)"),
+    "actuator_units": "m units of the actuator positions (same conventions; optional)",
+    "virtual_units": "d units of the virtual controls `v = B u` (same conventions; optional)",
     "model": "table: the dynamics `x+ = A x + B_v v`, `y = C x` (a `kind` and its keys)",
     "effectiveness": "table: the control effectiveness `v = B u` (a `kind` and its keys)",
     "limits": "table: the nominal actuator limits",
@@ -161,6 +165,17 @@ class FieldReader:
         if len(set(value)) != len(value):
             dup = next(v for v in value if list(value).count(v) > 1)
             self.fail(fieldname, dup, "distinct names")
+        return tuple(value)
+
+    def units(self, value, fieldname: str, count: int) -> tuple[str, ...]:
+        """Return a list of ``count`` unit strings of at most :data:`MAX_NAME` characters (empty allowed)."""
+        if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)):
+            self.fail(fieldname, value, f"a list of {count} unit strings")
+        if len(value) != count:
+            self.fail(fieldname, f"{len(value)} units", f"{count} units")
+        for v in value:
+            if not isinstance(v, str) or len(v) > MAX_NAME:
+                self.fail(fieldname, v, f"a unit string of at most {MAX_NAME} characters")
         return tuple(value)
 
     def matrix(self, value, fieldname: str, shape=None, ndim: int = 2) -> np.ndarray:

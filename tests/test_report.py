@@ -1,4 +1,4 @@
-"""``doa report``: the assumptions table, the volume ratios (theory: P ⊆ AMS), the claims logic, end to end."""
+"""``doa report``: the assumptions table, the volume ratios (P ⊆ AMS), the claims logic, end to end."""
 
 import re
 
@@ -28,34 +28,106 @@ def test_volume_ratios_are_inside_zero_one():
 
 
 def _seg(rows):
-    return pd.DataFrame([dict(key=k, J_s=j, stability=s, max_v_discrepancy=dv, median_us=us)
-                         for k, j, s, dv, us in rows])
+    return pd.DataFrame(
+        [
+            dict(key=k, J_s=j, J_s_partial=np.nan, stability=s, max_v_discrepancy=dv, median_us=us)
+            for k, j, s, dv, us in rows
+        ]
+    )
 
 
-def test_claims_follow_the_measurements():
-    t = {"1": _seg([("standard", 1.0, "stable", 0, 10), ("fca", 1.01, "stable", 0, 9), ("qp", 1.0, "stable", 0.1, 50)]),
-         "2": _seg([("standard", 2.0, "stable", 0, 10), ("fca", 2.1, "stable", 0, 9), ("qp", 9.0, "unstable", 1, 50)]),
-         "3": _seg([("standard", 3.0, "stable", 0, 10), ("fca", 3.1, "stable", 0, 9), ("qp", 5.0, "stable", 1, 50)])}
-    e2 = _seg([("dqp-eq32", 2.0, "bounded", 0.1, 1), ("dfca-eq32", 1.0, "bounded", 0, 1),
-               ("dfca-eq33", 3.0, "stable", 0, 1), ("dqp-eq33", 9.0, "unstable", 2, 1)])
-    doa = pd.DataFrame({"fault": ["none", "none", "stuck", "stuck"], "controller": ["fca", "standard"] * 2,
-                        "area": [2.0, 1.0, 1.0, 0.8], "area_common": [2.0, 1.0, 1.0, 0.8],
-                        "area_fca_over_standard": [2.0, np.nan, 1.25, np.nan]})
-    by = {c.claim: c for c in report.claims(t, e2, e2, doa)}
+def _ex1(qp_tighter="stable", fca_js=1.01):
+    return {
+        "1": _seg(
+            [
+                ("standard", 1.0, "stable", 0, 10),
+                ("fca", fca_js, "stable", 0, 9),
+                ("qp", 1.0, "stable", 0.1, 50),
+            ]
+        ),
+        "2": _seg(
+            [("standard", 2.0, "stable", 0, 10), ("fca", 2.1, "stable", 0, 9), ("qp", 9.0, qp_tighter, 1, 50)]
+        ),
+        "3": _seg(
+            [("standard", 3.0, "stable", 0, 10), ("fca", 3.1, "stable", 0, 9), ("qp", 3.0, "stable", 1, 50)]
+        ),
+    }
+
+
+def _e2(dfca33="stable"):
+    return _seg(
+        [
+            ("dqp-eq32", 2.0, "bounded", 0.1, 1),
+            ("dfca-eq32", 1.0, "bounded", 0, 1),
+            ("dfca-eq33", 1.2, dfca33, 0, 1),
+            ("dqp-eq33", 9.0, "unstable", 2, 1),
+        ]
+    )
+
+
+def _evidence(ex1_double=None):
+    from doa.claims import Evidence
+
+    margins = pd.DataFrame(columns=["margin", "direction", "method", "condition", "seek"])
+    return Evidence(
+        ex1={0.5: _ex1(), 1.0: _ex1(), 2.0: ex1_double or _ex1()},
+        ex2={10.0: _e2(), 20.0: _e2(), 40.0: _e2()},
+        margins=margins,
+    )
+
+
+def test_claims_follow_the_measurements_and_their_factor2_neighbours():
+    from doa.claims import claims, summary
+
+    rows = claims(_evidence())
+    by = {c.claim: c for c in rows}
     find = lambda s: next(c for k, c in by.items() if s in k)  # noqa: E731
-    assert find("unstable in the tighter").reproduced == "yes"
-    assert find("unstable in the stuck").reproduced == "no"
-    assert find("same performance").reproduced == "yes"
-    assert find("enlarges the domain").reproduced == "yes" and "none 2" in find("enlarges the domain").measured
-    assert find("dynamic FCA-MPC maintains stability").reproduced == "yes"
-    assert find("less computation time").reproduced == "yes"
-    doa.loc[doa.fault == "stuck", "area_fca_over_standard"] = 0.5
-    assert {c.claim: c for c in report.claims(t, e2, e2, doa)}[find("enlarges").claim].reproduced == "partly"
+    assert find("unstable in the tighter").verdict == "no"
+    assert find("same performance").verdict == "yes" and find("same performance").fragile is False
+    assert find("dynamic FCA-MPC maintains stability").verdict == "yes"
+    assert find("less computation time").verdict == "yes"
+    assert all(c.margin for c in rows)  # every row has a margin (here: what was measured, or "not measured")
+    # the same claim is fragile when its verdict differs at x0 x2
+    rows2 = claims(_evidence(ex1_double=_ex1(fca_js=1.5)))
+    c2 = next(c for c in rows2 if "same performance" in c.claim)
+    assert c2.verdict == "yes" and c2.fragile is True and "x0 ×2: no" in c2.margin
+    text = summary(rows2)
+    n_yes = sum(c.verdict == "yes" for c in rows2)
+    assert f"{len(rows2)} claims" in text and f"{n_yes} hold at the paper's point" in text
+    assert f"C{rows2.index(c2) + 1}" in text.split("fragile")[1]
+
+
+def test_margin_text_reads_the_rows():
+    from doa.claims import interval_text, range_text
+
+    r = pd.Series(
+        {
+            "scalar": "x0_scale",
+            "unit": "× x0",
+            "status": "ok",
+            "seek": "largest",
+            "threshold": 1.079,
+            "lo": 1.079,
+            "hi": 1.08,
+        }
+    )
+    assert range_text(r) == "x0 × ≤ 1.08"
+    s = r.copy()
+    s.update({"scalar": "stuck_position", "unit": "deg", "seek": "smallest", "threshold": -28.5})
+    big = s.copy()
+    big.update({"seek": "largest", "threshold": 16.0})
+    assert interval_text((big, s)) == "stuck at -28.5 … 16 deg"
+    f = r.copy()
+    f.update({"status": "fails_everywhere", "threshold": np.nan, "lo": 0.0625, "hi": 16.0})
+    assert range_text(f) == "nowhere in x0 × 0.0625 … 16"
 
 
 def _shorten(src, dst, duration, subs=()):
-    text = src.read_text().replace("duration_s = 75.0", f"duration_s = {duration}").replace(
-        "duration_s = 60.0", f"duration_s = {duration}")
+    text = (
+        src.read_text()
+        .replace("duration_s = 75.0", f"duration_s = {duration}")
+        .replace("duration_s = 60.0", f"duration_s = {duration}")
+    )
     for a, b in subs:
         text = text.replace(a, b)
     dst.write_text(text)
@@ -64,35 +136,90 @@ def _shorten(src, dst, duration, subs=()):
 
 def test_report_end_to_end_on_short_runs(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    ex1 = [("t_s = 25.0", "t_s = 1.0"), ("t_s = 30.0", "t_s = 1.5"), ("t_s = 50.0", "t_s = 2.0"),
-           ("t_s = 60.0", "t_s = 2.5"), ("from_s = 25.0", "from_s = 1.0"), ("to_s = 25.0", "to_s = 1.0"),
-           ("from_s = 50.0", "from_s = 2.0"), ("to_s = 50.0", "to_s = 2.0"), ("to_s = 75.0", "to_s = 3.0")]
+    ex1 = [
+        ("t_s = 25.0", "t_s = 1.0"),
+        ("t_s = 30.0", "t_s = 1.5"),
+        ("t_s = 50.0", "t_s = 2.0"),
+        ("t_s = 60.0", "t_s = 2.5"),
+        ("from_s = 25.0", "from_s = 1.0"),
+        ("to_s = 25.0", "to_s = 1.0"),
+        ("from_s = 50.0", "from_s = 2.0"),
+        ("to_s = 50.0", "to_s = 2.0"),
+        ("to_s = 75.0", "to_s = 3.0"),
+    ]
     ex2 = [("to_s = 60.0", "to_s = 3.0")]
-    jobs = (_shorten(REPO / "jobs" / "example1-admire.toml", tmp_path / "e1.toml", 3.0, ex1),
-            _shorten(REPO / "jobs" / "example2-robot.toml", tmp_path / "e2.toml", 3.0, ex2),
-            _shorten(REPO / "jobs" / "example2-robot-slow.toml", tmp_path / "e3.toml", 3.0, ex2),
-            _shorten(REPO / "jobs" / "example1-admire-stuck5.toml", tmp_path / "e4.toml", 3.0, ex1))
+    jobs = (
+        _shorten(REPO / "jobs" / "example1-admire.toml", tmp_path / "e1.toml", 3.0, ex1),
+        _shorten(REPO / "jobs" / "example2-robot.toml", tmp_path / "e2.toml", 3.0, ex2),
+        _shorten(REPO / "jobs" / "example2-robot-slow.toml", tmp_path / "e3.toml", 3.0, ex2),
+        _shorten(REPO / "jobs" / "example1-admire-stuck5.toml", tmp_path / "e4.toml", 3.0, ex1),
+    )
     monkeypatch.setattr(report, "SCENARIO_JOBS", tuple(str(j) for j in jobs))
     monkeypatch.setattr(report, "DOA_JOB", str(REPO / "jobs" / "smoke.toml"))
     sweep = (REPO / "jobs" / "horizon-sweep.toml").read_text()
-    sweep = sweep.replace('rays = "grid:32"', 'rays = "grid:4"').replace('tol = 1e-3', 'tol = 1e-2')
+    sweep = sweep.replace('rays = "grid:32"', 'rays = "grid:4"').replace("tol = 1e-3", "tol = 1e-2")
     sweep = sweep.replace('faults = ["none", "tighter", "stuck"]', 'faults = ["stuck"]')
     sweep = sweep.replace("N = [3, 5, 8, 10, 15, 20]", "N = [5, 10]")
     (tmp_path / "sweep.toml").write_text(sweep)
     monkeypatch.setattr(report, "SWEEP_JOBS", (str(tmp_path / "sweep.toml"),))
+    figs = {}
+    for key, job in report.FIG_JOBS.items():
+        t = (REPO / job).read_text().replace('rays = "grid:64"', 'rays = "grid:4"')
+        t = t.replace('rays = "sphere:64"', 'rays = "sphere:4"').replace("tol = 1e-3", "tol = 1e-2")
+        (tmp_path / f"{key}.toml").write_text(t)
+        figs[key] = str(tmp_path / f"{key}.toml")
+    monkeypatch.setattr(report, "FIG_JOBS", figs)
+    (tmp_path / "m1.toml").write_text(
+        '[margin]\nname = "m1"\nplant = "admire"\nx0_deg = [5.0, 5.0, 20.0, 10.0, 5.0]\n'
+        'controllers = ["fca", "standard"]\ntol = 1e-1\nout = "results/m1.parquet"\n'
+        '[[margin.scan]]\nname = "x0-scale"\nscalar = "x0_scale"\npoint = 1.0\n'
+        'conditions = [{ fault = "none", label = "fault-free" }]\n'
+    )
+    (tmp_path / "m2.toml").write_text(
+        f'[margin]\nname = "m2"\nout = "results/m2.parquet"\n[[margin.scan]]\nname = "x0-scale-per-segment"\n'
+        f'scalar = "x0_scale"\nscenario = "{jobs[0]}"\nsegment = "tighter range"\nrange = [0.25, 4.0]\n'
+        f"point = 1.0\ntol = 0.1\n"
+    )
+    (tmp_path / "m3.toml").write_text(
+        f'[margin]\nname = "m3"\nout = "results/m3.parquet"\n[[margin.scan]]\nname = "ref-period"\n'
+        f'scalar = "ref_period"\nscenario = "{jobs[1]}"\naccept = ["stable", "bounded"]\n'
+        f'range = [2.0, 200.0]\n'
+        f'point = 20.0\nseek = "smallest"\ntol = 0.1\n'
+    )
+    monkeypatch.setattr(report, "MARGIN_JOBS", tuple(str(tmp_path / f"m{i}.toml") for i in (1, 2, 3)))
+    import doa.report_domain as rd
+
+    monkeypatch.setattr(rd, "VALIDATION", {**rd.VALIDATION, "faults": ("stuck",), "rays": 2, "radii": 5})
     res = CliRunner().invoke(app, ["report", "--out", str(tmp_path / "rep" / "REPORT.md")])
     assert res.exit_code == 0, res.output
     text = (tmp_path / "rep" / "REPORT.md").read_text()
-    for needle in ("Table 1", "Table 2", "Table 3", "## Claims", "stuck at −5°", "rays bounded under every fault", "horizon and stuck-position sweeps", "Fig. 9", "Fig. 10", "Fig. 12",
-                   "vol(P)/vol(AMS)", "| where | choice | why |"):
+    for needle in (
+        "Table 1",
+        "Table 2",
+        "Table 3",
+        "## Claims",
+        "stuck at −5°",
+        "exact scaling by 1/2",
+        "no capped ray",
+        "horizon and stuck-position sweeps",
+        "Fig. 9",
+        "Fig. 10",
+        "Fig. 11",
+        "vol(P)/vol(AMS)",
+        "| where | choice | why |",
+        "Non-interval rays",
+        "margin (stable while)",
+        "**Summary.** Of the paper's",
+    ):
         assert needle in text, needle
     for img in re.findall(r"!\[[^]]*\]\(([^)]+)\)", text):
         assert (tmp_path / "rep" / img).is_file(), img
     assert str(tmp_path) not in text  # no machine-specific paths
-    # every markdown table row of the claims section has the five columns
+    # every row of the claims table has its eight columns and a margin
     claims = text.split("## Claims")[1].split("\n## ")[0]
-    rows = [ln for ln in claims.splitlines() if ln.startswith("|")]
-    assert len(rows) > 10 and all(ln.count("|") == 6 for ln in rows)
+    rows = [ln for ln in claims.splitlines() if ln.startswith("| C")]
+    assert len(rows) > 20 and all(ln.count("|") == 9 for ln in rows)
+    assert all(ln.split(" | ")[5].strip() for ln in rows)
 
 
 @pytest.mark.parametrize("cmd", ["report"])
