@@ -152,7 +152,7 @@ def plot_method(df: pd.DataFrame, sc, key: str, title: str | None = None):
     for ax in axes:
         ax.grid(True, alpha=0.3)
         ax.legend(**LEGEND)
-    axes[0].set_title(title or f"{sc.name}: {key} — {verdict(df, sc, key)}", fontsize=10, loc="left", pad=14)
+    axes[0].set_title(title or f"{sc.name}: {key} — {verdict(df, sc, key)}", fontsize=10, loc="left", pad=24)
     fig.tight_layout()
     return fig
 
@@ -209,7 +209,7 @@ def plot_overlay(df: pd.DataFrame, sc, keys=None, title: str = ""):
     axes[-1].set_xlabel("time [s]")
     _events(list(axes), sc)
     axes[0].legend(**LEGEND)
-    axes[0].set_title(title or f"{sc.name}: methods overlaid", fontsize=10, loc="left", pad=14)
+    axes[0].set_title(title or f"{sc.name}: methods overlaid", fontsize=10, loc="left", pad=24)
     fig.tight_layout()
     return fig
 
