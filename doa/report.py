@@ -22,6 +22,7 @@ import pandas as pd
 
 from .atomic import write_text
 from .claims import Evidence, claims, summary
+from .report_knowledge import KNOWLEDGE_JOBS, knowledge_section
 from .report_sections import assumptions_table, volume_ratios
 
 __all__ = ["assumptions_table", "build_report", "claims", "ensure_results", "gather", "volume_ratios"]
@@ -103,7 +104,7 @@ def ensure_results(jobs: int = 2, on_event: Callable[[str, dict], None] | None =
     for key, job in {"figs10-12": DOA_JOB, **FIG_JOBS}.items():
         cfg, _ = estimate_config(*read_job(REPO / job)[1:], jobs=jobs)
         todo.append((key, job, Path(cfg.out), lambda cfg=cfg: estimate(cfg)))
-    for job in SWEEP_JOBS:
+    for job in (*SWEEP_JOBS, *KNOWLEDGE_JOBS.values()):
         sweep, _ = sweep_from_table(*read_job(REPO / job)[1:], jobs=jobs)
         todo.append((Path(job).stem, job, Path(sweep.base.out), lambda sweep=sweep: run_sweep(sweep)))
     for job in MARGIN_JOBS:
@@ -250,5 +251,6 @@ def build_report(
     L += rd.example3_section(ev, figdir, rel)
     L += rd.validation_section(jobs)
     L += rd.sweep_section(paths, figdir, rel)
+    L += knowledge_section(paths, figdir, rel)
     L += rd.closing_sections()
     return write_text(out, "\n".join(L) + "\n")
