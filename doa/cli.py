@@ -46,18 +46,33 @@ def _fail(msg: str) -> None:
 
 
 def handles_errors(fn: Callable) -> Callable:
-    """Turn bad input (DoaError, unreadable/unwritable files) into one line on stderr and exit code 2."""
+    """Turn bad input (DoaError, unreadable/unwritable files) into one line on stderr and exit code 2.
+
+    An estimate stopped by SIGTERM or SIGINT prints one line saying how far it got and exits with
+    ``128 + signal`` (130, 143).
+    """
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
+        from .signals import Interrupted
+
         try:
             return fn(*args, **kwargs)
         except typer.Exit:
             raise
+        except Interrupted as exc:
+            typer.echo(f"doa: {exc}", err=True)
+            raise typer.Exit(exc.exit_code) from None
+        except KeyboardInterrupt:
+            typer.echo("doa: interrupted", err=True)
+            raise typer.Exit(130) from None
         except (DoaError, OSError) as exc:
             if _state["debug"]:
                 raise
-            msg = str(exc) if isinstance(exc, DoaError) else f"{getattr(exc, 'filename', '') or ''}: {exc.strerror or exc}"
+            if isinstance(exc, DoaError):
+                msg = " ".join(str(exc).split())  # one line, whatever the message holds
+            else:
+                msg = f"{getattr(exc, 'filename', '') or ''}: {exc.strerror or exc}"
             _fail(msg)
 
     return wrapper
@@ -204,64 +219,93 @@ def simulate_cmd(
 
 
 def _progress_runner(quiet: bool):
-    """A progress callback: a rich bar with ETA on a terminal, plain periodic lines otherwise."""
-    if quiet:
-        return None, None
-    if sys.stderr.isatty():
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    """Return a progress callback: a rich bar with elapsed time and ETA on a terminal, plain lines otherwise."""
+    from .display import PlainProgress, Rate, rich_progress
 
-        prog = Progress(TextColumn("rays"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[rate]}"),
-                        TimeRemainingColumn(), transient=False)
-        task = {}
+    if quiet:
+        return None, None, None
+    if sys.stderr.isatty():
+        prog, task, rate = rich_progress(), {}, Rate()
 
         def cb(done, total):
+            per_s, _ = rate(done)
             if not task:
                 prog.start()
-                task["id"] = prog.add_task("rays", total=total, rate="")
-                task["t0"], task["d0"] = time.monotonic(), done
-            el = time.monotonic() - task["t0"]
-            rate = (done - task["d0"]) / el if el > 0 else 0.0
-            prog.update(task["id"], completed=done, rate=f"{rate:.1f} rays/s")
+                task["id"] = prog.add_task("rays", total=None, count="", rate="")
+            prog.update(task["id"], count=f"{done}/{total}", rate=f"{per_s:.1f}/s")
 
-        return cb, prog
-    state = {"t": 0.0, "t0": time.monotonic()}
+        def work(done, total):  # the bar and its ETA follow the work (cost units), not the count
+            prog.update(task["id"], completed=done, total=total)
 
-    def plain(done, total):
-        now = time.monotonic()
-        if done == total or now - state["t"] > 10:
-            el = now - state["t0"]
-            typer.echo(f"rays {done}/{total} ({el:.0f} s elapsed)", err=True)
-            state["t"] = now
+        return cb, work, prog
+    plain = PlainProgress()
 
-    return plain, None
+    def lines(done, total):
+        text = plain.line(done, total)
+        if text:
+            typer.echo(text, err=True)
+
+    return lines, plain.work, None
 
 
-def _run_estimate(cfg, figures: Optional[Path], quiet: bool):
+def print_table(df, terminal: bool | None = None) -> None:
+    """Print a summary table.
+
+    On a terminal a rich table at most 100 columns wide (long headers and cells fold); piped or redirected,
+    the Markdown table (as in the files); ``--json`` is for scripts.
+    """
+    import shutil
+
+    from rich.console import Console
+
+    from .display import TABLE_WIDTH, rich_table
+
+    if not (sys.stdout.isatty() if terminal is None else terminal):
+        from .tables import markdown_table
+
+        typer.echo(markdown_table(df).rstrip())
+        return
+    width = min(shutil.get_terminal_size((TABLE_WIDTH, 24)).columns, TABLE_WIDTH)
+    Console(width=width, soft_wrap=False, force_terminal=terminal).print(rich_table(df))
+
+
+def _json_out(data) -> None:
+    typer.echo(json.dumps(data, indent=2, allow_nan=False))
+
+
+def _run_estimate(cfg, figures: Optional[Path], quiet: bool, as_json: bool = False):
     from .batch import estimate
     from .figures import figure_stem, write_figures
-    from .metrics import brief, summarize
-    from .tables import markdown_table
+    from .metrics import brief, summarize, summary_records
 
-    cb, prog = _progress_runner(quiet)
+    cb, work, prog = _progress_runner(quiet)
     t0 = time.perf_counter()
     try:
-        df = estimate(cfg, progress=cb)
+        df = estimate(cfg, progress=cb, work=work, notes=lambda text: typer.echo(f"note: {text}", err=True))
     finally:
         if prog is not None:
             prog.stop()
     wall = time.perf_counter() - t0
-    if not quiet:
-        typer.echo(markdown_table(brief(summarize(df))).rstrip())
+    table = brief(summarize(df))
     if df.attrs.get("replaced"):
         typer.echo(f"note: {df.attrs['path']} held results of another configuration "
                    f"({df.attrs['replaced']}); they were replaced", err=True)
-    typer.echo(f"wrote {df.attrs['path']} ({len(df)} rows, {df.attrs.get('computed', 0)} rays computed, "
-               f"{wall:.1f} s)")
+    written = []
     if figures is not None:
         # named after the results file, so estimates sharing a folder do not overwrite each other's figures
-        for pth in write_figures(df, figures, stem=figure_stem(df.attrs["path"])):
-            if pth.suffix == ".png":
-                typer.echo(f"wrote {pth}")
+        written = [p for p in write_figures(df, figures, stem=figure_stem(df.attrs["path"]))
+                   if p.suffix == ".png"]
+    if as_json:
+        _json_out({"path": df.attrs["path"], "rows": len(df), "computed": df.attrs.get("computed", 0),
+                   "wall_s": round(wall, 3), "config_hash": df.attrs["config_hash"],
+                   "figures": [str(p) for p in written], "summary": summary_records(table)})
+        return df
+    if not quiet:
+        print_table(table)
+    typer.echo(f"wrote {df.attrs['path']} ({len(df)} rows, {df.attrs.get('computed', 0)} rays computed, "
+               f"{wall:.1f} s)")
+    for pth in written:
+        typer.echo(f"wrote {pth}")
     return df
 
 
@@ -285,6 +329,9 @@ def estimate_cmd(
     backend: str = typer.Option("loky", help="loky (local processes) or dask."),
     scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address for --backend dask."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress and no summary table."),
+    force: bool = typer.Option(False, "--force", help="Allow more than 100000 rays and replacing a file "
+                               "that is not a doa estimate results file."),
+    as_json: bool = typer.Option(False, "--json", help="Print the outcome and summary as one JSON object."),
     believed_fault: Optional[str] = typer.Option(None, help="Fault the controllers are designed for "
                                                  "(default: each --fault, instant exact knowledge)."),
     detection_delay: int = typer.Option(0, help="Samples of the 'none' design before the believed one."),
@@ -293,18 +340,16 @@ def estimate_cmd(
     """Estimate domains of attraction by bisection over rays; write Parquet, figures and a summary."""
     from .batch import CONTROLLER_CHOICES, EstimateConfig
     from .controllers import resolve_controllers
-    from .plant import load_plant
     from .rays import parse_outputs
 
     controllers = resolve_controllers(controller or CONTROLLER_CHOICES, "--controller")
-    p = load_plant(plant)
     cfg = EstimateConfig(plant=plant, faults=tuple(fault or ()), controllers=controllers, rays=rays,
-                         outputs=parse_outputs(outputs, p.k), directions=str(directions) if directions else None,
+                         outputs=parse_outputs(outputs), directions=str(directions) if directions else None,
                          tol=tol, seed=seed, max_steps=max_steps, jobs=jobs,
-                         out=str(out) if out else None, backend=backend, scheduler=scheduler,
+                         out=str(out) if out else None, backend=backend, scheduler=scheduler, force=force,
                          believed=believed_fault, detection_delay=detection_delay, rates=rates)
-    out_path = Path(cfg.out) if cfg.out else cfg.default_out()
-    _run_estimate(cfg, out_path.parent if figure else None, quiet)
+    folder = Path(cfg.out).parent if cfg.out else Path("results")  # the default results path is under results/
+    _run_estimate(cfg, folder if figure else None, quiet or as_json, as_json)
 
 
 def _job_events(quiet: bool) -> Callable[[str, dict], None]:
@@ -365,7 +410,10 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
             out: Optional[Path] = typer.Option(None, help="Override the job's results path."),
             backend: Optional[str] = typer.Option(None, help="Override the job's backend: loky or dask."),
             scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address (tcp://HOST:PORT)."),
-            quiet: bool = typer.Option(False, "--quiet", help="No progress and no summary table.")):
+            quiet: bool = typer.Option(False, "--quiet", help="No progress and no summary table."),
+            force: bool = typer.Option(False, "--force", help="Allow more rays or sweep points than the "
+                                       "limits, and replacing a file that is not a doa results file of this "
+                                       "kind.")):
     """Run a batch job file; a rerun computes only the rows not yet stored."""
     from . import jobs as jobmod
     from . import (
@@ -377,11 +425,13 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
     kind, table, path = jobmod.read_job(job)
     if kind == "estimate":
         cfg, figures = jobmod.estimate_config(table, path, jobs=jobs, out=str(out) if out else None,
-                                              backend=backend, scheduler=scheduler)
+                                              backend=backend, scheduler=scheduler, force=force or None)
         _run_estimate(cfg, Path(figures) if figures else None, quiet)
         return
     overrides = {k: v for k, v in (("out", str(out) if out else None), ("backend", backend),
                                    ("scheduler", scheduler)) if v is not None}
+    if force and kind == "sweep":
+        overrides["force"] = True
     res = jobmod.JOB_KINDS[kind](table, path, jobs=jobs, on_event=_job_events(quiet), **overrides)
     _show_outcome(kind, res, quiet)
 
@@ -429,13 +479,12 @@ def summarize_cmd(results: Path = typer.Argument(..., help="Results Parquet writ
     The columns are those of the README's metrics table (``doa.metrics.summarize``).
     """
     from .metrics import summarize_file, summary_records
-    from .tables import markdown_table
 
     table = summarize_file(results)
     if as_json:
-        typer.echo(json.dumps(summary_records(table), indent=2))
+        _json_out(summary_records(table))
     else:
-        typer.echo(markdown_table(table).rstrip())
+        print_table(table)
 
 
 @app.command("report")

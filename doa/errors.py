@@ -46,3 +46,7 @@ class MarginError(JobError):
 def unknown_name(kind: str, name: str, valid) -> DoaError:
     """Return the error for an unknown registry name, listing the valid ones."""
     return DoaError(f"unknown {kind} {name!r}; valid: {', '.join(sorted(valid))}")
+
+
+class CorruptResults(ResultsError):
+    """A results file of this tool that fails its checksums or consistency checks."""

@@ -13,18 +13,26 @@ A job file holds one top-level table naming its kind.  ``[estimate]`` keys mirro
     max_steps = 2000
     r_cap = 1e6
     jobs = 2
-    out = "results/figs10-12.parquet"         # relative paths are relative to the working directory
-    figures = "results/figs10-12"             # optional: write the figures there (default: none)
+    out = "../results/figs10-12.parquet"      # relative paths are relative to the job file
+    figures = "../results/figs10-12"          # optional: write the figures there (default: none)
     backend = "loky"                          # or "dask" with scheduler = "tcp://HOST:PORT"
     believed = "none"                         # optional: the fault the controllers are designed for
     detection_delay = 0                       # optional: samples of the none design first
     rates = false                             # optional: apply the rate limits (eq. 9)
 
-Other kinds register themselves in :data:`JOB_KINDS`.
+Paths in a job file (``out``, ``figures``, ``directions``, a ``plant`` ending in ``.toml``) are resolved
+relative to the job file and must stay under the job file's folder or the working directory: a job file
+cannot make ``doa run`` write (or read) elsewhere without a word.  A path given on the command line is
+taken as given; with ``--out`` on the command line, the job's figures go beside that results file.
+
+Other kinds register themselves in :data:`JOB_KINDS`.  :func:`check_sweep_size` bounds the points of a
+sweep (:data:`SWEEP_LIMIT` without ``force``) before any point is built.
 """
 
 from __future__ import annotations
 
+import math
+import os
 import tomllib
 from pathlib import Path
 from typing import Callable
@@ -38,6 +46,7 @@ ESTIMATE_KEYS = {"plant", "faults", "controllers", "rays", "outputs", "direction
                  "believed", "detection_delay", "rates"}
 
 JOB_KINDS: dict[str, Callable] = {}
+SWEEP_LIMIT = 1000  # points of a sweep without --force (each point is one estimate per controller)
 
 
 def read_job(path: str | Path) -> tuple[str, dict, Path]:
@@ -56,6 +65,33 @@ def read_job(path: str | Path) -> tuple[str, dict, Path]:
     return kinds[0], data[kinds[0]], p
 
 
+def job_path(p: Path, value: str, field: str) -> str:
+    """Resolve a path of job file ``p`` against it; it must stay under its folder or the working dir."""
+    folder = p.resolve().parent
+    target = Path(os.path.normpath(folder / Path(value).expanduser()))
+    real = target.resolve()
+    if not (real.is_relative_to(folder) or real.is_relative_to(Path.cwd().resolve())):
+        raise JobError(f"{p}: field '{field}': got {value!r}, which resolves to {real}, outside the job "
+                       f"file's folder {folder} and the working directory; give it on the command line "
+                       "instead")
+    cwd = Path.cwd().resolve()
+    return os.path.relpath(target, cwd) if target.is_relative_to(cwd) else str(target)
+
+
+def sweep_size(grid, points) -> int:
+    """Count the points of a sweep table without expanding it."""
+    if isinstance(grid, dict):
+        return math.prod(len(v) if isinstance(v, list) else 1 for v in grid.values())
+    return len(points) if isinstance(points, list) else 0
+
+
+def check_sweep_size(grid, points, force: bool = False) -> None:
+    """Refuse a sweep of more than :data:`SWEEP_LIMIT` points unless ``force`` (before expanding it)."""
+    n = sweep_size(grid, points)
+    if n > SWEEP_LIMIT and not force:
+        raise JobError(f"sweep of {n} points is above the limit of {SWEEP_LIMIT}; pass --force to run it")
+
+
 def _typed(p: Path, table: dict, key: str, kind, what: str, default):
     if key not in table:
         return default
@@ -66,10 +102,15 @@ def _typed(p: Path, table: dict, key: str, kind, what: str, default):
 
 
 def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, str | None]:
-    """Build the :class:`EstimateConfig` of an ``[estimate]`` table (plus its figures folder)."""
+    """Build the :class:`EstimateConfig` of an ``[estimate]`` table (plus its figures folder).
+
+    ``overrides`` come from the command line (``jobs``, ``out``, ``backend``, ``scheduler``, ``force``):
+    ``None`` values are ignored; paths among them are taken as given.
+    """
     unknown = sorted(set(table) - ESTIMATE_KEYS)
     if unknown:
-        raise JobError(f"{p}: unknown field(s) {unknown} in [estimate]; valid: {', '.join(sorted(ESTIMATE_KEYS))}")
+        raise JobError(f"{p}: unknown field(s) {unknown} in [estimate]; "
+                       f"valid: {', '.join(sorted(ESTIMATE_KEYS))}")
     if "plant" not in table:
         raise JobError(f"{p}: missing required field 'estimate.plant'")
     outputs = _typed(p, table, "outputs", list, "two output indices", [0, 1])
@@ -97,7 +138,19 @@ def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, 
         detection_delay=_typed(p, table, "detection_delay", int, "a non-negative number of samples", 0),
         rates=_typed(p, table, "rates", bool, "true or false", False),
     )
-    kw.update({k: v for k, v in overrides.items() if v is not None})
+    given = {k: v for k, v in overrides.items() if v is not None}
+    kw.update(given)
+    EstimateConfig(**kw).validate()
+    for key in ("directions", "out"):  # resolved against the job file unless given on the command line
+        if kw[key] is not None and key not in given:
+            kw[key] = job_path(p, kw[key], f"estimate.{key}")
+    if isinstance(kw["plant"], str) and kw["plant"].endswith(".toml") and "plant" not in given:
+        kw["plant"] = job_path(p, kw["plant"], "estimate.plant")
+    figures = _typed(p, table, "figures", str, "a folder path", None)
+    if figures is not None:
+        if "out" in given:  # beside the results file named on the command line
+            figures = str(Path(given["out"]).parent)
+        else:
+            figures = job_path(p, figures, "estimate.figures")
     cfg = EstimateConfig(**kw)
-    cfg.validate()
-    return cfg, _typed(p, table, "figures", str, "a folder path", None)
+    return cfg, figures

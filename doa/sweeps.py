@@ -51,7 +51,7 @@ from .batch import BELIEF_COLUMNS, EstimateConfig, belief_args, estimate
 from .closedloop import ClosedLoop
 from .errors import FaultError, JobError
 from .faultparams import FAULT_PARAMS, apply_fault_params
-from .jobs import ESTIMATE_KEYS, JOB_KINDS, estimate_config
+from .jobs import ESTIMATE_KEYS, JOB_KINDS, check_sweep_size, estimate_config
 from .plant import load_plant
 from .results import read_results, schema, to_table, write_atomic
 from .sweep_points import (  # noqa: F401  (re-exported: the sweep parameters live there)
@@ -246,6 +246,7 @@ def sweep_from_table(table: dict, p: Path, **overrides) -> tuple[Sweep, str | No
         raise JobError(str(exc).replace("[estimate]", "[sweep]").replace("'estimate.", "'sweep.")) from None
     plant = load_plant(base.plant)
     try:
+        check_sweep_size(table.get("grid"), table.get("points"), base.force)
         names, points = expand(table.get("grid"), table.get("points"), plant.m, tuple(plant.faults))
     except JobError as exc:
         raise JobError(f"{p}: {exc}") from None

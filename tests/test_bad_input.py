@@ -46,6 +46,54 @@ def not_parquet(tmp_path) -> str:
     return str(p)
 
 
+def text_file(tmp_path, text: str, name: str = "dirs.csv") -> str:
+    p = tmp_path / name
+    p.write_text(text)
+    return str(p)
+
+
+def fifo(tmp_path) -> str:
+    """A named pipe: like /dev/null, not a regular file (the test never touches a real device)."""
+    import os
+
+    p = tmp_path / "pipe.parquet"
+    os.mkfifo(p)
+    return str(p)
+
+
+def _tiny_results(tmp_path, name: str):
+    from doa import EstimateConfig, estimate
+
+    out = tmp_path / name
+    estimate(EstimateConfig(plant="mimo2x5", faults=("stuck",), controllers=("fca",), rays="grid:4", tol=0.1,
+                            jobs=1, out=str(out)))
+    return out
+
+
+def _rewrite(path, change) -> str:
+    """Rewrite a results file with valid checksums after ``change(df)``: what no checksum can catch."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(path)
+    df = change(table.to_pandas())
+    pq.write_table(pa.Table.from_pandas(df, schema=table.schema, preserve_index=False), path,
+                   write_page_checksum=True)
+    return str(path)
+
+
+def short_results(tmp_path) -> str:
+    return _rewrite(_tiny_results(tmp_path, "short.parquet"), lambda df: df.iloc[:3])
+
+
+def flipped_results(tmp_path) -> str:
+    def flip(df):
+        df.loc[0, "r_lo"] = df.loc[0, "r_hi"] * 2
+        return df
+
+    return _rewrite(_tiny_results(tmp_path, "flipped.parquet"), flip)
+
+
 EST = ["estimate", "--rays", "grid:4", "--tol", "0.1", "--jobs", "1", "--no-figure", "--quiet"]
 
 CASES = {
@@ -132,6 +180,34 @@ CASES = {
     "bad --x0": (lambda t: ["simulate", "--x0", "1,nan"], "--x0: got '1,nan', expected finite numbers"),
     "start on a motor of the cable robot": (lambda t: ["simulate", "--plant", "planar_robot", "--y0", "0.5,0.5"],
                                            "the effectiveness B(x) of plant 'planar_robot' is undefined there"),
+    # issue 13: numbers that would allocate absurd memory or never finish, and unsafe paths
+    "negative seed": (lambda t: EST + ["--rays", "sphere:4", "--seed", "-1"], "seed: got -1, expected an integer in 0.."),
+    "ray count beyond int32": (lambda t: EST + ["--rays", "grid:99999999999999999999"],
+                               "got 99999999999999999999 rays, expected at most 1073741824"),
+    "ray count above the limit": (lambda t: EST + ["--rays", "grid:20000000"],
+                                  "20000000 rays is above the limit of 100000; pass --force"),
+    "absurd horizon in job params": (lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\nrays = "grid:4"\n'
+                                                                   '[estimate.params]\nN = 100000\n')],
+                                     "params.N: got horizon 100000, expected at most 1000"),
+    "tolerance below float precision": (lambda t: EST + ["--tol", "1e-300"], "tol: got 1e-300"),
+    "sweep of a million points": (lambda t: ["run", job_file(t, '[sweep]\nplant = "mimo2x5"\n[sweep.grid]\n'
+                                                                f'N = {list(range(1, 1001))}\nQ_scale = {[1.0] * 1000}\n')],
+                                  "sweep of 1000000 points is above the limit of 1000; pass --force"),
+    "job output outside its folder": (lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\n'
+                                                                    'out = "../../../x.parquet"\n')],
+                                      "field 'estimate.out': got '../../../x.parquet', which resolves to"),
+    "job figures at an absolute path": (lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\n'
+                                                                      'figures = "/tmp/doa-figures-elsewhere"\n')],
+                                        "field 'estimate.figures': got '/tmp/doa-figures-elsewhere'"),
+    "directions file that is not numbers": (lambda t: EST + ["--directions", text_file(t, "root:x:0:0:root:/root:/bin/bash\n")],
+                                            "cannot read directions (row 1, column 1): expected comma-separated numbers"),
+    "output is a text file": (lambda t: EST + ["--out", text_file(t, "precious notes\n", "notes.parquet")],
+                              "refusing to replace"),
+    "output is a foreign parquet": (lambda t: EST + ["--out", not_our_parquet(t)], "not a doa results file"),
+    "output is not a regular file": (lambda t: EST + ["--out", fifo(t)], "is not a regular file; refusing to replace it"),
+    "short results file to summarize": (lambda t: ["summarize", short_results(t)], "holds 3 of the 4 rows"),
+    "inconsistent row to summarize": (lambda t: ["summarize", flipped_results(t)],
+                                      "row 0 is inconsistent: r_lo > r_hi"),
 }
 
 

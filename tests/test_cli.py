@@ -54,3 +54,51 @@ def test_bad_input_is_one_line_and_exit_2(args, message):
     assert message in res.output
     assert "Traceback" not in res.output
     assert len(res.output.strip().splitlines()) == 1
+
+
+def _tiny_estimate(tmp_path, *extra):
+    return runner.invoke(app, ["estimate", "--fault", "stuck", "--controller", "fca", "--rays", "grid:4",
+                               "--tol", "0.1", "--jobs", "1", "--no-figure", "--out", str(tmp_path / "r.parquet"),
+                               *extra])
+
+
+def test_estimate_json_for_scripts(tmp_path):
+    res = _tiny_estimate(tmp_path, "--json")
+    assert res.exit_code == 0, res.output
+    data = json.loads(res.output)  # nothing but the JSON on stdout
+    assert data["path"] == str(tmp_path / "r.parquet") and data["rows"] == 4 and data["computed"] == 4
+    assert data["summary"][0]["controller"] == "fca" and data["summary"][0]["rays"] == 4
+    again = json.loads(_tiny_estimate(tmp_path, "--json").output)
+    assert again["computed"] == 0 and again["config_hash"] == data["config_hash"]
+
+
+def test_summarize_json_and_table(tmp_path):
+    assert _tiny_estimate(tmp_path, "--quiet").exit_code == 0
+    res = runner.invoke(app, ["summarize", str(tmp_path / "r.parquet"), "--json"])
+    assert res.exit_code == 0, res.output
+    recs = json.loads(res.output)
+    assert recs[0]["controller"] == "fca" and recs[0]["rays"] == 4
+    res = runner.invoke(app, ["summarize", str(tmp_path / "r.parquet")])  # not a terminal: Markdown
+    assert res.output.startswith("| fault | controller |")
+
+
+def test_the_summary_on_a_terminal_is_a_rich_table_within_100_columns(tmp_path, capsys):
+    import re
+
+    from doa.cli import print_table
+    from doa.sweeps import summarize_file
+    from doa.tables import markdown_table
+
+    assert _tiny_estimate(tmp_path, "--quiet").exit_code == 0
+    table = summarize_file(tmp_path / "r.parquet")
+    assert max(len(ln) for ln in markdown_table(table).splitlines()) > 100  # what it replaces on a terminal
+    print_table(table, terminal=True)
+    plain = [re.sub(r"\x1b\[[0-9;]*m", "", ln) for ln in capsys.readouterr().out.splitlines()]
+    assert plain and max(len(ln) for ln in plain) <= 100
+    assert any("fca" in ln for ln in plain) and plain[0].startswith("┏")
+
+
+def test_progress_names_what_it_counts_with_elapsed_and_eta(tmp_path):
+    res = _tiny_estimate(tmp_path)
+    assert res.exit_code == 0, res.output
+    assert "searches (rays × controllers × faults): 4/4 (" in res.output and "s elapsed" in res.output

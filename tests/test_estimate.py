@@ -82,7 +82,7 @@ def test_rerun_computes_nothing_and_metadata_is_stored(stuck_estimate):
 
 def test_smoke_job_through_the_cli(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    res = CliRunner().invoke(app, ["run", str(REPO / "jobs" / "smoke.toml"), "--quiet"])
+    res = CliRunner().invoke(app, ["run", str(REPO / "jobs" / "smoke.toml"), "--quiet", "--out", "results/smoke.parquet"])
     assert res.exit_code == 0, res.output
     df = read_results(tmp_path / "results" / "smoke.parquet")
     assert len(df) == 3 * 2 * 8

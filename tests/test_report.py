@@ -155,8 +155,10 @@ def test_report_end_to_end_on_short_runs(tmp_path, monkeypatch):
         _shorten(REPO / "jobs" / "example1-admire-stuck5.toml", tmp_path / "e4.toml", 3.0, ex1),
     )
     monkeypatch.setattr(report, "SCENARIO_JOBS", tuple(str(j) for j in jobs))
-    monkeypatch.setattr(report, "DOA_JOB", str(REPO / "jobs" / "smoke.toml"))
+    (tmp_path / "smoke.toml").write_text((REPO / "jobs" / "smoke.toml").read_text().replace('"../results/', '"results/'))
+    monkeypatch.setattr(report, "DOA_JOB", str(tmp_path / "smoke.toml"))
     sweep = (REPO / "jobs" / "horizon-sweep.toml").read_text()
+    sweep = sweep.replace('"../results/', '"results/')
     sweep = sweep.replace('rays = "grid:32"', 'rays = "grid:4"').replace("tol = 1e-3", "tol = 1e-2")
     sweep = sweep.replace('faults = ["none", "tighter", "stuck"]', 'faults = ["stuck"]')
     sweep = sweep.replace("N = [3, 5, 8, 10, 15, 20]", "N = [5, 10]")

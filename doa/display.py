@@ -1,0 +1,106 @@
+"""What the command line shows while and after an estimate runs: progress and summary tables.
+
+These build text and rich renderables; only :mod:`doa.cli` writes them to the terminal.  The progress
+counts ray searches, one per (ray, controller, fault); its ETA comes from the estimate's work in units of
+CPU cost (:data:`doa.config.RAY_COST` per controller's ray), because the rays go out largest first
+(standard MPC's, 2-3x FCA's, before FCA's): a rate of searches alone would overstate the time left.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+PROGRESS_LABEL = "searches (rays × controllers × faults)"
+PLAIN_EVERY = 10.0  # seconds between plain progress lines (not a terminal)
+TABLE_WIDTH = 100  # columns of the summary table on a terminal (at most)
+
+
+def rich_progress():
+    """Return a (not yet started) rich progress bar: label, bar, done/total, rate, elapsed, ETA.
+
+    Its task's ``completed``/``total`` are the work (cost units, for the bar and the ETA); the field
+    ``count`` shows the searches.
+    """
+    from rich.progress import (
+        BarColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    return Progress(TextColumn(PROGRESS_LABEL), BarColumn(), TextColumn("{task.fields[count]}"),
+                    TextColumn("{task.fields[rate]}"), TextColumn("elapsed"), TimeElapsedColumn(),
+                    TextColumn("ETA"), TimeRemainingColumn(), transient=False)
+
+
+class Rate:
+    """Searches per second since the first report (rays stored before the run do not count)."""
+
+    def __init__(self):
+        self.t0 = time.monotonic()
+        self.d0: int | None = None
+
+    def __call__(self, done: int) -> tuple[float, float]:
+        """Return ``(rate, elapsed seconds)`` after ``done`` searches."""
+        if self.d0 is None:
+            self.d0 = done
+        elapsed = time.monotonic() - self.t0
+        return ((done - self.d0) / elapsed if elapsed > 0 else 0.0), elapsed
+
+
+class PlainProgress:
+    """Progress as a line every :data:`PLAIN_EVERY` seconds and at the end (for logs and pipes)."""
+
+    def __init__(self):
+        self.rate, self.cost_rate = Rate(), Rate()
+        self.cost: tuple[float, float] | None = None
+        self.last = 0.0
+
+    def work(self, done: float, total: float) -> None:
+        """Record the work done (cost units), which the ETA is computed from."""
+        self.cost_rate(done)
+        self.cost = (done, total)
+
+    def eta(self, done: int, total: int) -> float | None:
+        """Seconds left: from the work rate when known, else from the rate of searches."""
+        if self.cost is not None:
+            (c_done, c_total), (rate, _) = self.cost, self.cost_rate(self.cost[0])
+            return (c_total - c_done) / rate if rate > 0 else None
+        rate, _ = self.rate(done)
+        return (total - done) / rate if rate > 0 else None
+
+    def line(self, done: int, total: int) -> str | None:
+        """Return the line to show now, or None."""
+        _, elapsed = self.rate(done)
+        now = time.monotonic()
+        if done != total and now - self.last <= PLAIN_EVERY:
+            return None
+        self.last = now
+        left = self.eta(done, total) if done < total else None
+        eta = f", ETA {left:.0f} s" if left is not None else ""
+        return f"{PROGRESS_LABEL}: {done}/{total} ({elapsed:.0f} s elapsed{eta})"
+
+
+def cell(v) -> str:
+    """Format one summary value compactly (4 significant digits, NaN as a dash)."""
+    if isinstance(v, (bool, np.bool_)):
+        return "yes" if v else "no"
+    if isinstance(v, (float, np.floating)):
+        return "–" if np.isnan(v) else f"{v:.4g}"
+    return str(v)
+
+
+def rich_table(df):
+    """Return a summary DataFrame as a rich table whose long headers and cells fold."""
+    from rich.table import Table
+
+    table = Table(show_lines=False, pad_edge=False, collapse_padding=True)
+    for col in df.columns:
+        table.add_column(str(col).replace("_", " "), overflow="fold",
+                         justify="right" if df[col].dtype.kind in "fiu" else "left")
+    for rec in df.itertuples(index=False):
+        table.add_row(*(cell(v) for v in rec))
+    return table

@@ -1,0 +1,98 @@
+"""SIGTERM and Ctrl-C stop an estimate cleanly; workers do not outlive the process that dispatched to them."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from doa.results import read_results
+
+pytestmark = pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc to see the worker processes")
+
+ARGS = ["estimate", "--plant", "mimo2x5", "--fault", "none", "--fault", "stuck", "--rays", "grid:16",
+        "--jobs", "2", "--quiet", "--no-figure", "--out", "r.parquet"]
+
+
+def _children(pid: int) -> set[int]:
+    kids = set()
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            kids |= {int(c) for c in (task / "children").read_text().split()}
+        except OSError:
+            pass
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _semaphores() -> set[str]:
+    shm = Path("/dev/shm")
+    return {p.name for p in shm.glob("sem.loky-*")} if shm.is_dir() else set()
+
+
+def _start(tmp_path):
+    env = {**os.environ, "DOA_FLUSH_SECONDS": "0.1"}
+    proc = subprocess.Popen([sys.executable, "-m", "doa", *ARGS], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    parts = tmp_path / "r.parquet.parts"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list(parts.rglob("part-*.parquet"))) < 2:
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.05)
+    return proc, parts
+
+
+def _wait_gone(pids, seconds=15.0) -> set[int]:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline and any(_alive(p) for p in pids):
+        time.sleep(0.1)
+    return {p for p in pids if _alive(p)}
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_signal_flushes_finished_rows_stops_workers_and_says_how_far(tmp_path, signum, code):
+    sems = _semaphores()
+    proc, parts = _start(tmp_path)
+    workers = _children(proc.pid)
+    assert workers, "no worker processes seen"
+    proc.send_signal(signum)  # the main process only, as `kill PID` or a service manager does
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == code, err
+    stored = sum(pq.read_metadata(p).num_rows for p in parts.rglob("part-*.parquet"))
+    assert err.strip().splitlines()[-1] == (f"doa: interrupted: {stored} of 64 rays stored; "
+                                            "rerun the same command to finish")
+    assert len(err.strip().splitlines()) == 1, err
+    assert not _wait_gone(workers), "workers outlived the interrupted run"
+    assert not (_semaphores() - sems), "loky left semaphores in /dev/shm"
+    if signum == signal.SIGTERM:  # the rerun finishes from what was stored
+        res = subprocess.run([sys.executable, "-m", "doa", *ARGS], cwd=tmp_path, capture_output=True, text=True,
+                             timeout=300)
+        assert res.returncode == 0, res.stderr
+        assert f"{64 - stored} rays computed" in res.stdout
+        assert len(read_results(tmp_path / "r.parquet")) == 64
+
+
+def test_workers_exit_when_their_parent_dies(tmp_path):
+    proc, _ = _start(tmp_path)
+    workers = _children(proc.pid)
+    assert workers
+    proc.kill()  # SIGKILL to the main process alone: nothing of it runs any more
+    proc.wait(timeout=30)  # (its pipes stay open while a worker lives)
+    left = _wait_gone(workers, seconds=30.0)
+    for pid in left:  # do not leave them behind if the test fails
+        os.kill(pid, signal.SIGKILL)
+    proc.stdout.close()
+    proc.stderr.close()
+    assert not left, "workers outlived their parent"
