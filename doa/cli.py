@@ -219,7 +219,7 @@ def simulate_cmd(
 
 
 def _progress_runner(quiet: bool):
-    """Return a progress callback: a rich bar with elapsed time and ETA on a terminal, plain lines otherwise."""
+    """Return a progress callback: a rich bar with elapsed time and ETA on a terminal, else plain lines."""
     from .display import PlainProgress, Rate, rich_progress
 
     if quiet:
@@ -319,13 +319,15 @@ def estimate_cmd(
                    "standard); repeatable (default: fca and standard)."),
     rays: str = typer.Option("grid:32", help="grid:K (output plane) or sphere:K (whole state space)."),
     outputs: Optional[str] = typer.Option(None, help="Two output indices i,j for grid rays (default 0,1)."),
-    directions: Optional[Path] = typer.Option(None, help="File (.npy/.csv) of state-space directions, one per row."),
+    directions: Optional[Path] = typer.Option(None, help="File (.npy/.csv) of state-space directions, one "
+                                              "per row."),
     tol: float = typer.Option(1e-3, help="Relative bracket width: stop when r_hi - r_lo <= tol r_hi."),
     jobs: int = typer.Option(2, help="Parallel worker processes."),
     seed: int = typer.Option(0, help="Seed of every random choice (sphere rays)."),
     max_steps: int = typer.Option(2000, help="Step budget of one simulation."),
     out: Optional[Path] = typer.Option(None, help="Results Parquet (default under results/)."),
-    figure: bool = typer.Option(True, "--figure/--no-figure", help="Write the projected figures beside the Parquet."),
+    figure: bool = typer.Option(True, "--figure/--no-figure",
+                                help="Write the projected figures beside the Parquet."),
     backend: str = typer.Option("loky", help="loky (local processes) or dask."),
     scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address for --backend dask."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress and no summary table."),
@@ -348,7 +350,7 @@ def estimate_cmd(
                          tol=tol, seed=seed, max_steps=max_steps, jobs=jobs,
                          out=str(out) if out else None, backend=backend, scheduler=scheduler, force=force,
                          believed=believed_fault, detection_delay=detection_delay, rates=rates)
-    folder = Path(cfg.out).parent if cfg.out else Path("results")  # the default results path is under results/
+    folder = Path(cfg.out).parent if cfg.out else Path("results")  # default results paths are in results/
     _run_estimate(cfg, folder if figure else None, quiet or as_json, as_json)
 
 

@@ -86,7 +86,7 @@ def test_the_summary_on_a_terminal_is_a_rich_table_within_100_columns(tmp_path, 
     import re
 
     from doa.cli import print_table
-    from doa.sweeps import summarize_file
+    from doa.metrics import summarize_file
     from doa.tables import markdown_table
 
     assert _tiny_estimate(tmp_path, "--quiet").exit_code == 0

@@ -37,9 +37,12 @@ def _alive(pid: int) -> bool:
         return False
 
 
-def _semaphores() -> set[str]:
+def _semaphores(pid: int) -> set[str]:
+    """Named semaphores and memmapping folders loky and joblib created in /dev/shm for process ``pid``."""
     shm = Path("/dev/shm")
-    return {p.name for p in shm.glob("sem.loky-*")} if shm.is_dir() else set()
+    if not shm.is_dir():
+        return set()
+    return {p.name for pattern in (f"sem.loky-{pid}-*", f"joblib_memmapping_folder_{pid}_*") for p in shm.glob(pattern)}
 
 
 def _start(tmp_path):
@@ -63,7 +66,6 @@ def _wait_gone(pids, seconds=15.0) -> set[int]:
 
 @pytest.mark.parametrize("signum, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_a_signal_flushes_finished_rows_stops_workers_and_says_how_far(tmp_path, signum, code):
-    sems = _semaphores()
     proc, parts = _start(tmp_path)
     workers = _children(proc.pid)
     assert workers, "no worker processes seen"
@@ -75,7 +77,7 @@ def test_a_signal_flushes_finished_rows_stops_workers_and_says_how_far(tmp_path,
                                             "rerun the same command to finish")
     assert len(err.strip().splitlines()) == 1, err
     assert not _wait_gone(workers), "workers outlived the interrupted run"
-    assert not (_semaphores() - sems), "loky left semaphores in /dev/shm"
+    assert not _semaphores(proc.pid), "loky left semaphores or memmapping folders in /dev/shm"
     if signum == signal.SIGTERM:  # the rerun finishes from what was stored
         res = subprocess.run([sys.executable, "-m", "doa", *ARGS], cwd=tmp_path, capture_output=True, text=True,
                              timeout=300)
