@@ -251,14 +251,14 @@ def _progress_runner(quiet: bool):
 def print_table(df, terminal: bool | None = None) -> None:
     """Print a summary table.
 
-    On a terminal a rich table at most 100 columns wide (long headers and cells fold); piped or redirected,
-    the Markdown table (as in the files); ``--json`` is for scripts.
+    On a terminal rich tables at most 100 columns wide (the columns that do not fit go to a further table,
+    the keys repeated); piped or redirected, the Markdown table (as in the files); ``--json`` for scripts.
     """
     import shutil
 
     from rich.console import Console
 
-    from .display import TABLE_WIDTH, rich_table
+    from .display import TABLE_WIDTH, rich_tables
 
     if not (sys.stdout.isatty() if terminal is None else terminal):
         from .tables import markdown_table
@@ -266,7 +266,9 @@ def print_table(df, terminal: bool | None = None) -> None:
         typer.echo(markdown_table(df).rstrip())
         return
     width = min(shutil.get_terminal_size((TABLE_WIDTH, 24)).columns, TABLE_WIDTH)
-    Console(width=width, soft_wrap=False, force_terminal=terminal).print(rich_table(df))
+    console = Console(width=width, soft_wrap=False, force_terminal=terminal)
+    for table in rich_tables(df, width):
+        console.print(table)
 
 
 def _json_out(data) -> None:

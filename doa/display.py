@@ -89,18 +89,42 @@ def cell(v) -> str:
     if isinstance(v, (bool, np.bool_)):
         return "yes" if v else "no"
     if isinstance(v, (float, np.floating)):
-        return "–" if np.isnan(v) else f"{v:.4g}"
+        if np.isnan(v):
+            return "–"
+        text = f"{v:.4g}"
+        return text.replace("e+0", "e").replace("e-0", "e-").replace("e+", "e")  # 2.452e5, not 2.452e+05
     return str(v)
 
 
-def rich_table(df):
-    """Return a summary DataFrame as a rich table whose long headers and cells fold."""
+def rich_tables(df, width: int = TABLE_WIDTH) -> list:
+    """Return a summary DataFrame as rich tables that each fit ``width`` columns.
+
+    Columns that do not fit go to a further table, with the key columns (up to ``controller``) repeated,
+    so a wide summary folds into blocks that read like the Markdown table, not into wrapped cells.
+    """
     from rich.table import Table
 
-    table = Table(show_lines=False, pad_edge=False, collapse_padding=True)
-    for col in df.columns:
-        table.add_column(str(col).replace("_", " "), overflow="fold",
-                         justify="right" if df[col].dtype.kind in "fiu" else "left")
-    for rec in df.itertuples(index=False):
-        table.add_row(*(cell(v) for v in rec))
-    return table
+    cols = [str(c) for c in df.columns]
+    cells = {c: [cell(v) for v in df[c]] for c in df.columns}
+    need = {str(c): max([len(str(c))] + [len(x) for x in cells[c]]) + 3 for c in df.columns}  # pad, rule
+    nkey = cols.index("controller") + 1 if "controller" in cols else 1
+    keys, groups = cols[:nkey], [[]]
+    base = sum(need[k] for k in keys) + 1
+    used = base
+    for c in cols[nkey:]:
+        if groups[-1] and used + need[c] > width:
+            groups.append([])
+            used = base
+        groups[-1].append(c)
+        used += need[c]
+    tables = []
+    for group in groups:
+        table = Table(show_lines=False, pad_edge=False)
+        chosen = [df.columns[cols.index(c)] for c in keys + group]
+        for col in chosen:
+            numeric = df[col].dtype.kind in "fiu"
+            table.add_column(str(col), overflow="fold", justify="right" if numeric else "left")
+        for i in range(len(df)):
+            table.add_row(*(cells[col][i] for col in chosen))
+        tables.append(table)
+    return tables

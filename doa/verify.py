@@ -78,7 +78,8 @@ def row_problems(df: pd.DataFrame, n: int, k: int, tol: float | None = None, r_c
             ("capped row with a finite r_hi or r_ncr",
              (status == CAPPED) & (np.isfinite(r_hi) | finite_ncr)),
             ("capped row below r_cap", (status == CAPPED) & (r_lo < (r_cap or 0) * (1 - EPS))),
-            ("a loop without a domain has r_lo > 0", np.isin(status, (NO_EQUILIBRIUM, NO_CERTIFICATE)) & (r_lo > 0)),
+            ("a loop without a domain has r_lo > 0",
+             np.isin(status, (NO_EQUILIBRIUM, NO_CERTIFICATE)) & (r_lo > 0)),
             ("r_undecided is not NaN or a radius", ~np.isnan(r_und) & ~(np.isfinite(r_und) & (r_und > 0))),
             ("r_bounded is not NaN or a radius", ~np.isnan(r_bnd) & ~(np.isfinite(r_bnd) & (r_bnd > 0))),
             ("counters out of range", (df["n_sims"].to_numpy() < 0) | (df["n_steps"].to_numpy() < 0)

@@ -95,7 +95,10 @@ def test_the_summary_on_a_terminal_is_a_rich_table_within_100_columns(tmp_path, 
     print_table(table, terminal=True)
     plain = [re.sub(r"\x1b\[[0-9;]*m", "", ln) for ln in capsys.readouterr().out.splitlines()]
     assert plain and max(len(ln) for ln in plain) <= 100
-    assert any("fca" in ln for ln in plain) and plain[0].startswith("┏")
+    assert plain[0].startswith("┏") and sum(ln.startswith("┏") for ln in plain) >= 2  # folded into blocks
+    assert sum("fca" in ln for ln in plain) == sum(ln.startswith("┏") for ln in plain)  # keys in each block
+    for col in table.columns:  # every column is shown, under its own name
+        assert any(str(col) in ln for ln in plain), col
 
 
 def test_progress_names_what_it_counts_with_elapsed_and_eta(tmp_path):

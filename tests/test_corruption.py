@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 
 from doa import EstimateConfig, estimate
-from doa.batch import estimate_metadata
+from doa.batch import BELIEF_COLUMNS, estimate_metadata
 from doa.config import resolve
 from doa.errors import DoaError
 from doa.results import read_results, schema
@@ -31,7 +31,7 @@ def pristine(tmp_path_factory):
     ref = estimate(EstimateConfig(**TINY, out=str(folder / "ref.parquet")))
     cfg = EstimateConfig(**TINY, out=str(folder / "p.parquet"))
     est = resolve(cfg)
-    store = PartStore(est, folder / "p.parquet", schema(14, 2), estimate_metadata(est), print)
+    store = PartStore(est, folder / "p.parquet", schema(14, 2, BELIEF_COLUMNS), estimate_metadata(est), print)
     store.write_part(ref.iloc[:2].to_dict("records"))
     part = next(store.parts.glob("part-*.parquet"))
     return ref, Path(ref.attrs["path"]).read_bytes(), part.read_bytes(), part.name

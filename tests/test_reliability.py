@@ -16,7 +16,7 @@ import pytest
 from typer.testing import CliRunner
 
 from doa import EstimateConfig, estimate, worker
-from doa.batch import estimate_metadata
+from doa.batch import BELIEF_COLUMNS, estimate_metadata
 from doa.cli import app
 from doa.config import cpu_count, resolve
 from doa.errors import JobError, ResultsError
@@ -88,8 +88,8 @@ def test_part_file_names_are_unique_per_process(tmp_path, reference):
     est = resolve(tiny(tmp_path / "p.parquet"))
     meta = estimate_metadata(est)
     rows = reference.to_dict("records")
-    a = PartStore(est, tmp_path / "p.parquet", schema(14, 2), meta, print)
-    b = PartStore(est, tmp_path / "p.parquet", schema(14, 2), meta, print)
+    a = PartStore(est, tmp_path / "p.parquet", schema(14, 2, BELIEF_COLUMNS), meta, print)
+    b = PartStore(est, tmp_path / "p.parquet", schema(14, 2, BELIEF_COLUMNS), meta, print)
     a.write_part(rows[:2])
     b.write_part(rows[2:])
     parts = sorted(a.parts.glob("part-*.parquet"))
@@ -98,7 +98,7 @@ def test_part_file_names_are_unique_per_process(tmp_path, reference):
 
 def test_a_short_result_is_never_written_as_final(tmp_path, reference):
     est = resolve(tiny(tmp_path / "s.parquet"))
-    store = PartStore(est, tmp_path / "s.parquet", schema(14, 2), {"config_hash": est.config_hash}, print)
+    store = PartStore(est, tmp_path / "s.parquet", schema(14, 2, BELIEF_COLUMNS), {"config_hash": est.config_hash}, print)
     with pytest.raises(ResultsError, match="refusing to write a short result: 3 of 4"):
         store.finish(reference.iloc[:3])
     with pytest.raises(ResultsError, match="refusing to write a short result"):
@@ -112,7 +112,7 @@ def test_a_short_result_is_never_written_as_final(tmp_path, reference):
 def _parts_of(cfg: EstimateConfig, reference: pd.DataFrame, split=2) -> list[Path]:
     """Store the reference rows as part files of ``cfg`` (what a killed run leaves)."""
     est = resolve(cfg)
-    store = PartStore(est, cfg.out_path(), schema(14, 2), estimate_metadata(est), print)
+    store = PartStore(est, cfg.out_path(), schema(14, 2, BELIEF_COLUMNS), estimate_metadata(est), print)
     rows = reference.to_dict("records")
     for i in range(0, len(rows), split):
         store.write_part(rows[i:i + split])
