@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import pickle
 import threading
@@ -52,7 +53,7 @@ def test_two_writers_on_one_output_never_lose_a_row(tmp_path, reference):
         out = tmp_path / f"r{i}.parquet"
         gate, outcomes = threading.Barrier(2), []
 
-        def writer():
+        def writer(gate=gate, outcomes=outcomes, out=out):
             gate.wait()
             try:
                 outcomes.append(len(estimate(tiny(out))))
@@ -238,7 +239,7 @@ def test_rays_are_generated_lazily(tmp_path):
     tracemalloc.start()
     try:
         est = resolve(tiny(tmp_path / "big.parquet", rays="grid:2000000", force=True))
-        first = [t for _, t in zip(range(100), est.tasks())]
+        first = list(itertools.islice(est.tasks(), 100))
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()

@@ -42,12 +42,14 @@ def _semaphores(pid: int) -> set[str]:
     shm = Path("/dev/shm")
     if not shm.is_dir():
         return set()
-    return {p.name for pattern in (f"sem.loky-{pid}-*", f"joblib_memmapping_folder_{pid}_*") for p in shm.glob(pattern)}
+    patterns = (f"sem.loky-{pid}-*", f"joblib_memmapping_folder_{pid}_*")
+    return {p.name for pattern in patterns for p in shm.glob(pattern)}
 
 
-def _start(tmp_path):
+def _start(tmp_path, rays: str = "grid:16"):
     env = {**os.environ, "DOA_FLUSH_SECONDS": "0.1"}
-    proc = subprocess.Popen([sys.executable, "-m", "doa", *ARGS], cwd=tmp_path, env=env,
+    args = [a if a != "grid:16" else rays for a in ARGS]
+    proc = subprocess.Popen([sys.executable, "-m", "doa", *args], cwd=tmp_path, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     parts = tmp_path / "r.parquet.parts"
     deadline = time.monotonic() + 120
@@ -79,22 +81,33 @@ def test_a_signal_flushes_finished_rows_stops_workers_and_says_how_far(tmp_path,
     assert not _wait_gone(workers), "workers outlived the interrupted run"
     assert not _semaphores(proc.pid), "loky left semaphores or memmapping folders in /dev/shm"
     if signum == signal.SIGTERM:  # the rerun finishes from what was stored
-        res = subprocess.run([sys.executable, "-m", "doa", *ARGS], cwd=tmp_path, capture_output=True, text=True,
+        res = subprocess.run([sys.executable, "-m", "doa", *ARGS], cwd=tmp_path, capture_output=True,
+                             text=True,
                              timeout=300)
         assert res.returncode == 0, res.stderr
         assert f"{64 - stored} rays computed" in res.stdout
         assert len(read_results(tmp_path / "r.parquet")) == 64
 
 
+def _describe(pid: int) -> str:
+    try:
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()[:120]
+        state = Path(f"/proc/{pid}/stat").read_text().split(")")[1].split()[:2]
+    except OSError:
+        return f"{pid} (gone)"
+    return f"{pid} state={state[0]} ppid={state[1]} {cmd}"
+
+
 def test_workers_exit_when_their_parent_dies(tmp_path):
-    proc, _ = _start(tmp_path)
+    proc, _ = _start(tmp_path, rays="grid:32")
     workers = _children(proc.pid)
-    assert workers
+    assert proc.poll() is None and workers, [_describe(p) for p in workers]
     proc.kill()  # SIGKILL to the main process alone: nothing of it runs any more
     proc.wait(timeout=30)  # (its pipes stay open while a worker lives)
     left = _wait_gone(workers, seconds=30.0)
+    survivors = [_describe(p) for p in left]
     for pid in left:  # do not leave them behind if the test fails
         os.kill(pid, signal.SIGKILL)
     proc.stdout.close()
     proc.stderr.close()
-    assert not left, "workers outlived their parent"
+    assert not left, f"workers outlived their parent: {survivors}"
