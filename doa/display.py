@@ -57,7 +57,7 @@ class PlainProgress:
     def __init__(self):
         self.rate, self.cost_rate = Rate(), Rate()
         self.cost: tuple[float, float] | None = None
-        self.last = 0.0
+        self.last = float("-inf")  # the first report is shown at once
 
     def work(self, done: float, total: float) -> None:
         """Record the work done (cost units), which the ETA is computed from."""

@@ -247,12 +247,27 @@ def test_rays_are_generated_lazily(tmp_path):
     assert peak < 40e6, peak  # the directions alone would be 2e6 x 14 x 8 bytes = 224 MB
 
 
-def test_tasks_alternate_the_controllers(tmp_path):
-    est = resolve(tiny(tmp_path / "o.parquet", controllers=("fca", "standard")))
-    order = [(t.controller, t.ray) for t in est.tasks(block=2)]
-    assert order == [("fca", 0), ("fca", 1), ("standard", 0), ("standard", 1),
-                     ("fca", 2), ("fca", 3), ("standard", 2), ("standard", 3)]
-    assert [t.ray for t in est.tasks(skip={("stuck", "fca", 1)}, block=2)][:3] == [0, 0, 1]
+def test_tasks_go_largest_first(tmp_path):
+    est = resolve(tiny(tmp_path / "o.parquet", controllers=("fca", "standard"), faults=("none", "stuck")))
+    order = [(t.controller, t.fault, t.ray) for t in est.tasks()]
+    assert order == [(c, f, i) for c in ("standard", "fca") for f in ("none", "stuck") for i in range(4)]
+    assert ("standard", "none", 1) not in [(t.controller, t.fault, t.ray) for t in
+                                           est.tasks(skip={("none", "standard", 1)})]
+
+
+def test_the_eta_weighs_the_controllers_costs(monkeypatch):
+    """Standard's rays (cost 2.6) go first: after them the ETA is the cheap rays' share, not half the run."""
+    from doa import display
+
+    clock = [0.0]
+    monkeypatch.setattr(display.time, "monotonic", lambda: clock[0])
+    plain = display.PlainProgress()
+    plain.work(0.0, 5 * 2.6 + 5 * 1.0)
+    assert plain.line(0, 10) is not None
+    clock[0] = 13.0  # five standard rays in 13 s: 1 cost unit per second
+    plain.work(5 * 2.6, 18.0)
+    assert plain.eta(5, 10) == pytest.approx(5.0)  # five fca rays of cost 1 left (a count rate would say 13 s)
+    assert "ETA 5 s" in plain.line(5, 10)
 
 
 # ---------------------------------------------------------------------------------------- one object
