@@ -38,7 +38,8 @@ def expected_columns(names: list[str], extra: list[str] | None = None) -> tuple[
     fixed = list(FIXED) if "r_bounded" in names else list(LEGACY_FIXED)
     body = [*fixed, *(f"d_{i}" for i in range(n)), *(f"x_{i}" for i in range(n)),
             *(f"y_{i}" for i in range(k)), *(f"yncr_{i}" for i in range(k))]
-    tails = ([*(extra or [])], [*BELIEF, *(extra or [])])
+    extra = list(extra or [])
+    tails = (extra, [*BELIEF, *(e for e in extra if e not in BELIEF)])  # a swept belief is the belief column
     if not any(names == body + tail for tail in tails):
         want = body + (tails[1] if "believed" in names else tails[0])
         first = next(i for i in range(max(len(names), len(want)) + 1)
