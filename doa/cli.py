@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -66,13 +67,17 @@ def handles_errors(fn: Callable) -> Callable:
         except KeyboardInterrupt:
             typer.echo("doa: interrupted", err=True)
             raise typer.Exit(130) from None
+        except BrokenPipeError:  # the reader of our output went away (| head): stop quietly, as cat does
+            sys.stdout = open(os.devnull, "w")  # no second error when Python flushes stdout at exit
+            raise typer.Exit(141) from None
         except (DoaError, OSError) as exc:
             if _state["debug"]:
                 raise
             if isinstance(exc, DoaError):
                 msg = " ".join(str(exc).split())  # one line, whatever the message holds
             else:
-                msg = f"{getattr(exc, 'filename', '') or ''}: {exc.strerror or exc}"
+                where = getattr(exc, "filename", None)
+                msg = f"{where}: {exc.strerror or exc}" if where else str(exc.strerror or exc)
             _fail(msg)
 
     return wrapper
