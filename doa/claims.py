@@ -167,15 +167,7 @@ def at_scales(verdicts: dict, unit: str = "x0 ×", suffix: str = "") -> str:
     return ", ".join(f"{unit}{fmt(s, 3)}{suffix}: {v}" for s, v in sorted(verdicts.items()))
 
 
-# ------------------------------------------------------------------------------------------ assembly
-
-
-def claims(ev: Evidence) -> list[Claim]:
-    """Judge every claim of the paper from ``ev`` (abstract, §1, §3.3, §4.1-4.3, §5, in the paper's order)."""
-    from .claims_domain import domain_claims, general_claims
-    from .claims_examples import example1_claims, example2_claims
-
-    return [*general_claims(ev), *example1_claims(ev), *example2_claims(ev), *domain_claims(ev)]
+# ------------------------------------------------------------------------------------------ summary
 
 
 def summary(rows: list[Claim]) -> str:

@@ -14,13 +14,12 @@ import time
 from pathlib import Path
 from typing import Callable, Optional
 
-import numpy as np
 import typer
 
-from .errors import DoaError, JobError
+from .errors import DoaError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
-                  help="Domain-of-attraction estimation for FCA-MPC versus standard MPC (over-actuated plants).")
+                  help="Domain-of-attraction estimation for FCA-MPC versus standard MPC (over-actuated).")
 _state = {"debug": False}
 
 
@@ -47,11 +46,7 @@ def _fail(msg: str) -> None:
 
 
 def handles_errors(fn: Callable) -> Callable:
-    """Turn bad input (DoaError, unreadable/unwritable files) into one line on stderr and exit code 2.
-
-    An estimate stopped by SIGTERM or SIGINT prints one line saying how far it got and exits with
-    ``128 + signal`` (130, 143).
-    """
+    """Bad input (DoaError, unreadable files) is one line on stderr and exit 2; SIGTERM/SIGINT 143/130."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
@@ -83,16 +78,6 @@ def handles_errors(fn: Callable) -> Callable:
     return wrapper
 
 
-def _floats(text: str, what: str) -> np.ndarray:
-    try:
-        vals = np.array([float(s) for s in text.split(",")])
-    except ValueError:
-        raise DoaError(f"{what}: got {text!r}, expected comma-separated numbers") from None
-    if not np.all(np.isfinite(vals)):
-        raise DoaError(f"{what}: got {text!r}, expected finite numbers")
-    return vals
-
-
 # ------------------------------------------------------------------------------------------ plants
 
 
@@ -100,38 +85,15 @@ def _floats(text: str, what: str) -> np.ndarray:
 @handles_errors
 def plants_cmd():
     """List the plants on the search path (--plants-dir, DOA_PLANTS, shipped) with their source and faults."""
-    from .plant import load_plant
-    from .plant_files import plant_entries
+    from .display_text import plants_listing
 
-    bad = []
-    rows = [("name", "source", "n", "d", "m", "faults", "description")]
-    for e in plant_entries():
-        source = "package" if e.source == "package" else f"{e.source} {e.path.parent}"
-        if e.shadowed:
-            rows.append((e.name, source, "", "", "", "(shadowed by an earlier folder)", ""))
-            continue
-        try:
-            p = load_plant(e.path)
-        except DoaError as exc:
-            bad.append(str(exc))
-            continue
-        rows.append((e.name, source, str(p.n), str(p.d), str(p.m), ", ".join(p.faults), p.description))
-    widths = [max(len(r[i]) for r in rows) for i in range(6)]
-    for r in rows:
-        typer.echo("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=False)) + "  " + r[6])
+    lines, bad = plants_listing()
+    for line in lines:
+        typer.echo(line)
     for msg in bad:  # every file is listed first; an invalid one is an error line each, exit code 2
         typer.echo(f"doa: error: {msg}", err=True)
     if bad:
         raise typer.Exit(2)
-
-
-def _fault_line(f) -> str:
-    what = []
-    if f.stuck:
-        what.append("stuck " + ", ".join(f"{i + 1} at {pos:g}" for i, pos in f.stuck))
-    if not f.nominal_effectiveness:
-        what.append("effectiveness " + ", ".join(f"{k:g}" for k in f.gains))
-    return f"{f.description}" + (f"  [{'; '.join(what)}]" if what else "")
 
 
 @app.command("plant")
@@ -139,30 +101,15 @@ def _fault_line(f) -> str:
 def plant_cmd(name: str = typer.Argument(..., help="Plant name (see doa plants) or path to a plant file."),
               as_json: bool = typer.Option(False, "--json", help="Print the plant as JSON.")):
     """Show a plant: discrete-time A, B_v, C, B, sampling time, states, limits and faults."""
+    from .display_text import plant_description
     from .plant import load_plant
 
     p = load_plant(name)
     if as_json:
         typer.echo(json.dumps(p.to_dict(), indent=2))
         return
-    eig = np.linalg.eigvals(p.A)
-    typer.echo(f"{p.name}: {p.description}")
-    typer.echo(f"  file: {p.path}")
-    typer.echo(f"  n={p.n} states, d={p.d} virtual controls, m={p.m} actuators, k={p.k} outputs, "
-               f"Ts={p.Ts:g} s")
-    typer.echo(f"  states: {', '.join(p.state_names)}")
-    typer.echo(f"  outputs: {', '.join(p.output_names)}")
-    typer.echo("  actuators: " + ", ".join(f"{a} [{lo:g}, {hi:g}]" for a, lo, hi
-                                          in zip(p.actuator_names, p.limits.lo, p.limits.hi, strict=True)))
-    typer.echo(f"  eigenvalues of A: max |λ| = {np.abs(eig).max():.6g}, "
-               f"{int(np.sum(np.abs(eig) > 1 + 1e-9))} outside the unit circle, "
-               f"{int(np.sum(np.abs(np.abs(eig) - 1) <= 1e-9))} on it")
-    typer.echo(f"  controller: N={p.defaults.N}")
-    typer.echo("  faults:")
-    width = max(len(f) for f in p.faults)
-    for f in p.faults.values():
-        typer.echo(f"    {f.name.ljust(width)}  {_fault_line(f)}")
-    typer.echo("  (--json for the matrices)")
+    for line in plant_description(p):
+        typer.echo(line)
 
 
 # ---------------------------------------------------------------------------------------- simulate
@@ -182,42 +129,13 @@ def simulate_cmd(
     out: Path = typer.Option(Path("results/simulate.parquet"), help="Trajectory Parquet file."),
     figure: bool = typer.Option(True, "--figure/--no-figure", help="Write the figure beside the Parquet."),
 ):
-    """Simulate one closed loop, write the trajectory (Parquet with metadata, 1-based columns) and its figure.
+    """Simulate one closed loop; write the trajectory (Parquet, 1-based columns, metadata) and its figure."""
+    from .simulation_files import simulate_to_file
 
-    The file's columns and metadata are documented in :mod:`doa.simulation_files`; ``doa plot FILE`` redraws
-    the figure (``<stem>.png`` and ``.svg`` beside the file).
-    """
-    from .plant import load_plant
-    from .simulation import SimulationSpec, cost_js, simulate
-    from .simulation_files import read_simulation, write_simulation
-
-    p = load_plant(plant)
-    fault = fault or next(iter(p.faults))
-    p.fault(fault)
-    if x0 is not None:
-        x = _floats(x0, "--x0")
-        if x.size != p.n:
-            raise DoaError(f"--x0: got {x.size} values, expected {p.n} (the states of {p.name})")
-    else:
-        y = _floats(y0, "--y0") if y0 is not None else np.full(p.k, 0.1)
-        if y.size != p.k:
-            raise DoaError(f"--y0: got {y.size} values, expected {p.k} (the outputs of {p.name})")
-        x = np.linalg.pinv(p.C) @ y
-    params = {"target": target} if target else {}
-    spec = SimulationSpec(p, controller, fault, x, steps, params=params)
-    rec = simulate(spec)
-    write_simulation(rec, spec, out)
-    xf = np.array(rec[[f"x_{i}" for i in range(p.n)]].iloc[-1])
-    typer.echo(f"{p.name} / {fault} / {controller}: {len(rec)} samples, status {rec.status.iloc[-1]}, "
-               f"|x(T)| = {np.linalg.norm(xf):.3e}, J_s = {cost_js(rec, p):.6g}, "
-               f"solve median {rec.solve_us.median():.0f} us")
-    typer.echo(f"wrote {out}")
-    if figure:
-        from .simulation_figures import write_simulation_figures
-
-        for pth in write_simulation_figures(read_simulation(out), out.parent, stem=out.stem):
-            if pth.suffix == ".png":
-                typer.echo(f"wrote {pth}")
+    summary, written = simulate_to_file(plant, fault, controller, x0, y0, steps, target, out, figure)
+    typer.echo(summary)
+    for pth in written:
+        typer.echo(f"wrote {pth}")
 
 
 # ---------------------------------------------------------------------------------------- estimate
@@ -254,11 +172,7 @@ def _progress_runner(quiet: bool):
 
 
 def print_table(df, terminal: bool | None = None) -> None:
-    """Print a summary table.
-
-    On a terminal rich tables at most 100 columns wide (the columns that do not fit go to a further table,
-    the keys repeated); piped or redirected, the Markdown table (as in the files); ``--json`` for scripts.
-    """
+    """Print a summary: rich tables within 100 columns on a terminal (keys repeated), else Markdown."""
     import shutil
 
     from rich.console import Console
@@ -282,8 +196,7 @@ def _json_out(data) -> None:
 
 def _run_estimate(cfg, figures: Optional[Path], quiet: bool, as_json: bool = False):
     from .batch import estimate
-    from .figures import figure_stem, write_figures
-    from .metrics import brief, summarize, summary_records
+    from .plotting import estimate_outputs
 
     cb, work, prog = _progress_runner(quiet)
     t0 = time.perf_counter()
@@ -292,27 +205,16 @@ def _run_estimate(cfg, figures: Optional[Path], quiet: bool, as_json: bool = Fal
     finally:
         if prog is not None:
             prog.stop()
-    wall = time.perf_counter() - t0
-    table = brief(summarize(df))
-    if df.attrs.get("replaced"):
-        typer.echo(f"note: {df.attrs['path']} held results of another configuration "
-                   f"({df.attrs['replaced']}); they were replaced", err=True)
-    written = []
-    if figures is not None:
-        # named after the results file, so estimates sharing a folder do not overwrite each other's figures
-        written = [p for p in write_figures(df, figures, stem=figure_stem(df.attrs["path"]))
-                   if p.suffix == ".png"]
+    res = estimate_outputs(df, figures, time.perf_counter() - t0)
+    for note in res.notes:
+        typer.echo(f"note: {note}", err=True)
     if as_json:
-        _json_out({"path": df.attrs["path"], "rows": len(df), "computed": df.attrs.get("computed", 0),
-                   "wall_s": round(wall, 3), "config_hash": df.attrs["config_hash"],
-                   "figures": [str(p) for p in written], "summary": summary_records(table)})
+        _json_out(res.record)
         return df
     if not quiet:
-        print_table(table)
-    typer.echo(f"wrote {df.attrs['path']} ({len(df)} rows, {df.attrs.get('computed', 0)} rays computed, "
-               f"{wall:.1f} s)")
-    for pth in written:
-        typer.echo(f"wrote {pth}")
+        print_table(res.table)
+    for line in res.lines:
+        typer.echo(line)
     return df
 
 
@@ -362,54 +264,30 @@ def estimate_cmd(
 
 
 def _job_events(quiet: bool) -> Callable[[str, dict], None]:
-    """Build the ``on_event`` callback of sweep and scenario jobs: one line on stderr per finished run."""
+    """Build the ``on_event`` callback of jobs: one line on stderr per finished run (margins every 5 s)."""
+    from .display_text import event_line
 
     last = [0.0]
 
     def on_event(kind: str, ev: dict) -> None:
         if quiet:
             return
-        if kind == "run":  # one (point, controller) estimate of a sweep
-            bad = f", infeasible: {', '.join(ev['infeasible'])}" if ev["infeasible"] else ""
-            typer.echo(f"run {ev['index'] + 1}/{ev['total']} {ev['controller']:8s} "
-                       f"{json.dumps(ev['point'])}: {ev['rows']} rows, {ev['computed']} searched, "
-                       f"{ev['wall_s']:.1f} s{bad}", err=True)
-        elif kind == "method":  # one method of a scenario
-            typer.echo(f"method {ev['index'] + 1}/{ev['total']} {ev['key']}: {ev['samples']} samples, "
-                       f"{ev['final_status']}, {ev['wall_s']:.1f} s", err=True)
-        elif kind == "margin" and (ev["done"] == ev["total"] or time.monotonic() - last[0] > 5):
-            last[0] = time.monotonic()
-            typer.echo(f"margins {ev['done']}/{ev['total']} {ev['label']}", err=True)
+        if kind == "margin" and not (ev["done"] == ev["total"] or time.monotonic() - last[0] > 5):
+            return
+        last[0] = time.monotonic()
+        line = event_line(kind, ev)
+        if line is not None:
+            typer.echo(line, err=True)
 
     return on_event
 
 
 def _show_outcome(kind: str, res, quiet: bool) -> None:
-    """Print what a sweep or scenario job returned: its tables (unless quiet) and the files written."""
-    from .tables import markdown_table
+    """Print what a sweep, scenario or margin job returned: its tables (unless quiet), the files written."""
+    from .display_text import outcome_lines
 
-    if kind == "sweep":
-        if not quiet:
-            typer.echo(markdown_table(res.summary).rstrip())
-        rows = res.rows
-        typer.echo(f"wrote {rows.attrs['path']} ({len(rows)} rows, {rows.attrs['computed']} rays searched, "
-                   f"{res.wall_s:.1f} s)")
-        for pth in (p for p in res.figures if p.suffix == ".png"):
-            typer.echo(f"wrote {pth}")
-    elif kind == "scenario":
-        for name, tab in res.tables.items() if not quiet else ():
-            typer.echo(f"Table {name}")
-            typer.echo(markdown_table(tab.drop(columns=["key"])).rstrip())
-        for pth in res.figures:
-            typer.echo(f"wrote {pth}")
-        typer.echo(f"wrote {res.path} ({len(res.records)} rows)")
-    elif kind == "margin":
-        for name, tab in res.tables.items() if not quiet else ():
-            typer.echo(f"{name}:")
-            typer.echo(markdown_table(tab).rstrip())
-        for pth in res.figures:
-            typer.echo(f"wrote {pth}")
-        typer.echo(f"wrote {res.path} ({len(res.rows)} rows, {res.wall_s:.1f} s)")
+    for line in outcome_lines(kind, res, quiet):
+        typer.echo(line)
 
 
 @app.command("run")
@@ -427,7 +305,7 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
     from . import jobs as jobmod
     from . import (
         margins,  # noqa: F401  (registers the [margin] job kind)
-        scenarios,  # noqa: F401  (registers the [scenario] job kind)
+        scenario_jobs,  # noqa: F401  (registers the [scenario] job kind)
         sweeps,  # noqa: F401  (registers the [sweep] job kind)
     )
 
@@ -452,30 +330,11 @@ def plot_cmd(results: Path = typer.Argument(..., help="Parquet written by doa es
                                                               "results file).")):
     """Figs. 10-12 (one figure per fault, NCR bounds dashed), a sweep's metrics, or a simulation's trajectory.
 
-    The files are named after the results file (``doa-<stem>-<fault>.png``, ``<stem>-vs-<param>.png``,
-    ``...-summary.md``), so two results files never overwrite each other's figures.
+    The files are named after the results file, so two results files never overwrite each other's figures.
     """
-    from .results import read_results
-    from .simulation_files import is_simulation_file
+    from .plotting import plot_file
 
-    folder = out_dir if out_dir is not None else results.parent
-    if results.is_file() and is_simulation_file(results):  # a doa simulate file: its trajectory figure
-        from .simulation_figures import write_simulation_figures
-        from .simulation_files import read_simulation
-
-        for pth in write_simulation_figures(read_simulation(results), folder, stem=results.stem):
-            typer.echo(f"wrote {pth}")
-        return
-    df = read_results(results)
-    if df.attrs.get("sweep_params"):  # a sweep: metrics against the swept parameters
-        from .sweep_figures import sweep_stem, write_sweep_figures
-
-        paths = write_sweep_figures(df, folder, stem=sweep_stem(results))
-    else:
-        from .figures import figure_stem, write_figures
-
-        paths = write_figures(df, folder, stem=figure_stem(results))
-    for pth in paths:
+    for pth in plot_file(results, out_dir):
         typer.echo(f"wrote {pth}")
 
 
@@ -505,18 +364,17 @@ def report_cmd(out: Path = typer.Option(Path("reports/REPORT.md"), help="Report 
     """Build the reproduction report from stored results (running the jobs whose results are missing)."""
     from .report import build_report
 
-    def on_event(kind: str, ev: dict) -> None:
-        if kind == "job":  # a job whose results are missing is run first
-            typer.echo(f"running {ev['job']} ({ev['out']} is missing)", err=True)
+    def on_event(kind: str, ev: dict) -> None:  # a job whose results are missing is run first
+        typer.echo(f"running {ev['job']} ({ev['out']} is missing)", err=True)
 
     typer.echo(f"wrote {build_report(out, figures, jobs=jobs, on_event=on_event)}")
 
 
 @app.command("bench")
-def bench_cmd(short: bool = typer.Option(False, "--short", help="CI mode: fewer states, the smoke job, no 1024-ray run."),
+def bench_cmd(short: bool = typer.Option(False, "--short", help="CI mode: fewer states, the smoke job."),
               as_json: bool = typer.Option(False, "--json", help="Print the figures as one JSON object."),
-              memory_rays: Optional[int] = typer.Option(None, help="Rays of the peak-memory estimate (0: skip)."),
-              walls: bool = typer.Option(True, "--walls/--no-walls", help="Run the estimate wall-time runs.")):
+              memory_rays: Optional[int] = typer.Option(None, help="Rays of the peak-memory run (0: skip)."),
+              walls: bool = typer.Option(True, "--walls/--no-walls", help="Run the wall-time runs.")):
     """Benchmarks: step times (vs piqp and cvxpy), estimate wall times with 1 and 2 jobs, peak memory."""
     from .bench import format_table, run_bench
 
@@ -531,15 +389,9 @@ def margin_cmd(job: Path = typer.Argument(..., help="Margin job file (jobs/margi
                out: Optional[Path] = typer.Option(None, help="Override the job's results path."),
                quiet: bool = typer.Option(False, "--quiet", help="No progress and no table.")):
     """Margins: bisect one scalar per method (x0 scale, stuck position, fault time, limits, reference)."""
-    from . import jobs as jobmod
-    from . import margins  # noqa: F401  (registers the [margin] job kind)
+    from .margins import margin_job_file
 
-    kind, table, path = jobmod.read_job(job)
-    if kind != "margin":
-        raise JobError(f"{path}: expected a [margin] job, got [{kind}] (run it with doa run)")
-    res = jobmod.JOB_KINDS[kind](table, path, jobs=jobs, out=str(out) if out else None,
-                                 on_event=_job_events(quiet))
-    _show_outcome(kind, res, quiet)
+    _show_outcome("margin", margin_job_file(job, jobs, out, _job_events(quiet)), quiet)
 
 
 def main():

@@ -46,6 +46,7 @@ ESTIMATE_KEYS = {"plant", "faults", "controllers", "rays", "outputs", "direction
                  "believed", "detection_delay", "rates"}
 
 JOB_KINDS: dict[str, Callable] = {}
+KNOWN_KINDS = ("estimate", "sweep", "scenario", "margin")  # read before their modules register them
 SWEEP_LIMIT = 1000  # points of a sweep without --force (each point is one estimate per controller)
 
 
@@ -59,7 +60,7 @@ def read_job(path: str | Path) -> tuple[str, dict, Path]:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise JobError(f"{p}: malformed TOML: {exc}") from None
     kinds = [k for k in data if isinstance(data[k], dict)]
-    valid = sorted({"estimate", *JOB_KINDS})
+    valid = sorted({*KNOWN_KINDS, *JOB_KINDS})
     if len(kinds) != 1 or kinds[0] not in valid:
         raise JobError(f"{p}: expected exactly one job table, one of [{'], ['.join(valid)}]; got {kinds}")
     return kinds[0], data[kinds[0]], p

@@ -86,6 +86,17 @@ def margin_job(table: dict, path: Path, jobs: int | None = None, out: str | None
     return MarginOutcome(df, margin_tables(df), res, list(written), time.perf_counter() - t0)
 
 
+def margin_job_file(job: Path, jobs: int | None = None, out: Path | None = None,
+                    on_event: Callable[[str, dict], None] | None = None) -> MarginOutcome:
+    """``doa margin JOB``: read a ``[margin]`` job file and run it (another kind of job is an error)."""
+    from .jobs import read_job
+
+    kind, table, path = read_job(job)
+    if kind != "margin":
+        raise JobError(f"{path}: expected a [margin] job, got [{kind}] (run it with doa run)")
+    return margin_job(table, path, jobs=jobs, out=str(out) if out else None, on_event=on_event)
+
+
 JOB_KINDS["margin"] = margin_job
 
 

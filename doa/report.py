@@ -21,7 +21,8 @@ from typing import Callable
 import pandas as pd
 
 from .atomic import write_text
-from .claims import Evidence, claims, summary
+from .claims import Evidence
+from .claims_table import claims, summary
 from .report_knowledge import KNOWLEDGE_JOBS, knowledge_section
 from .report_sections import assumptions_table, volume_ratios
 

@@ -22,6 +22,7 @@ import pandas as pd  # noqa: E402
 
 from .atomic import save_figure  # noqa: E402
 from .figures import axis_label, display_unit  # noqa: E402
+from .scenarios import Segment, segment_rows  # noqa: E402
 
 # ``sc`` below is a :class:`doa.scenarios.Scenario`; it is not imported, so that doa.scenarios may import
 # this module without an import cycle.
@@ -40,8 +41,6 @@ def _one_unit(units: tuple) -> tuple[str, float]:
 
 def verdict(df: pd.DataFrame, sc, key: str) -> str:
     """Return the run's verdict for a title: segment classes, first unstable segment, stop or frame exit."""
-    from .scenarios import Segment, segment_rows
-
     rec = df[df.method == key]
     exit_t = workspace_exit(rec, sc)
     if exit_t is not None:

@@ -30,7 +30,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -39,8 +39,8 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .errors import JobError, ScenarioError
-from .jobs import JOB_KINDS, read_job
+from .errors import ScenarioError
+from .jobs import read_job
 from .plant import Plant, load_plant
 from .results import write_atomic
 from .simulation import Event, SimulationSpec, cost_js, simulate
@@ -347,44 +347,3 @@ def scenario_tables(df: pd.DataFrame, sc: Scenario) -> dict[str, pd.DataFrame]:
     for seg in sc.segments:
         out.setdefault(seg.table or seg.name, []).extend(segment_rows(df, sc, seg))
     return {k: pd.DataFrame(v) for k, v in out.items()}
-
-
-# ------------------------------------------------------------------------------------------ job kind
-
-
-@dataclass(frozen=True)
-class ScenarioOutcome:
-    """What a ``[scenario]`` job produced: the records, their file, the tables and the figures written."""
-
-    path: Path
-    records: pd.DataFrame
-    tables: dict[str, pd.DataFrame]
-    figures: tuple[Path, ...] = ()
-
-
-def run_scenario_job(table: dict, path: Path, jobs=None, out: str | None = None,
-                     on_event: Callable[[str, dict], None] | None = None, **unsupported) -> ScenarioOutcome:
-    """``doa run`` entry for ``[scenario]`` jobs: simulate, write the records and the figures.
-
-    ``out`` overrides the job's results path; a scenario runs in one process, so ``backend`` and
-    ``scheduler`` are errors rather than silently ignored.  Progress goes to ``on_event`` (see
-    :func:`run_scenario`); the caller shows the returned tables.  The figures go to the job's ``figures``
-    folder when it names one.
-    """
-    if unsupported:
-        flags = ", ".join("--" + k for k in sorted(unsupported))
-        raise JobError(f"{path}: {flags} does not apply to scenario jobs (they run in one process)")
-    sc = parse_scenario(table, Path(path))
-    if out is not None:
-        sc = replace(sc, out=str(out))
-    df = run_scenario(sc, on_event)
-    written = write_scenario(df, sc)
-    figures: tuple[Path, ...] = ()
-    if table.get("figures"):
-        from .scenario_figures import scenario_figures
-
-        figures = tuple(scenario_figures(df, sc, table["figures"]))
-    return ScenarioOutcome(written, df, scenario_tables(df, sc), figures)
-
-
-JOB_KINDS["scenario"] = run_scenario_job

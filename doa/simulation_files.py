@@ -44,7 +44,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ._version import __version__
-from .errors import ResultsError
+from .errors import DoaError, ResultsError
 from .results import write_atomic
 
 KIND = "simulation"
@@ -229,3 +229,52 @@ def record_columns(df: pd.DataFrame) -> pd.DataFrame:
     out = df.rename(columns=renames)
     out.attrs = dict(df.attrs)
     return out
+
+
+def floats(text: str, what: str) -> np.ndarray:
+    """Comma-separated finite numbers of option ``what`` (one-line error otherwise)."""
+    try:
+        vals = np.array([float(s) for s in text.split(",")])
+    except ValueError:
+        raise DoaError(f"{what}: got {text!r}, expected comma-separated numbers") from None
+    if not np.all(np.isfinite(vals)):
+        raise DoaError(f"{what}: got {text!r}, expected finite numbers")
+    return vals
+
+
+def simulate_to_file(plant: str, fault: str | None, controller: str, x0: str | None, y0: str | None,
+                     steps: int, target: str | None, out: Path,
+                     figure: bool = True) -> tuple[str, list[Path]]:
+    """``doa simulate``: run one closed loop, write its file (and figure); return a summary and the paths.
+
+    ``x0`` (n comma-separated values) or ``y0`` (k values, ``x0 = C⁺ y0``; default 0.1 on each output).
+    """
+    from .plant import load_plant
+    from .simulation import SimulationSpec, cost_js, simulate
+
+    p = load_plant(plant)
+    fault = fault or next(iter(p.faults))
+    p.fault(fault)
+    if x0 is not None:
+        x = floats(x0, "--x0")
+        if x.size != p.n:
+            raise DoaError(f"--x0: got {x.size} values, expected {p.n} (the states of {p.name})")
+    else:
+        y = floats(y0, "--y0") if y0 is not None else np.full(p.k, 0.1)
+        if y.size != p.k:
+            raise DoaError(f"--y0: got {y.size} values, expected {p.k} (the outputs of {p.name})")
+        x = np.linalg.pinv(p.C) @ y
+    spec = SimulationSpec(p, controller, fault, x, steps, params={"target": target} if target else {})
+    rec = simulate(spec)
+    write_simulation(rec, spec, out)
+    xf = np.array(rec[[f"x_{i}" for i in range(p.n)]].iloc[-1])
+    summary = (f"{p.name} / {fault} / {controller}: {len(rec)} samples, status {rec.status.iloc[-1]}, "
+               f"|x(T)| = {np.linalg.norm(xf):.3e}, J_s = {cost_js(rec, p):.6g}, "
+               f"solve median {rec.solve_us.median():.0f} us")
+    written = [Path(out)]
+    if figure:
+        from .simulation_figures import write_simulation_figures
+
+        figs = write_simulation_figures(read_simulation(out), Path(out).parent, stem=Path(out).stem)
+        written += [q for q in figs if q.suffix == ".png"]
+    return summary, written

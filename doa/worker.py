@@ -13,7 +13,6 @@ import os
 import threading
 import time
 from collections import OrderedDict
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,10 +22,6 @@ from .controllers import controller_params
 from .errors import JobError
 from .plant import Plant
 from .plant_keys import MAX_HORIZON  # the plant files' bound: dense QPs of N x m variables
-
-if TYPE_CHECKING:
-    from .config import ResolvedEstimate, Task
-
 
 
 def check_params(controllers, params: dict, plant: Plant | None = None) -> None:
@@ -98,7 +93,7 @@ def watch_parent(interval: float = 1.0) -> None:
     threading.Thread(target=watch, name="doa-parent-watch", daemon=True).start()
 
 
-def ray_row(est: ResolvedEstimate, task: Task) -> dict:
+def ray_row(est, task) -> dict:  # (doa.config.ResolvedEstimate, doa.config.Task): no import, no cycle
     """Search one ray and return its row (the unit of work a worker does)."""
     if os.getpid() != est.parent_pid:
         watch_parent()  # also started when the pool starts a worker (loky's initializer)

@@ -77,7 +77,7 @@ def _evidence(ex1_double=None):
 
 
 def test_claims_follow_the_measurements_and_their_factor2_neighbours():
-    from doa.claims import claims, summary
+    from doa.claims_table import claims, summary
 
     rows = claims(_evidence())
     by = {c.claim: c for c in rows}

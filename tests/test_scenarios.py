@@ -149,7 +149,7 @@ def test_scenario_job_reports_through_its_callback_and_prints_nothing(tmp_path, 
     import os
     import stat
 
-    from doa.scenarios import run_scenario_job
+    from doa.scenario_jobs import run_scenario_job
 
     t = _short_admire()
     t["duration_s"], t["events"], t["segment"] = 1.0, [], [dict(t["segment"][0], from_s=0.0, to_s=1.0)]

@@ -23,13 +23,11 @@ def _modules() -> dict[str, Path]:
 
 
 def _imports(name: str, path: Path, mods: dict[str, Path]) -> set[str]:
-    """Modules of the package imported by ``name`` at module level (imports inside functions are lazy)."""
+    """Modules of the package imported by ``name`` anywhere (lazy imports in functions count too)."""
     tree = ast.parse(path.read_text())
     pkg = name if path.name == "__init__.py" else name.rpartition(".")[0]
     out = set()
-    for node in tree.body:  # module level only
-        if isinstance(node, ast.If) and getattr(node.test, "id", "") == "TYPE_CHECKING":
-            continue
+    for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom):
             base = node.module or ""
             if node.level:
