@@ -53,6 +53,8 @@ KNOWLEDGE_JOBS = {"delay-sweep": "jobs/delay-sweep.toml",
                   "budget-sweep": "jobs/budget-sweep.toml"}
 SAME = 0.02  # relative sizes within 2 % of each other are indistinguishable (grid rays have no interval)
 LABELS = {"fca": "FCA-MPC", "standard": "standard MPC"}
+AXIS_LABELS = {"detection_delay": "detection delay K (samples)", "effectiveness": "effectiveness gain k",
+               "max_iter": "QP iterations per sample (max_iter)"}
 RADIAL = ("ok", "capped", "ok_simulated")  # statuses with a radius along the ray (capped: inf)
 
 
@@ -205,7 +207,7 @@ def plot_relative(rel: pd.DataFrame, param: str, lines: tuple[str, ...], title: 
             ax.set_xticks(range(len(order)), [str(v) for v in order])
         ax.axhline(1.0, color="k", lw=0.8, ls=":")
         ax.set_title(f"{title}: {fault}", fontsize=10)
-        ax.set_xlabel(param)
+        ax.set_xlabel(AXIS_LABELS.get(param, param))
         ax.set_ylabel("domain / domain at the reference")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)

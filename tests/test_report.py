@@ -164,6 +164,11 @@ def test_report_end_to_end_on_short_runs(tmp_path, monkeypatch):
     sweep = sweep.replace("N = [3, 5, 8, 10, 15, 20]", "N = [5, 10]")
     (tmp_path / "sweep.toml").write_text(sweep)
     monkeypatch.setattr(report, "SWEEP_JOBS", (str(tmp_path / "sweep.toml"),))
+    delay = (REPO / "jobs" / "delay-sweep.toml").read_text().replace('"../results/', '"results/')
+    delay = delay.replace('rays = "grid:32"', 'rays = "grid:4"').replace("tol = 1e-3", "tol = 1e-2")
+    delay = delay.replace("detection_delay = [0, 1, 2, 5, 10, 20]", "detection_delay = [0, 5]")
+    (tmp_path / "delay-sweep.toml").write_text(delay)
+    monkeypatch.setattr(report, "KNOWLEDGE_JOBS", {"delay-sweep": str(tmp_path / "delay-sweep.toml")})
     figs = {}
     for key, job in report.FIG_JOBS.items():
         t = (REPO / job).read_text().replace('rays = "grid:64"', 'rays = "grid:4"').replace('"../results/', '"results/')
@@ -212,6 +217,7 @@ def test_report_end_to_end_on_short_runs(tmp_path, monkeypatch):
         "Non-interval rays",
         "margin (stable while)",
         "**Summary.** Of the paper's",
+        "late or wrong fault information",
     ):
         assert needle in text, needle
     for img in re.findall(r"!\[[^]]*\]\(([^)]+)\)", text):
