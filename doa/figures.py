@@ -150,16 +150,14 @@ def _draw_grid(ax, part: pd.DataFrame, cols, ncols, ext, color, label, areas, te
     ax.plot(loop[:, 0], loop[:, 1], "-o", ms=2.5, color=color, label=f"{label} domain{text}")
     ncr = part[ncols].to_numpy(float)
     ax.plot(ncr[:, 0], ncr[:, 1], "--", lw=1, color=color, label=f"{label} NCR bound")
+    _draw_capped(ax, part, pts, capped, ext, color, label, texts)
+
+
+def _draw_capped(ax, part: pd.DataFrame, pts, capped, ext, color, label, texts) -> None:
+    """Capped rays as arrows leaving the frame, each with its lower bound written."""
     if capped.any():
-        _capped_arrows(
-            ax,
-            pts[capped],
-            part.r_lo.to_numpy(float)[capped],
-            ext,
-            color,
-            f"{label}: capped ray, no divergence up to r_cap",
-            texts,
-        )
+        _capped_arrows(ax, pts[capped], part.r_lo.to_numpy(float)[capped], ext, color,
+                       f"{label}: capped ray, no divergence up to r_cap", texts)
 
 
 def _draw_cloud(ax, part: pd.DataFrame, cols, ncols, ext, color, label, areas, texts) -> None:
@@ -205,16 +203,7 @@ def _draw_cloud(ax, part: pd.DataFrame, cols, ncols, ext, color, label, areas, t
                 clip_on=False,
                 label=f"{label}: NCR bound point beyond the frame ({int(out.sum())})",
             )
-    if capped.any():
-        _capped_arrows(
-            ax,
-            pts[capped],
-            part.r_lo.to_numpy(float)[capped],
-            ext,
-            color,
-            f"{label}: capped ray, no divergence up to r_cap",
-            texts,
-        )
+    _draw_capped(ax, part, pts, capped, ext, color, label, texts)
 
 
 def plot_doa(
