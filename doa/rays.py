@@ -16,17 +16,39 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 import numpy as np
 
 from .errors import JobError
 
-RAY_KINDS = ("grid", "sphere")
+RAY_SCHEMES: dict[str, "RayScheme"] = {}  # kind -> (check, chunks): a new scheme is one @ray_scheme pair
 RAY_LIMIT = 100_000  # rays of one estimate without --force (a results file of ~0.3 KB per row and ray)
 RAY_MAX = 2**30  # int32 ray index, and the most points scipy's Sobol' engine draws (2^30)
 CHUNK = 4096  # rays generated at once (a power of two: the Sobol' balance needs its first draw to be one)
 SEED_MAX = 2**63 - 1
+
+
+@dataclass(frozen=True)
+class RayScheme:
+    """A ray scheme ``KIND:K``: its check and its generator.
+
+    ``check(C, K, seed, outputs) -> RaySource`` validates a specification; ``chunks(source, size)`` yields
+    ``(first ray index, D, theta)``.
+    """
+
+    check: Callable
+    chunks: Callable
+
+
+def ray_scheme(kind: str, check: Callable):
+    """Register the decorated ``chunks(source, size)`` generator as scheme ``kind`` with its ``check``."""
+
+    def deco(chunks):
+        RAY_SCHEMES[kind] = RayScheme(check, chunks)
+        return chunks
+
+    return deco
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,14 +85,9 @@ class RaySource:
 
     def chunks(self, size: int = CHUNK) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
         """Yield ``(first ray index, D, theta)`` for consecutive chunks of at most ``size`` rays."""
-        if self.kind == "grid":
-            P = np.linalg.pinv(self.C).T
-            for start in range(0, self.count, size):
-                theta = 2 * np.pi * np.arange(start, min(start + size, self.count)) / self.count
-                yield start, _grid_directions(P, theta, self.outputs, self.C.shape[0]), theta
-        elif self.kind == "sphere":
-            yield from _sphere_chunks(self.n, self.count, self.seed, size)
-        else:
+        if self.kind in RAY_SCHEMES:
+            yield from RAY_SCHEMES[self.kind].chunks(self, size)
+        else:  # a directions file
             if self.rows is None:
                 raise JobError(f"ray source {self.spec!r} was pickled without its rows (workers get "
                                "directions with their tasks)")
@@ -117,6 +134,22 @@ def _grid_directions(P: np.ndarray, theta: np.ndarray, outputs, k: int) -> np.nd
     return D
 
 
+def _check_grid(C: np.ndarray, K: int, seed: int, outputs) -> RaySource:
+    if C.shape[0] < 2:
+        raise JobError("grid rays need a plant with at least two outputs")
+    check_outputs(outputs, C.shape[0])
+    return RaySource(f"grid:{K}", "grid", K, C.shape[1], tuple(outputs), C=np.asarray(C))
+
+
+@ray_scheme("grid", _check_grid)
+def _grid_chunks(src: RaySource, size: int):
+    """``grid:K``: K equally spaced angles in the plane of two outputs, ``d = C⁺ e(θ)`` normalised."""
+    P = np.linalg.pinv(src.C).T
+    for start in range(0, src.count, size):
+        theta = 2 * np.pi * np.arange(start, min(start + size, src.count)) / src.count
+        yield start, _grid_directions(P, theta, src.outputs, src.C.shape[0]), theta
+
+
 def grid_rays(C: np.ndarray, K: int, outputs: tuple[int, int] = (0, 1)) -> Rays:
     """``K`` rays ``d(θ) = C⁺ e(θ)`` with ``e`` in the plane of ``outputs`` (``C`` shape (k, n))."""
     return RaySource(f"grid:{K}", "grid", K, C.shape[1], tuple(outputs), C=C).materialize()
@@ -134,6 +167,18 @@ def _sphere_chunks(n: int, K: int, seed: int, size: int):
         D = norm.ppf(np.clip(u, 1e-12, 1 - 1e-12))
         D /= np.linalg.norm(D, axis=1, keepdims=True)
         yield start, D, np.full(len(D), np.nan)
+
+
+def _check_sphere(C: np.ndarray, K: int, seed: int, outputs) -> RaySource:
+    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed <= SEED_MAX:
+        raise JobError(f"seed: got {seed!r}, expected an integer in 0..{SEED_MAX}")
+    return RaySource(f"sphere:{K}", "sphere", K, C.shape[1], seed=seed)
+
+
+@ray_scheme("sphere", _check_sphere)
+def _sphere_source_chunks(src: RaySource, size: int):
+    """``sphere:K``: quasi-uniform directions of the state space (scrambled Sobol', inverse normal CDF)."""
+    yield from _sphere_chunks(src.n, src.count, src.seed, size)
 
 
 def sphere_rays(n: int, K: int, seed: int) -> Rays:
@@ -194,8 +239,9 @@ def file_source(path: str | Path, n: int, limit: int = RAY_LIMIT) -> RaySource:
 def ray_count(spec: str) -> tuple[str, int]:
     """Return the kind and count of ``grid:K`` / ``sphere:K`` (range-checked against :data:`RAY_MAX`)."""
     kind, _, count = str(spec).partition(":")
-    if kind not in RAY_KINDS:
-        raise JobError(f"unknown ray spec {spec!r}; valid: grid:K, sphere:K (K a positive integer)")
+    if kind not in RAY_SCHEMES:
+        valid = ", ".join(f"{k}:K" for k in RAY_SCHEMES)
+        raise JobError(f"unknown ray spec {spec!r}; valid: {valid} (K a positive integer)")
     if not re.fullmatch(r"[+-]?\d{1,30}", count.strip()):
         raise JobError(f"ray spec {spec!r}: count {count!r} is not an integer")
     K = int(count)
@@ -217,14 +263,7 @@ def ray_source(spec: str, C: np.ndarray, seed: int = 0, outputs: tuple[int, int]
     if K > limit:
         raise JobError(f"ray spec {spec!r}: {K} rays is above the limit of {RAY_LIMIT}; "
                        "pass --force to run it")
-    if kind == "grid":
-        if C.shape[0] < 2:
-            raise JobError("grid rays need a plant with at least two outputs")
-        check_outputs(outputs, C.shape[0])
-        return RaySource(f"grid:{K}", "grid", K, n, tuple(outputs), C=np.asarray(C))
-    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed <= SEED_MAX:
-        raise JobError(f"seed: got {seed!r}, expected an integer in 0..{SEED_MAX}")
-    return RaySource(f"sphere:{K}", "sphere", K, n, seed=seed)
+    return RAY_SCHEMES[kind].check(C, K, seed, outputs)
 
 
 def make_rays(spec: str, C: np.ndarray, seed: int = 0, outputs: tuple[int, int] = (0, 1),
