@@ -62,6 +62,64 @@ class RayResult:
     r_bounded: float = np.nan
 
 
+class _Runs:
+    """The simulations of one ray search: each radius run (retried and classified when undecided), counted."""
+
+    def __init__(self, loop: ClosedLoop, d: np.ndarray):
+        self.loop, self.d = loop, d
+        self.n_sims = self.n_steps = 0
+        self.seen = {UNDECIDED: np.nan, BOUNDED: np.nan}  # smallest radius of each outcome
+
+    def __call__(self, r: float) -> str:
+        loop, d = self.loop, self.d
+        out, steps = loop.run(r * d)
+        self.n_sims += 1
+        self.n_steps += steps
+        if out == UNDECIDED:  # a recurrent orbit is classified at once, anything else gets a longer run
+            out, steps = loop.classify(band=False)
+            self.n_steps += steps
+        if out == UNDECIDED:
+            out, steps = loop.run(r * d, RETRY_BUDGET * loop.max_steps)
+            self.n_sims += 1
+            self.n_steps += steps
+            if out == UNDECIDED:
+                out, steps = loop.classify(band=True)
+                self.n_steps += steps
+        if out in self.seen:
+            self.seen[out] = r if math.isnan(self.seen[out]) else min(self.seen[out], r)
+        return out
+
+
+def _expand(sim: _Runs, r_start: float, r_cap: float) -> tuple[str, float, float, str]:
+    """Double the radius from ``r_start`` until a run does not converge (no NCR bound along the ray).
+
+    Returns ``(status, r_lo, r_hi, upper)``: ``capped`` once ``r_cap`` converges.
+    """
+    r, r_lo = r_start, 0.0
+    while True:
+        out = sim(r)
+        if out == CONVERGED:
+            r_lo = r
+            if r >= r_cap:
+                return CAPPED, r_lo, np.inf, "r_ncr"
+            r *= 2
+            continue
+        if out in NOT_IN_DOMAIN:
+            return OK, r_lo, r, out
+        return SOLVER_FAILED, r_lo, np.inf, "r_ncr"
+
+
+def _star_status(sim: _Runs, r_lo: float) -> str:
+    """Re-simulate :data:`STAR_CHECK` fractions of ``r_lo``: ``ok``, or why the ray is not an interval."""
+    for frac in STAR_CHECK:
+        out = sim(frac * r_lo)
+        if out != CONVERGED:
+            if out in (DIVERGED, BOUNDED):
+                return NOT_STAR
+            return UNDECIDED if out == UNDECIDED else SOLVER_FAILED
+    return OK
+
+
 def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float = 1e6,
                r_start: float = 1.0) -> RayResult:
     """Largest ``r`` with ``x0 = r d`` converging, bracketed to ``r_hi - r_lo <= tol r_hi``.
@@ -74,51 +132,17 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
     r_start : first radius of the doubling
     """
     t0 = time.perf_counter()
-    n_sims = n_steps = n_bisect = 0
+    n_bisect = 0
     status = OK
     r_ncr = loop.ncr.radius(d)
     no_domain = getattr(loop, "status", None)  # no terminal set for this loop (doa.belief): nothing certain
     if no_domain is not None:
         r_hi = 0.0 if no_domain == NO_EQUILIBRIUM else r_ncr  # no_equilibrium: the domain is empty
         return RayResult(0.0, r_hi, r_ncr, no_domain, 0, 0, 0, time.perf_counter() - t0)
-    seen = {UNDECIDED: np.nan, BOUNDED: np.nan}  # smallest radius of each outcome
-
-    def sim(r):
-        nonlocal n_sims, n_steps
-        out, steps = loop.run(r * d)
-        n_sims += 1
-        n_steps += steps
-        if out == UNDECIDED:  # a recurrent orbit is classified at once, anything else gets a longer run
-            out, steps = loop.classify(band=False)
-            n_steps += steps
-        if out == UNDECIDED:
-            out, steps = loop.run(r * d, RETRY_BUDGET * loop.max_steps)
-            n_sims += 1
-            n_steps += steps
-            if out == UNDECIDED:
-                out, steps = loop.classify(band=True)
-                n_steps += steps
-        if out in seen:
-            seen[out] = r if math.isnan(seen[out]) else min(seen[out], r)
-        return out
-
+    sim = _Runs(loop, d)
     r_lo, r_hi, upper = 0.0, r_ncr, "r_ncr"
     if not np.isfinite(r_ncr):  # no anti-stable mode excited: expand by doubling
-        r = r_start
-        while True:
-            out = sim(r)
-            if out == CONVERGED:
-                r_lo = r
-                if r >= r_cap:
-                    status, r_hi = CAPPED, np.inf
-                    break
-                r *= 2
-                continue
-            if out in NOT_IN_DOMAIN:
-                r_hi, upper = r, out
-            else:
-                status, r_hi = SOLVER_FAILED, np.inf
-            break
+        status, r_lo, r_hi, upper = _expand(sim, r_start, r_cap)
     # invariant: r_lo converged (or is 0), r_hi not seen to converge or is r_ncr, r_lo < r_hi
     while status == OK and r_hi - r_lo > tol * r_hi:
         if r_lo == 0 and n_bisect >= MAX_HALVINGS:
@@ -135,13 +159,8 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
     if status == OK and (upper == UNDECIDED or r_lo == 0):
         status = UNDECIDED
     if status == OK and r_lo > 0:
-        for frac in STAR_CHECK:
-            out = sim(frac * r_lo)
-            if out != CONVERGED:
-                status = NOT_STAR if out in (DIVERGED, BOUNDED) else (UNDECIDED if out == UNDECIDED
-                                                                      else SOLVER_FAILED)
-                break
+        status = _star_status(sim, r_lo)
     if status == OK and not getattr(loop, "certified", True):
         status = OK_SIMULATED  # convergence seen in simulation only (a solver budget): not certified
-    return RayResult(r_lo, r_hi, r_ncr, status, n_sims, n_steps, n_bisect, time.perf_counter() - t0,
-                     seen[UNDECIDED], seen[BOUNDED])
+    return RayResult(r_lo, r_hi, r_ncr, status, sim.n_sims, sim.n_steps, n_bisect, time.perf_counter() - t0,
+                     sim.seen[UNDECIDED], sim.seen[BOUNDED])
