@@ -71,6 +71,28 @@ class SimulationSpec:
     detection_delay: int = 0
 
 
+def _apply_event(ev: Event, plant: Plant, fault, x: np.ndarray, u_prev: np.ndarray, x0):
+    """Return the plant's condition and state after event ``ev``: ``(fault, x)``."""
+    if ev.kind == "fault":
+        extra = fault.stuck if ev.fault is None else ()
+        fault = plant.fault(ev.fault)
+        for i, p in extra:
+            fault = fault.with_stuck(i, p)
+    elif ev.kind == "stick":
+        fault = fault.with_stuck(ev.actuator, float(u_prev[ev.actuator]))
+    elif ev.kind == "reset":
+        x = np.asarray(ev.x if ev.x is not None else x0, dtype=float).copy()
+    return fault, x
+
+
+def record_columns(n: int, k: int, d: int, m: int) -> list[str]:
+    """Columns of a simulation record (0-based indices; :mod:`doa.simulation_files` writes them 1-based)."""
+    return (["t", "time_s"] + [f"x_{i}" for i in range(n)] + [f"y_{i}" for i in range(k)]
+            + [f"vd_{i}" for i in range(d)] + [f"v_{i}" for i in range(d)] + [f"ucmd_{i}" for i in range(m)]
+            + [f"u_{i}" for i in range(m)] + [f"lo_{i}" for i in range(m)] + [f"hi_{i}" for i in range(m)]
+            + ["status", "solve_us"])
+
+
 def simulate(spec: SimulationSpec) -> pd.DataFrame:
     """Run ``spec`` and return the record (one row per sample; columns documented in the README).
 
@@ -99,15 +121,7 @@ def simulate(spec: SimulationSpec) -> pd.DataFrame:
     status = SOLVED
     for t in range(spec.steps):
         for ev in events.get(t, ()):
-            if ev.kind == "fault":
-                extra = fault.stuck if ev.fault is None else ()
-                fault = plant.fault(ev.fault)
-                for i, p in extra:
-                    fault = fault.with_stuck(i, p)
-            elif ev.kind == "stick":
-                fault = fault.with_stuck(ev.actuator, float(u_prev[ev.actuator]))
-            elif ev.kind == "reset":
-                x = np.asarray(ev.x if ev.x is not None else spec.x0, dtype=float).copy()
+            fault, x = _apply_event(ev, plant, fault, x, u_prev, spec.x0)
             if ev.kind in ("fault", "stick") and spec.believed is None:
                 redesign.append((t + K, fault))
         while redesign and redesign[0][0] <= t:
@@ -137,11 +151,7 @@ def simulate(spec: SimulationSpec) -> pd.DataFrame:
         if not np.all(np.isfinite(x)) or np.abs(x).max() > spec.blowup:
             status = "blew_up"
             break
-    cols = (["t", "time_s"] + [f"x_{i}" for i in range(n)] + [f"y_{i}" for i in range(k)]
-            + [f"vd_{i}" for i in range(d)] + [f"v_{i}" for i in range(d)] + [f"ucmd_{i}" for i in range(m)]
-            + [f"u_{i}" for i in range(m)] + [f"lo_{i}" for i in range(m)] + [f"hi_{i}" for i in range(m)]
-            + ["status", "solve_us"])
-    df = pd.DataFrame.from_records(rows, columns=cols)
+    df = pd.DataFrame.from_records(rows, columns=record_columns(n, k, d, m))
     df.attrs["final_status"] = status
     df.attrs["x_final"] = x.tolist()
     df.attrs["designs"] = designs  # (sample, condition) of every controller design used
