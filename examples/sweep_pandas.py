@@ -36,7 +36,7 @@ controllers = ["fca", "standard"]
 rays = "grid:8"
 tol = 1e-2
 jobs = 1
-out = "{RESULTS.as_posix()}"
+out = "{RESULTS.resolve().as_posix()}"  # job paths resolve against the job file: give it whole
 [sweep.grid]
 stuck_position = [-0.5, 0.0, 0.5]     # actuator 2 (1-based, as in the plant file) stuck there
 """

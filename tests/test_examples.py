@@ -64,3 +64,13 @@ def test_dask_local_cluster_equals_local(tmp_path):
     local = pd.read_parquet(out / "local-mimo2x5-stuck.parquet")
     pd.testing.assert_frame_equal(on_dask.drop(columns="wall_s"), local.drop(columns="wall_s"))
     assert "identical rows on Dask" in res.stdout
+
+
+def test_sweep_example_with_its_default_relative_output(tmp_path):
+    """As CI runs it: no DOA_EXAMPLES_OUT, output under results/examples/ of the working directory (the sweep's
+    job-relative `out` must still land there)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("DOA_EXAMPLES_OUT", "DOA_PLANTS")}
+    res = subprocess.run([sys.executable, str(EXAMPLES / "sweep_pandas.py")], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "results" / "examples" / "stuck-position-sweep.parquet").is_file()
