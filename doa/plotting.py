@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from .errors import DoaError
+
 
 @dataclass
 class EstimateOutputs:
@@ -29,6 +31,10 @@ def estimate_outputs(df: pd.DataFrame, figures: Path | None, wall_s: float) -> E
         notes.append(f"{df.attrs['path']} held results of another configuration ({df.attrs['replaced']}); "
                      "they were replaced")
     written = []
+    if figures is not None and n_outputs(df) < 2:
+        notes.append(f"no output-plane figure: plant {df.plant.iloc[0] if len(df) else '?'} has one output "
+                     "(the figures of Figs. 10-12 need two)")
+        figures = None
     if figures is not None:  # named after the results file: estimates sharing a folder keep their figures
         written = [p for p in write_figures(df, figures, stem=figure_stem(df.attrs["path"]))
                    if p.suffix == ".png"]
@@ -65,4 +71,11 @@ def plot_file(results: Path, out_dir: Path | None = None) -> list[Path]:
         return list(write_sweep_figures(df, folder, stem=sweep_stem(results)))
     from .figures import figure_stem, write_figures
 
+    if n_outputs(df) < 2:
+        raise DoaError(f"{results}: the plant has one output; the output-plane figures need two")
     return list(write_figures(df, folder, stem=figure_stem(results)))
+
+
+def n_outputs(df: pd.DataFrame) -> int:
+    """Return the number of output columns ``y_0, y_1, ...`` of an estimate's rows."""
+    return sum(1 for c in df.columns if c.startswith("y_") and c[2:].isdigit())
