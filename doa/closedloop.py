@@ -34,6 +34,8 @@ from .outcomes import CONVERGED, DIVERGED, SOLVED, UNDECIDED
 from .plant import Plant
 
 SIM_CONVERGED = 1e-4  # a budgeted run counts as converged inside this fraction of the terminal ellipsoid
+SIM_ZERO = 1e-8  # a dynamic scheme's run counts as converged once |x|_inf <= SIM_ZERO |x0|_inf (simulation)
+
 
 class ClosedLoop:
     """A controller on its plant with the certificates that end a run early.
@@ -78,6 +80,10 @@ class ClosedLoop:
         self.delay, self.rates = int(detection_delay), bool(rates)
         check_prediction_growth(plant.A, (params or {}).get("N") or plant.defaults.N)
         self.ctl = make_controller(controller, plant, bel, **(params or {}))
+        self.simulated = False  # True: a dynamic scheme estimated by simulation only (see _simulation_only)
+        if not is_estimable(self.ctl) and getattr(self.ctl, "simulation_estimable", False):
+            self._simulation_only(plant, fault, controller, params, max_steps)
+            return
         if not is_estimable(self.ctl):  # the controller declares its capabilities (controllers.Estimable)
             reason = getattr(self.ctl, "not_estimable_reason", "no fixed admissible set of virtual controls, "
                              "or no affine law near the origin")
@@ -120,6 +126,25 @@ class ClosedLoop:
         if _fusable(self.ctl) and not self.rates and self.cert is not None:
             # the MPC step as one mat-vec per active set (doa.fastloop), after the delay
             self.fused = FusedLoop(plant.A, self.ABv, self.lo, self.hi, self.ctl, self.ncr_final, self.cert)
+
+    def _simulation_only(self, plant: Plant, fault, controller: str, params, max_steps: int) -> None:
+        """Set up a dynamic scheme (law depending on ``u(t-1)``: dynamic FCA, dynamic QP) for simulation only.
+
+        Divergence is still certified, by the NCR of the TRUE attainable set (a bound for every controller);
+        convergence is a simulation verdict (``|x|_inf <= SIM_ZERO |x0|_inf``), so the rays are
+        ``ok_simulated``.  Runs are step by step, with ``u(t-1)`` passed to the controller.
+        """
+        self.simulated, self.certified = True, False
+        self.status, self.reason = None, ""
+        self.max_steps = max_steps
+        self.lo, self.hi = fault.pinned()
+        self.ABv = plant.Bv @ fault.B_eff(plant.B)
+        true_range = true_attainable_range(fault, plant.B)
+        self.ncr_final = self.ncr = null_controllable_region(plant.A, plant.Bv, true_range)
+        self.cert = self.lcert = self.fused = None
+        self.ctl0 = None
+        if self.delay > 0:
+            self.ctl0 = make_controller(controller, plant, nominal_condition(plant), **(params or {}))
 
     def run(self, x0: np.ndarray, budget: int | None = None) -> tuple[str, int]:
         """Simulate from ``x0`` until certain; return ``(outcome, QP steps taken)``."""
@@ -170,6 +195,7 @@ class ClosedLoop:
         ctl, ncr = (self.ctl0, self.ncr) if K > 0 else (self.ctl, self.ncr_final)
         u_prev = self.fault.origin_command()  # u(-1): the actuators at rest
         sim_only = not self.certified and cert is not None
+        zero = SIM_ZERO * max(float(np.abs(x).max()), 1e-300)
         next_try = 0  # roll-out attempts back off after a failure
         wait = 1
         for t in range(budget):
@@ -186,7 +212,12 @@ class ClosedLoop:
                 if ok:
                     return CONVERGED, t
                 next_try, wait = t + wait, wait * 2
-            mv = ctl.step(x)
+            if self.simulated:  # a dynamic scheme: converged by simulation, u(t-1) passed to the controller
+                if t >= K and np.abs(x).max() <= zero:
+                    return CONVERGED, t
+                mv = ctl.step(x, u_prev)
+            else:
+                mv = ctl.step(x)
             if mv.status != SOLVED:
                 return mv.status, t + 1
             if rates:
@@ -235,6 +266,8 @@ class ClosedLoop:
         Returns ``(outcome, steps taken)``: ``converged``/``diverged`` if a certificate is met on the way,
         ``bounded`` for a recurrent (or, with ``band``, trendless) orbit, else ``undecided``.
         """
+        if self.cert is None:  # simulation-only loop: no terminal set to classify an orbit against
+            return UNDECIDED, 0
         out, X = self.orbit(self.x_end, steps, self.u_end)
         if out != UNDECIDED:
             return out, len(X)

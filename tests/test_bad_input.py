@@ -112,16 +112,12 @@ CASES = {
     "unknown controller in job": (lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\ncontrollers = ["pid"]\n')],
                                   "field 'estimate.controllers': got 'pid', expected one of fca, standard, "
                                   "unconstrained, all, both"),
-    "controller the estimator cannot use": (
+    "dynamic scheme without rate limits": (
         lambda t: EST + ["--controller", "fca", "--controller", "dynamic-fca"],
-        "--controller: got 'dynamic-fca', a controller the estimator cannot use"),
-    "controller the estimator cannot use in job": (
+        "dynamic-fca needs rate limits: fault 'none' of plant 'mimo2x5' has none"),
+    "dynamic scheme without rate limits in job": (
         lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\ncontrollers = ["all", "dynamic-fca"]\n')],
-        "field 'estimate.controllers': got 'dynamic-fca', a controller the estimator cannot use"),
-    "controller parameters the estimator cannot use": (
-        lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\ncontrollers = ["unconstrained"]\n'
-                                      'rays = "grid:2"\n[estimate.params]\nallocator = "dynamic-qp"\n')],
-        "controller 'unconstrained' cannot be used by the estimator: its allocator 'dynamic-qp' depends on u(t-1)"),
+        "dynamic-fca needs rate limits: fault 'none' of plant 'mimo2x5' has none"),
     "position-dependent plant to the estimator": (lambda t: EST + ["--plant", "planar_robot"],
                                                   "position-dependent effectiveness B(x)"),
     "unknown ray spec": (lambda t: EST + ["--rays", "cube:4"], "unknown ray spec 'cube:4'; valid: grid:K, sphere:K"),

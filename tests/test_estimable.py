@@ -5,7 +5,6 @@
 
 from __future__ import annotations
 
-import re
 
 import pandas as pd
 import pytest
@@ -69,8 +68,7 @@ def test_resolve_controllers_expands_aliases_in_order_without_duplicates():
     with pytest.raises(ControllerError, match=r"^--controller: got 'pid', expected one of fca, standard, "
                                               r"unconstrained, all, both$"):
         resolve_controllers(["fca", "pid"])
-    with pytest.raises(ControllerError, match="got 'dynamic-fca', a controller the estimator cannot use"):
-        resolve_controllers(["dynamic-fca"])
+    assert resolve_controllers(["dynamic-fca"]) == ("dynamic-fca",)  # estimated by simulation only
     with pytest.raises(ControllerError, match="got no controller"):
         resolve_controllers([])
 
@@ -82,8 +80,8 @@ def test_job_controllers_accept_all(tmp_path):
     assert cfg.controllers == ("fca", "standard", "unconstrained")
     cfg, _ = estimate_config({"plant": "mimo2x5"}, tmp_path / "job.toml")
     assert cfg.controllers == ("fca", "standard")  # the default, unchanged
-    with pytest.raises(ControllerError, match=re.escape("field 'estimate.controllers': got 'dynamic-fca'")):
-        estimate_config({"plant": "mimo2x5", "controllers": ["dynamic-fca"]}, tmp_path / "job.toml")
+    cfg, _ = estimate_config({"plant": "mimo2x5", "controllers": ["dynamic-fca"]}, tmp_path / "job.toml")
+    assert cfg.controllers == ("dynamic-fca",)  # a dynamic scheme: by simulation only (tests/test_dynamic_estimate)
 
 
 EST = ["estimate", "--plant", "mimo2x5", "--fault", "stuck", "--rays", "grid:2", "--tol", "0.05",
@@ -124,7 +122,7 @@ def test_job_file_with_all_runs(tmp_path):
 
 @pytest.mark.parametrize("argv, fragment", [
     (["--controller", "dynamic-fca"],
-     "--controller: got 'dynamic-fca', a controller the estimator cannot use"),
+     "dynamic-fca needs rate limits: fault 'stuck' of plant 'mimo2x5' has none"),
     (["--controller", "fca", "--controller", "lqr"],
      "--controller: got 'lqr', expected one of fca, standard, unconstrained, all, both"),
 ])
@@ -136,8 +134,9 @@ def test_cli_bad_controller_is_one_line(argv, fragment):
 
 
 def test_closed_loop_refuses_an_instance_that_is_not_estimable(mimo):
-    """Parameters that take estimability away are refused with the reason."""
-    with pytest.raises(ControllerError, match="cannot be used by the estimator: its allocator 'dynamic-qp'"):
-        ClosedLoop(mimo, "none", "unconstrained", {"allocator": "dynamic-qp"})
+    """Parameters that take certified estimability away are refused with the reason, or (a dynamic allocator)
+    estimated by simulation only."""
+    loop = ClosedLoop(mimo, "none", "unconstrained", {"allocator": "dynamic-qp"})
+    assert loop.simulated and not loop.certified and loop.cert is None
     with pytest.raises(ControllerError, match="gamma = inf"):
         ClosedLoop(mimo, "none", "unconstrained", {"allocator_params": {"gamma": float("inf")}})

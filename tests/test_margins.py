@@ -113,9 +113,21 @@ def test_stuck_position_margin_brackets_a_certified_change(tmp_path):
     assert outcome[r.lo] == CONVERGED and outcome[r.hi] != CONVERGED and outcome[r.hi] == r.verdict_fail
 
 
-def test_non_estimable_controller_is_recorded_not_run(tmp_path):
+def test_non_estimable_controller_is_recorded_not_run(tmp_path, monkeypatch):
     """A controller the estimator refuses gets a row with its status and the reason."""
-    j = job(tmp_path, [{"name": "x0", "scalar": "x0_scale", "tol": TOL, "controllers": ["dynamic-fca"],
+    from doa.controllers import protocols
+
+    class StepOnly:  # a controller with a step and nothing the estimator could certify or simulate
+        name = "step-only"
+
+        def __init__(self, plant, fault):
+            self.m = plant.m
+
+        def step(self, x, u_prev=None, ref=None):
+            return protocols.Move(np.zeros(2), np.zeros(self.m), "solved")
+
+    monkeypatch.setitem(protocols._REGISTRY, "step-only", StepOnly)
+    j = job(tmp_path, [{"name": "x0", "scalar": "x0_scale", "tol": TOL, "controllers": ["step-only"],
                         "conditions": [{"fault": "none"}]}])
     r = run_margins(j).iloc[0]
     assert r.status == "not_estimable" and np.isnan(r.threshold) and "estimable" in r.note

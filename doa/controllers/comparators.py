@@ -82,6 +82,7 @@ class UnconstrainedMPC:
     """
 
     estimable = True
+    simulation_estimable = False  # True on an instance with the dynamic-qp allocator (simulation only)
 
     def __init__(self, plant: Plant, fault: Fault, allocator: str = "qp", N: int | None = None,
                  Q_scale: float = 1.0, R_scale: float = 1.0, Q=None, R=None, rates: bool | None = None,
@@ -116,6 +117,7 @@ class UnconstrainedMPC:
         elif plant.motors is not None:
             reason = "the plant's effectiveness B(x) depends on the state"
         self.estimable = reason is None
+        self.simulation_estimable = bool(getattr(self.allocator, "dynamic", False))  # law depends on u(t-1)
         self.A_cl = self.a_cl = None
         if reason is not None:
             self.not_estimable_reason = reason
@@ -159,7 +161,12 @@ class DynamicFCAMPC:
     N : horizon; Q (k, k), R (d, d): weights (default: the plant's Q and R_v)
     W_p : (m, m) allocation weight (default ``diag(r̄)⁻¹``, eq. 24)
     eps : piqp ``eps_abs``
+
+    Its law depends on ``u(t-1)``, so the estimator treats it by simulation only (``simulation_estimable``:
+    divergence certified by the true attainable set, convergence simulated; rows ``ok_simulated``).
     """
+
+    simulation_estimable = True
 
     def __init__(self, plant: Plant, fault: Fault, N: int | None = None, Q=None, R=None, W_p=None,
                  eps: float = 1e-10):

@@ -129,8 +129,8 @@ def check_estimable(name, field: str = "controller", aliases: bool = False) -> N
     ``aliases``).
     """
     est = estimable_controllers()
-    if name in est:
-        return
+    if name in est or getattr(_REGISTRY.get(name), "simulation_estimable", False):
+        return  # (a dynamic scheme is estimated by simulation only: doa.closedloop)
     valid = ", ".join([*est, *(("all", *ALIASES) if aliases else ())])
     if name in _REGISTRY:
         raise ControllerError(f"{field}: got {name!r}, a controller the estimator cannot use (no fixed "
