@@ -206,6 +206,32 @@ class PlainMPC:
         return False
 
 
+class PlainUnconstrainedQP(PlainMPC):
+    """Unconstrained MPC + QCAT's WLS allocator, built here: ``v_d`` the first move of the unconstrained
+    minimiser of FCA-MPC's cost, then ``min |u|^2 + gamma |B u - v_d|^2`` over the pinned box, by piqp."""
+
+    def __init__(self, plant, fault_name, gamma=1e6):
+        super().__init__(plant, fault_name, "fca")
+        B = plant.fault(fault_name).B_eff(plant.B)
+        m, d = B.shape[1], B.shape[0]
+        self.d, self.B, self.gamma = d, B, gamma
+        self.alloc = piqp.DenseSolver()
+        self.alloc.settings.verbose = False
+        self.alloc.settings.eps_abs = 1e-12
+        self.alloc.settings.eps_rel = 1e-14
+        self.alloc.setup(np.asfortranarray(2 * (np.eye(m) + gamma * B.T @ B)), np.zeros(m), None, None, None,
+                         None, None, self.lo.copy(), self.hi.copy())
+
+    def u(self, x):
+        """``v_d`` from the unconstrained plan, then the WLS allocation inside the box."""
+        z = -np.linalg.solve(self.P, self.cx @ x + self.c0)
+        v = z[: self.d]
+        self.alloc.update(c=-2 * self.gamma * self.B.T @ v)
+        status = self.alloc.solve()
+        assert status == piqp.PIQP_SOLVED, status
+        return self.alloc.result.x.copy()
+
+
 def plain_scale(ctl, x0, tol=1e-3):
     """Largest s with s x0 converging: doubling from 1, then bisection to ``s_hi - s_lo <= tol s_hi``."""
     s_lo, s_hi = 0.0, 1.0
@@ -249,3 +275,22 @@ def test_plain_mpc_is_the_controllers_qp():
     for fault, controller in itertools.product(("tighter", "stuck"), ("fca", "standard")):
         loop = ClosedLoop(plant, fault, controller)
         np.testing.assert_allclose(PlainMPC(plant, fault, controller).u(x), loop.ctl.step(x).u, atol=1e-7)
+
+
+@pytest.mark.parametrize("fault", ["tighter", "none"])
+def test_admire_unconstrained_radius_matches_an_independent_simulation(fault):
+    """``unconstrained`` (MPC without constraints + the qp allocator) along Example 1's x0, as above.
+
+    The plain loop: the unconstrained minimiser's first move v_d (numpy), then QCAT's WLS allocation
+    ``min |u|^2 + 1e6 |B u - v_d|^2`` over the box solved by piqp at every step; same runs, same bisection.
+    Measured (estimator / plain loop): tighter 1.3211 / 1.3203, none 7.4164 / 7.4180 (at most 0.06 %).  The
+    stuck fault is left out: piqp reports the plain box QP with a pinned actuator (lo = hi) infeasible.
+    """
+    plant = load_plant("admire")
+    x0 = np.deg2rad(X0_DEG)
+    d = x0 / np.linalg.norm(x0)
+    est = search_ray(ClosedLoop(plant, fault, "unconstrained"), d, tol=1e-3)
+    assert est.status == "ok"
+    s_est = est.r_lo / np.linalg.norm(x0)
+    s_plain = plain_scale(PlainUnconstrainedQP(plant, fault), x0)
+    assert s_est == pytest.approx(s_plain, rel=5e-3)
