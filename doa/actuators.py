@@ -96,10 +96,15 @@ class ActuatorCondition:
             u[i] = p
         return u
 
+    def __post_init__(self):
+        # asked every simulated sample (B_eff): computed once per condition, not per call
+        nominal = self.effectiveness is None or bool(np.all(np.asarray(self.effectiveness) == 1.0))
+        object.__setattr__(self, "_nominal", nominal)
+
     @property
     def nominal_effectiveness(self) -> bool:
         """Whether every gain is 1 (``B_eff(B)`` is ``B`` itself)."""
-        return self.effectiveness is None or bool(np.all(np.asarray(self.effectiveness) == 1.0))
+        return self._nominal
 
     def pinned(self) -> tuple[np.ndarray, np.ndarray]:
         """Position bounds ``(lo, hi)``, shape (m,) each, with stuck actuators pinned at their position."""

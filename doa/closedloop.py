@@ -196,6 +196,7 @@ class ClosedLoop:
         u_prev = self.fault.origin_command()  # u(-1): the actuators at rest
         sim_only = not self.certified and cert is not None
         zero = SIM_ZERO * max(float(np.abs(x).max()), 1e-300)
+        simulated = self.simulated
         next_try = 0  # roll-out attempts back off after a failure
         wait = 1
         for t in range(budget):
@@ -212,7 +213,7 @@ class ClosedLoop:
                 if ok:
                     return CONVERGED, t
                 next_try, wait = t + wait, wait * 2
-            if self.simulated:  # a dynamic scheme: converged by simulation, u(t-1) passed to the controller
+            if simulated:  # a dynamic scheme: converged by simulation, u(t-1) passed to the controller
                 if t >= K and np.abs(x).max() <= zero:
                     return CONVERGED, t
                 mv = ctl.step(x, u_prev)

@@ -53,3 +53,17 @@ def scalar_plant_file(tmp_path):
         return p
 
     return make
+
+
+# Example 1 (jobs/example1-admire.toml) compressed from 75 s to 3 s: its events and segments moved to match
+EXAMPLE1_IN_3S = [
+    ("t_s = 25.0", "t_s = 1.0"),
+    ("t_s = 30.0", "t_s = 1.5"),
+    ("t_s = 50.0", "t_s = 2.0"),
+    ("t_s = 60.0", "t_s = 2.5"),
+    ("from_s = 25.0", "from_s = 1.0"),
+    ("to_s = 25.0", "to_s = 1.0"),
+    ("from_s = 50.0", "from_s = 2.0"),
+    ("to_s = 50.0", "to_s = 2.0"),
+    ("to_s = 75.0", "to_s = 3.0"),
+]

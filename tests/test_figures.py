@@ -131,18 +131,9 @@ def test_scenario_figure_states_units_events_and_verdict(tmp_path):
     from doa.scenarios import read_scenario, run_scenario
 
     text = (REPO / "jobs" / "example1-admire.toml").read_text()
-    for a, b in (
-        ("duration_s = 75.0", "duration_s = 3.0"),
-        ("t_s = 25.0", "t_s = 1.0"),
-        ("t_s = 30.0", "t_s = 1.5"),
-        ("t_s = 50.0", "t_s = 2.0"),
-        ("t_s = 60.0", "t_s = 2.5"),
-        ("from_s = 25.0", "from_s = 1.0"),
-        ("to_s = 25.0", "to_s = 1.0"),
-        ("from_s = 50.0", "from_s = 2.0"),
-        ("to_s = 50.0", "to_s = 2.0"),
-        ("to_s = 75.0", "to_s = 3.0"),
-    ):
+    from .conftest import EXAMPLE1_IN_3S
+
+    for a, b in (("duration_s = 75.0", "duration_s = 3.0"), *EXAMPLE1_IN_3S):
         text = text.replace(a, b)
     (tmp_path / "e1.toml").write_text(text)
     sc = read_scenario(tmp_path / "e1.toml")

@@ -136,17 +136,9 @@ def _shorten(src, dst, duration, subs=()):
 
 def test_report_end_to_end_on_short_runs(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    ex1 = [
-        ("t_s = 25.0", "t_s = 1.0"),
-        ("t_s = 30.0", "t_s = 1.5"),
-        ("t_s = 50.0", "t_s = 2.0"),
-        ("t_s = 60.0", "t_s = 2.5"),
-        ("from_s = 25.0", "from_s = 1.0"),
-        ("to_s = 25.0", "to_s = 1.0"),
-        ("from_s = 50.0", "from_s = 2.0"),
-        ("to_s = 50.0", "to_s = 2.0"),
-        ("to_s = 75.0", "to_s = 3.0"),
-    ]
+    from .conftest import EXAMPLE1_IN_3S
+
+    ex1 = EXAMPLE1_IN_3S
     ex2 = [("to_s = 60.0", "to_s = 3.0")]
     jobs = (
         _shorten(REPO / "jobs" / "example1-admire.toml", tmp_path / "e1.toml", 3.0, ex1),
