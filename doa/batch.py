@@ -29,10 +29,11 @@ from ._version import __version__
 from .config import CONTROLLER_CHOICES, RAY_COST, EstimateConfig, ResolvedEstimate, belief_args, resolve
 from .errors import JobError, ResultsError
 from .locking import output_lock
+from .pool import local_backend, wait_warm
 from .results import plant_metadata, read_results, schema
 from .signals import Interrupted, Stop, signal_number, signals_ignored, stop_on_signals
 from .store import PartStore, check_output, with_belief_columns
-from .worker import ray_row, watch_parent
+from .worker import ray_row
 
 __all__ = ["BELIEF_COLUMNS", "CONTROLLER_CHOICES", "EstimateConfig", "RAY_COST", "ResolvedEstimate",
            "belief_args", "estimate", "prepare", "resolve", "with_belief_columns"]
@@ -184,8 +185,8 @@ def _backend(est: ResolvedEstimate):
                            "pip install '.[distributed]'") from None
         client = Client(config.scheduler)
         return _DaskContext(client)
-    # each worker watches its parent from its start (doa.worker.watch_parent): it exits when this process dies
-    return parallel_config(backend="loky", initializer=watch_parent)
+    wait_warm()  # workers started early (doa.pool.prestart) are reused, already warm
+    return local_backend()  # each worker watches its parent from its start: it exits when this process dies
 
 
 class _DaskContext:

@@ -16,15 +16,13 @@ from __future__ import annotations
 import json
 import os
 import platform
-import subprocess
-import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 from .bench_targets import format_targets, fused_step, plain_vs_process, sweep_extrapolation, targets
+from .bench_walls import wall_benchmarks
 from .bisection import search_ray
 from .closedloop import ClosedLoop
 from .controllers import controller_names, make_controller
@@ -244,78 +242,6 @@ def plain_loop(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = "g
     return out
 
 
-def _peak_tree_rss(proc: subprocess.Popen) -> tuple[float, float, float]:
-    """Wait for ``proc``; return the peak summed RSS and PSS of its process tree and of one process, MB.
-
-    RSS counts the shared libraries (numpy, scipy, ...) once per process; PSS shares them out, so the PSS
-    sum is the tree's real footprint (Linux; NaN where the platform has no PSS).
-    """
-    try:
-        import psutil
-    except ImportError:
-        proc.wait()
-        return float("nan"), float("nan"), float("nan")
-    root = psutil.Process(proc.pid)
-    peak_sum = peak_pss = peak_one = 0.0
-    while proc.poll() is None:
-        try:
-            procs = [root] + root.children(recursive=True)
-            rss, pss = [], []
-            for p in procs:
-                try:
-                    info = p.memory_full_info()
-                    rss.append(info.rss)
-                    pss.append(getattr(info, "pss", float("nan")))
-                except psutil.Error:
-                    pass
-            peak_sum = max(peak_sum, sum(rss))
-            peak_pss = max(peak_pss, sum(pss))
-            peak_one = max(peak_one, max(rss, default=0))
-        except psutil.Error:
-            pass
-        time.sleep(0.1)
-    return peak_sum / 2**20, peak_pss / 2**20, peak_one / 2**20
-
-
-def _run_cli(args: list[str], cwd: str) -> dict:
-    t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-c", "from doa.cli import main; main()", *args], cwd=cwd,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            env={**os.environ, "PYTHONHASHSEED": "0"})
-    peak_sum, peak_pss, peak_one = _peak_tree_rss(proc)
-    wall = time.perf_counter() - t0
-    err = proc.stderr.read().decode() if proc.stderr else ""
-    row = {"wall_s": round(wall, 2), "peak_rss_mb": round(peak_sum, 1), "peak_pss_mb": round(peak_pss, 1),
-           "peak_rss_one_process_mb": round(peak_one, 1)}
-    if proc.returncode != 0:
-        row["error"] = err.strip().splitlines()[-1] if err.strip() else f"exit {proc.returncode}"
-    return row
-
-
-def wall_benchmarks(short: bool, memory_rays: int) -> list[dict]:
-    """Wall times (fresh process) of the default estimate and a job file with 1 and 2 workers."""
-    runs = []
-    with tempfile.TemporaryDirectory() as tmp:
-        job = REPO / "jobs" / ("smoke.toml" if short else "figs10-12.toml")
-        cases = [("estimate mimo2x5 stuck grid:32", ["estimate", "--plant", "mimo2x5", "--fault", "stuck"]),
-                 (f"run jobs/{job.name}", ["run", str(job), "--quiet"])]
-        for label, args in cases:
-            row = {"what": label}
-            for jobs in (1, 2):
-                out = str(Path(tmp) / f"{len(runs)}-{jobs}.parquet")
-                r = _run_cli([*args, "--jobs", str(jobs), "--out", out], tmp)
-                row[f"jobs{jobs}"] = r
-            if "error" not in row["jobs1"] and "error" not in row["jobs2"]:
-                row["speedup_2_over_1"] = round(row["jobs1"]["wall_s"] / row["jobs2"]["wall_s"], 2)
-            runs.append(row)
-        if memory_rays:
-            out = str(Path(tmp) / "memory.parquet")
-            r = _run_cli(["estimate", "--plant", "mimo2x5", "--fault", "stuck", "--rays",
-                          f"grid:{memory_rays}", "--jobs", "2", "--out", out], tmp)
-            runs.append({"what": f"estimate mimo2x5 stuck grid:{memory_rays}", "jobs2": r})
-    return runs
-
-
 def run_bench(short: bool = False, memory_rays: int | None = None, walls: bool = True) -> dict:
     """All benchmarks; ``short`` is the CI mode (fewer states, the smoke job, no large estimate)."""
     import piqp
@@ -370,12 +296,15 @@ def format_table(res: dict) -> str:
                          f"steps/sim) | {r['controller']} | {r['plain_s_per_ray']} | {r['ours_s_per_ray']} | "
                          f"{r['ratio']}× |")
     if res["walls"]:
-        lines += ["", "| run | --jobs 1 s | --jobs 2 s | speed-up | peak RSS MB (tree, jobs 2) | "
-                  "peak PSS MB (tree, jobs 2) |", "|---|---|---|---|---|---|"]
+        lines += ["", "| run | --jobs 1 s | --jobs 2 s | speed-up | estimate phase s (1 / 2) | "
+                  "phase speed-up | bound | peak RSS MB (tree, jobs 2) | peak PSS MB (tree, jobs 2) |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for r in res["walls"]:
             j1, j2 = r.get("jobs1", {}), r["jobs2"]
             lines.append(f"| {r['what']} | {j1.get('wall_s', '–')} | {j2['wall_s']} | "
-                         f"{r.get('speedup_2_over_1', '–')} | {j2['peak_rss_mb']} | "
+                         f"{r.get('speedup_2_over_1', '–')} | {j1.get('estimate_phase_s', '–')} / "
+                         f"{j2.get('estimate_phase_s', '–')} | {r.get('phase_speedup_2_over_1', '–')} | "
+                         f"{r.get('amdahl_bound_2', '–')} | {j2['peak_rss_mb']} | "
                          f"{j2.get('peak_pss_mb', '–')} |")
     return "\n".join(lines)
 

@@ -218,8 +218,11 @@ def targets(res: dict) -> list[dict]:
         if "speedup_2_over_1" not in w:
             continue
         goal = 1.8 if w["what"].startswith("run") else 1.3
-        rows.append({"what": f"{w['what']}: --jobs 2 over --jobs 1 (whole process)",
-                     "now": f"{w['speedup_2_over_1']}× ({w['jobs1']['wall_s']} s / {w['jobs2']['wall_s']} s)",
+        now = f"{w['speedup_2_over_1']}× ({w['jobs1']['wall_s']} s / {w['jobs2']['wall_s']} s)"
+        if "amdahl_bound_2" in w:  # the estimate phase's own speed-up, and the bound the rest sets
+            now += (f"; estimate phase {w['phase_speedup_2_over_1']}× ({w['jobs1']['estimate_phase_s']} s / "
+                    f"{w['jobs2']['estimate_phase_s']} s), whole-process bound {w['amdahl_bound_2']}×")
+        rows.append({"what": f"{w['what']}: --jobs 2 over --jobs 1 (whole process)", "now": now,
                      "target": f"≥ {goal}×", "met": w["speedup_2_over_1"] >= goal})
     for r in res.get("plain_vs_process", []):
         what = f"{r['rays']} rays at tol {r['tol']:g}, whole process vs plain loop ({r['controller']})"

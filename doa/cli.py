@@ -17,6 +17,7 @@ from typing import Callable, Optional
 import typer
 
 from .errors import DoaError
+from .pool import prestart, prestart_job
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Domain-of-attraction estimation for FCA-MPC versus standard MPC (over-actuated).")
@@ -110,9 +111,6 @@ def plant_cmd(name: str = typer.Argument(..., help="Plant name (see doa plants) 
         return
     for line in plant_description(p):
         typer.echo(line)
-
-
-# ---------------------------------------------------------------------------------------- simulate
 
 
 @app.command("simulate")
@@ -249,6 +247,7 @@ def estimate_cmd(
     rates: bool = typer.Option(False, "--rates", help="Apply the faults' rate limits in the closed loop."),
 ):
     """Estimate domains of attraction by bisection over rays; write Parquet, figures and a summary."""
+    prestart(jobs, backend)  # the workers import while this process imports and resolves
     from .batch import CONTROLLER_CHOICES, EstimateConfig
     from .controllers import resolve_controllers
     from .rays import parse_outputs
@@ -302,6 +301,7 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
                                        "limits, and replacing a file that is not a doa results file of this "
                                        "kind.")):
     """Run a batch job file; a rerun computes only the rows not yet stored."""
+    prestart_job(job, jobs, backend)  # the workers of an estimate or sweep import while this one reads it
     from . import jobs as jobmod
     from . import (
         margins,  # noqa: F401  (registers the [margin] job kind)

@@ -24,6 +24,7 @@ import numpy as np
 from .controllers import check_estimable
 from .errors import JobError
 from .plant import Plant, plant_label
+from .pool import cpu_count
 
 CONTROLLER_CHOICES = ("fca", "standard")
 # relative CPU cost of a ray per controller (mimo2x5 stuck grid:32, one process: standard 0.67 s, fca 0.26 s)
@@ -195,13 +196,6 @@ def belief_args(config: EstimateConfig, only_set: bool = False) -> dict:
 def _file_hash(path: str) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
-
-def cpu_count() -> int:
-    """CPUs this process may use (its affinity set where the platform tells)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:
-        return os.cpu_count() or 1
 
 
 def resolve(config: EstimateConfig, plant: Plant | None = None) -> ResolvedEstimate:

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import threading
-import time
 from collections import OrderedDict
 
 import numpy as np
@@ -22,6 +20,7 @@ from .controllers import controller_params
 from .errors import JobError
 from .plant import Plant
 from .plant_keys import MAX_HORIZON  # the plant files' bound: dense QPs of N x m variables
+from .pool import watch_parent
 
 
 def check_params(controllers, params: dict, plant: Plant | None = None) -> None:
@@ -72,25 +71,6 @@ def closed_loop(plant: Plant, fault: str, controller: str, params: dict, max_ste
         while len(_LOOPS) > _CAPACITY["loops"]:
             _LOOPS.popitem(last=False)
     return _LOOPS[key]
-
-
-_WATCH: dict = {}
-
-
-def watch_parent(interval: float = 1.0) -> None:
-    """In a worker process: exit as soon as its parent process is gone (start once per process)."""
-    if _WATCH.get("pid") == os.getpid():
-        return
-    _WATCH["pid"] = os.getpid()
-    parent = os.getppid()
-
-    def watch():
-        while True:
-            time.sleep(interval)
-            if os.getppid() != parent:  # reparented: the dispatching process died
-                os._exit(1)
-
-    threading.Thread(target=watch, name="doa-parent-watch", daemon=True).start()
 
 
 def ray_row(est, task) -> dict:  # (doa.config.ResolvedEstimate, doa.config.Task): no import, no cycle

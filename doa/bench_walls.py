@@ -1,0 +1,109 @@
+"""Whole-process rows of ``doa bench``: wall time and peak memory of ``doa`` commands with 1 and 2 workers.
+
+Each run is a fresh ``doa`` process (imports, worker start-up, files and figures included).  The process
+also reports how long its estimate phase took (the ``wrote ... (N rows, M rays computed, T s)`` line: the
+configuration resolved and every ray searched); the rest (imports, figures, summary) does not shrink with
+more workers.  From the ``--jobs 1`` run, :func:`amdahl_bound` gives the best whole-process speed-up that
+``k`` workers could give if they halved, thirded, ... the estimate phase and nothing else changed.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+_PHASE = re.compile(r"rays computed, ([0-9.]+) s\)")
+
+
+def _peak_tree_rss(proc: subprocess.Popen) -> tuple[float, float, float]:
+    """Wait for ``proc``; return the peak summed RSS and PSS of its process tree and of one process, MB.
+
+    RSS counts the shared libraries (numpy, scipy, ...) once per process; PSS shares them out, so the PSS
+    sum is the tree's real footprint (Linux; NaN where the platform has no PSS).
+    """
+    try:
+        import psutil
+    except ImportError:
+        proc.wait()
+        return float("nan"), float("nan"), float("nan")
+    root = psutil.Process(proc.pid)
+    peak_sum = peak_pss = peak_one = 0.0
+    while proc.poll() is None:
+        try:
+            procs = [root] + root.children(recursive=True)
+            rss, pss = [], []
+            for p in procs:
+                try:
+                    info = p.memory_full_info()
+                    rss.append(info.rss)
+                    pss.append(getattr(info, "pss", float("nan")))
+                except psutil.Error:
+                    pass
+            peak_sum = max(peak_sum, sum(rss))
+            peak_pss = max(peak_pss, sum(pss))
+            peak_one = max(peak_one, max(rss, default=0))
+        except psutil.Error:
+            pass
+        time.sleep(0.1)
+    return peak_sum / 2**20, peak_pss / 2**20, peak_one / 2**20
+
+
+def _run_cli(args: list[str], cwd: str) -> dict:
+    """Run one ``doa`` process in ``cwd``: its wall time, peak memory and estimate phase (seconds)."""
+    t0 = time.perf_counter()
+    with tempfile.TemporaryFile() as out:  # a file, not a pipe: a full pipe would block the child
+        proc = subprocess.Popen([sys.executable, "-c", "from doa.cli import main; main()", *args], cwd=cwd,
+                                stdout=out, stderr=subprocess.PIPE, env={**os.environ, "PYTHONHASHSEED": "0"})
+        peak_sum, peak_pss, peak_one = _peak_tree_rss(proc)
+        wall = time.perf_counter() - t0
+        out.seek(0)
+        phase = _PHASE.search(out.read().decode(errors="replace"))
+    err = proc.stderr.read().decode() if proc.stderr else ""
+    row = {"wall_s": round(wall, 2), "peak_rss_mb": round(peak_sum, 1), "peak_pss_mb": round(peak_pss, 1),
+           "peak_rss_one_process_mb": round(peak_one, 1)}
+    if phase:
+        row["estimate_phase_s"] = float(phase.group(1))
+    if proc.returncode != 0:
+        row["error"] = err.strip().splitlines()[-1] if err.strip() else f"exit {proc.returncode}"
+    return row
+
+
+def amdahl_bound(wall_s: float, phase_s: float, workers: int = 2) -> float:
+    """Return the best speed-up of a ``wall_s``-s process if only its ``phase_s`` splits over ``workers``."""
+    return wall_s / (wall_s - phase_s + phase_s / workers)
+
+
+def wall_benchmarks(short: bool, memory_rays: int) -> list[dict]:
+    """Wall times (fresh process) of the default estimate and a job file with 1 and 2 workers."""
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        job = REPO / "jobs" / ("smoke.toml" if short else "figs10-12.toml")
+        cases = [("estimate mimo2x5 stuck grid:32", ["estimate", "--plant", "mimo2x5", "--fault", "stuck"]),
+                 (f"run jobs/{job.name}", ["run", str(job), "--quiet"])]
+        for label, args in cases:
+            row = {"what": label}
+            for jobs in (1, 2):
+                out = str(Path(tmp) / f"{len(runs)}-{jobs}.parquet")
+                r = _run_cli([*args, "--jobs", str(jobs), "--out", out], tmp)
+                row[f"jobs{jobs}"] = r
+            j1, j2 = row["jobs1"], row["jobs2"]
+            if "error" not in j1 and "error" not in j2:
+                row["speedup_2_over_1"] = round(j1["wall_s"] / j2["wall_s"], 2)
+                if "estimate_phase_s" in j1 and "estimate_phase_s" in j2:
+                    row["phase_speedup_2_over_1"] = round(j1["estimate_phase_s"] / j2["estimate_phase_s"], 2)
+                    row["amdahl_bound_2"] = round(amdahl_bound(j1["wall_s"], j1["estimate_phase_s"]), 2)
+            runs.append(row)
+        if memory_rays:
+            out = str(Path(tmp) / "memory.parquet")
+            r = _run_cli(["estimate", "--plant", "mimo2x5", "--fault", "stuck", "--rays",
+                          f"grid:{memory_rays}", "--jobs", "2", "--out", out], tmp)
+            runs.append({"what": f"estimate mimo2x5 stuck grid:{memory_rays}", "jobs2": r})
+    return runs
+
+
