@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .bench_targets import format_targets, fused_step, plain_vs_process, sweep_extrapolation, targets
-from .bench_walls import wall_benchmarks
+from .bench_walls import first_ray, wall_benchmarks
 from .bisection import search_ray
 from .closedloop import ClosedLoop
 from .controllers import controller_names, make_controller
@@ -258,6 +258,7 @@ def run_bench(short: bool = False, memory_rays: int | None = None, walls: bool =
     res["fused_step"] = fused_step(reps=2000 if short else 20000)
     res["plain_loop"] = plain_loop(n_rays=1, steps=400, tol=1e-2) if short else plain_loop()
     res["walls"] = wall_benchmarks(short, memory_rays) if walls else []
+    res["first_ray"] = first_ray(1 if short else 3)
     if walls:  # whole processes: the 42-ray comparison of the targets (smaller in short mode)
         res["plain_vs_process"] = (plain_vs_process(("stuck",), 2, 1e-2, 1, 200, 1, ("fca",)) if short
                                    else plain_vs_process())

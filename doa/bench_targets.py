@@ -224,6 +224,13 @@ def targets(res: dict) -> list[dict]:
                     f"{w['jobs2']['estimate_phase_s']} s), whole-process bound {w['amdahl_bound_2']}×")
         rows.append({"what": f"{w['what']}: --jobs 2 over --jobs 1 (whole process)", "now": now,
                      "target": f"≥ {goal}×", "met": w["speedup_2_over_1"] >= goal})
+    fr = res.get("first_ray")
+    if fr and "error" not in fr:
+        rows.append({"what": "fresh process to the default estimate's first ray (--jobs 1)",
+                     "now": (f"{fr['to_first_ray_s']} s (interpreter {fr['interpreter_s']}, CLI "
+                             f"{fr['cli_import_s']}, estimator imports {fr['estimator_import_s']}, resolve "
+                             f"{fr['resolve_s']}; the first ray itself {fr['first_ray_s']} s)"),
+                     "target": "≤ 0.3 s", "met": fr["to_first_ray_s"] <= 0.3})
     for r in res.get("plain_vs_process", []):
         what = f"{r['rays']} rays at tol {r['tol']:g}, whole process vs plain loop ({r['controller']})"
         rows.append({"what": what,

@@ -107,3 +107,49 @@ def wall_benchmarks(short: bool, memory_rays: int) -> list[dict]:
     return runs
 
 
+
+
+_FIRST_RAY = """
+import json, sys, time
+t0 = time.perf_counter()
+from doa.cli import app
+t1 = time.perf_counter()
+from doa.batch import EstimateConfig, resolve
+from doa.worker import ray_row
+t2 = time.perf_counter()
+est = resolve(EstimateConfig(plant="mimo2x5", faults=("stuck",), rays="grid:32", jobs=1, out=sys.argv[1]))
+t3 = time.perf_counter()
+ray_row(est, next(est.tasks()))
+t4 = time.perf_counter()
+print(json.dumps({"cli_import_s": t1 - t0, "estimator_import_s": t2 - t1, "resolve_s": t3 - t2,
+                  "first_ray_s": t4 - t3}))
+"""
+
+
+def first_ray(repeats: int = 3) -> dict:
+    """Return the seconds from a fresh interpreter to the default estimate's first ray, by phase.
+
+    Medians of ``repeats`` runs.  Phases: the interpreter itself (``python -c pass``), importing the CLI,
+    importing the estimator (batch, worker), resolving the default configuration (plant, rays, closed
+    loops), and the first ray's search.
+    """
+    import json
+    import statistics
+
+    rows, bare = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(repeats):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-c", "pass"], check=True)
+            bare.append(time.perf_counter() - t0)
+            proc = subprocess.run([sys.executable, "-c", _FIRST_RAY, str(Path(tmp) / f"{k}.parquet")],
+                                  capture_output=True, text=True, env={**os.environ, "PYTHONHASHSEED": "0"})
+            if proc.returncode != 0:
+                return {"error": proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "failed"}
+            rows.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    out = {"interpreter_s": round(statistics.median(bare), 3)}
+    for key in rows[0]:
+        out[key] = round(statistics.median(r[key] for r in rows), 3)
+    out["to_first_ray_s"] = round(out["interpreter_s"] + out["cli_import_s"] + out["estimator_import_s"]
+                                  + out["resolve_s"], 3)
+    return out

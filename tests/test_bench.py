@@ -65,3 +65,32 @@ def test_fused_step_and_sweep_rows_are_measured():
     assert all(r["numpy_us"] > 0 and r["rows"] > r["cols"] for r in rows)
     sw = sweep_extrapolation((0.0,), 1, 8, n_positions=9)
     assert sw["extrapolated_s"] > 0 and set(sw["s_per_ray"]) == {"fca", "standard"}
+
+
+def test_amdahl_bound_and_the_estimate_phase_line(tmp_path):
+    from doa.bench_walls import _PHASE, amdahl_bound
+
+    assert amdahl_bound(10.0, 6.0) == 10.0 / 7.0  # 4 s that stay, 6 s split in two
+    assert amdahl_bound(10.0, 0.0) == 1.0 and amdahl_bound(10.0, 10.0, 4) == 4.0
+    out = CliRunner().invoke(app, ["estimate", "--plant", "mimo2x5", "--fault", "stuck", "--rays", "grid:2",
+                                   "--jobs", "1", "--no-figure", "--quiet",
+                                   "--out", str(tmp_path / "r.parquet")])
+    assert out.exit_code == 0, out.output
+    m = _PHASE.search(out.output)  # the line the bench reads its estimate phase from
+    assert m is not None and float(m.group(1)) >= 0.0, out.output
+
+
+def test_targets_show_the_phase_bound_and_the_first_ray():
+    from doa.bench_targets import targets
+
+    res = {"walls": [{"what": "estimate mimo2x5 stuck grid:32", "speedup_2_over_1": 1.1,
+                      "phase_speedup_2_over_1": 1.8, "amdahl_bound_2": 1.26,
+                      "jobs1": {"wall_s": 2.9, "estimate_phase_s": 1.2},
+                      "jobs2": {"wall_s": 2.6, "estimate_phase_s": 0.7}}],
+           "first_ray": {"to_first_ray_s": 0.9, "interpreter_s": 0.04, "cli_import_s": 0.07,
+                         "estimator_import_s": 0.57, "resolve_s": 0.2, "first_ray_s": 0.06}}
+    rows = {r["what"]: r for r in targets(res)}
+    w = rows["estimate mimo2x5 stuck grid:32: --jobs 2 over --jobs 1 (whole process)"]
+    assert "estimate phase 1.8×" in w["now"] and "bound 1.26×" in w["now"] and w["met"] is False
+    fr = rows["fresh process to the default estimate's first ray (--jobs 1)"]
+    assert fr["met"] is False and fr["now"].startswith("0.9 s")
