@@ -29,7 +29,7 @@ from ._version import __version__
 from .config import CONTROLLER_CHOICES, RAY_COST, EstimateConfig, ResolvedEstimate, belief_args, resolve
 from .errors import JobError, ResultsError
 from .locking import output_lock
-from .pool import local_backend, wait_warm
+from .pool import local_backend, pool_starting, prestart, wait_warm
 from .results import plant_metadata, read_results, schema
 from .signals import Interrupted, Stop, signal_number, signals_ignored, stop_on_signals
 from .store import PartStore, check_output, with_belief_columns
@@ -139,7 +139,7 @@ def _search(est: ResolvedEstimate, store: PartStore, stored: pd.DataFrame,
     total, n_todo, total_cost = est.n_tasks, est.n_tasks - len(have), _total_cost(est)
     # consecutive rays share the worker's active-set cache: batches of up to 16, at least 4 per worker
     block = max(1, min(16, n_todo // (4 * est.jobs)))
-    calls = (delayed(ray_row)(est, task) for task in est.tasks(skip=have))
+    tasks = est.tasks(skip=have)
     buffer: list[dict] = []
     state = {"done": len(have), "flushed": time.monotonic(), "cost": sum(est.cost(c) for _, c, _ in have)}
 
@@ -149,21 +149,27 @@ def _search(est: ResolvedEstimate, store: PartStore, stored: pd.DataFrame,
             buffer.clear()
         state["flushed"] = time.monotonic()
 
+    def take(row):
+        buffer.append(row)
+        state["done"] += 1
+        if len(buffer) >= PART_ROWS or time.monotonic() - state["flushed"] > PART_SECONDS:
+            flush()
+        if progress:
+            progress(state["done"], total)
+        if work:
+            state["cost"] += est.cost(row["controller"])
+            work(state["cost"], total_cost)
+
     gen = None
     with stop_on_signals():
         try:
+            for task in _while_pool_starts(est, tasks):  # this process searches until the workers are ready
+                take(ray_row(est, task))
             with _backend(est):
+                calls = (delayed(ray_row)(est, task) for task in tasks)
                 gen = Parallel(n_jobs=est.jobs, return_as="generator_unordered", batch_size=block)(calls)
                 for row in gen:
-                    buffer.append(row)
-                    state["done"] += 1
-                    if len(buffer) >= PART_ROWS or time.monotonic() - state["flushed"] > PART_SECONDS:
-                        flush()
-                    if progress:
-                        progress(state["done"], total)
-                    if work:
-                        state["cost"] += est.cost(row["controller"])
-                        work(state["cost"], total_cost)
+                    take(row)
             flush()
         except (KeyboardInterrupt, Stop) as exc:
             with signals_ignored():
@@ -172,6 +178,22 @@ def _search(est: ResolvedEstimate, store: PartStore, stored: pd.DataFrame,
                 flush()
             raise Interrupted(signal_number(exc), state["done"], total) from None
     return state["done"] - len(have)
+
+
+def _while_pool_starts(est: ResolvedEstimate, tasks):
+    """Yield tasks of ``tasks`` for this process to search while the local workers start (none for one job).
+
+    The pool is started now unless it already is (:func:`doa.pool.prestart`); its workers' imports take
+    about as long as a default estimate's rays, so this process, whose loops are built, searches meanwhile.
+    """
+    if est.jobs < 2 or est.config.backend != "loky":
+        return
+    prestart(est.jobs)
+    while pool_starting():
+        task = next(tasks, None)
+        if task is None:
+            return
+        yield task
 
 
 def _backend(est: ResolvedEstimate):

@@ -4,6 +4,8 @@ A loky worker is a fresh Python process: before its first ray it imports numpy, 
 estimator (about 0.7 s on the 2-core development machine).  :func:`prestart` starts the pool and has every
 worker do those imports while this process is still importing and resolving its own work; the search's
 ``Parallel`` then reuses the same (reusable) executor, whose arguments :func:`local_backend` keeps identical.
+Each worker imports those modules as it starts (:func:`start_worker`, loky's initializer), so a worker is
+warm before its first task whether or not the pool was started early.
 The pool is the one joblib's ``parallel_config(backend="loky")`` makes: no scheduler of our own.
 
 This module imports only the standard library and joblib, so the CLI can start the pool before it imports
@@ -39,19 +41,23 @@ def watch_parent(interval: float = 1.0) -> None:
     threading.Thread(target=watch, name="doa-parent-watch", daemon=True).start()
 
 
-def local_backend():
-    """Joblib's local process pool, every worker watching its parent from its start."""
-    from joblib import parallel_config
-
-    return parallel_config(backend="loky", initializer=watch_parent)
-
-
-def warm_worker() -> int:
-    """Import what a worker needs before its first ray; returns the worker's PID."""
+def start_worker() -> None:
+    """Start a worker process (loky's initializer): watch the parent, import the estimator's modules."""
     import importlib
 
+    watch_parent()
     for name in WORKER_MODULES:
         importlib.import_module(name)
+
+
+def local_backend():
+    """Return joblib's local process pool, every worker started by :func:`start_worker`."""
+    from joblib import parallel_config
+
+    return parallel_config(backend="loky", initializer=start_worker)
+
+
+def _worker_pid() -> int:
     return os.getpid()
 
 
@@ -86,7 +92,7 @@ def prestart(jobs: int, backend: str = "loky") -> None:
 
         try:
             with local_backend():
-                _WARM["pids"] = Parallel(n_jobs=n)(delayed(warm_worker)() for _ in range(n))
+                _WARM["pids"] = Parallel(n_jobs=n)(delayed(_worker_pid)() for _ in range(n))
         except Exception as exc:  # noqa: BLE001  (a failed warm-up only loses the head start; the search reports)
             _WARM["error"] = repr(exc)
 
@@ -113,6 +119,12 @@ def prestart_job(path, jobs: int | None, backend: str | None) -> None:
         return
     table = tables[0]
     prestart(jobs if jobs is not None else table.get("jobs", 2), backend or table.get("backend", "loky"))
+
+
+def pool_starting() -> bool:
+    """Return whether a :func:`prestart` is still under way (its workers importing)."""
+    thread = _WARM.get("thread")
+    return thread is not None and thread.is_alive()
 
 
 def wait_warm() -> None:
