@@ -99,7 +99,7 @@ class FusedLoop:
         free_rows = self.free_rows
         mn = np.minimum.reduce
         dot = np.dot
-        witness = 0  # index of an X_free margin found negative last time (in_free is false while it is)
+        witness = free_rows[0]  # an X_free margin row found negative last time (in_free is false while it is)
         next_try, wait = 0, 1  # roll-out attempts back off after a failure
         has_ncr = self.n_ncr > 0  # no anti-stable mode: no divergence certificate (the NCR is the space)
         for t in range(budget):
@@ -107,7 +107,7 @@ class FusedLoop:
             fast = mn(v[n1:a]) > 0.0
             if not fast and has_ncr and mn(v[n1:ncr_lo]) <= 0.0:
                 return DIVERGED, t
-            if t >= next_try and dot(free_rows[witness], xa) >= 0.0:
+            if t >= next_try and dot(witness, xa) >= 0.0:
                 fm = dot(free_rows, xa)
                 j = int(fm.argmin())
                 if fm[j] >= 0.0:
@@ -116,13 +116,13 @@ class FusedLoop:
                         return CONVERGED, t
                     next_try, wait = t + wait, wait * 2
                 else:
-                    witness = j
+                    witness = free_rows[j]
             if fast:
                 xa = v[:n1]
                 continue
             # the QP's active set changed: try the sets that followed this one before, then the long way
             for f in e.succ:
-                Ff, af, qf, bf = self.fused(f)
+                Ff, af, qf, bf = f.aux or self.fused(f)
                 w = dot(Ff, xa)
                 if mn(w[qf:af]) > 0.0:
                     e, F, a, q0, b = f, Ff, af, qf, bf
@@ -173,18 +173,16 @@ class Rollout:
 
     def certifies(self, x: np.ndarray) -> bool:
         """Whether the roll-out from ``x`` enters the ellipsoid before leaving ``X_free`` (in the limit)."""
-        k, n = self.chunk, self.n
-        for s0 in range(0, self.steps, k):
-            X = (self.Phi @ x).reshape(k, n)
-            ell = np.einsum("ij,jk,ik->i", X, self.P, X) <= self.gamma
-            g = X @ self.GxT
-            out = (g > self.hi).any(axis=1) | (g < self.lo).any(axis=1)
-            m = min(k, self.steps - s0)
-            i_ell = int(ell[:m].argmax()) if ell[:m].any() else m
-            i_out = int(out[:m].argmax()) if out[:m].any() else m
-            if i_ell < m and i_ell <= i_out:
-                return True
-            if i_out < m:
-                return False
-            x = self.Ak @ x
+        k, n, steps = self.chunk, self.n, self.steps
+        Phi, Ak, P, gamma, GxT, lo, hi = self.Phi, self.Ak, self.P, self.gamma, self.GxT, self.lo, self.hi
+        for s0 in range(0, steps, k):
+            X = (Phi @ x).reshape(k, n)
+            ell = np.einsum("ij,jk,ik->i", X, P, X) <= gamma
+            g = X @ GxT
+            hit = ((g > hi) | (g < lo)).any(axis=1)  # left X_free
+            hit |= ell
+            i = int(hit.argmax() if s0 + k <= steps else hit[:steps - s0].argmax())  # first entry or exit
+            if hit[i]:
+                return bool(ell[i])  # entered the ellipsoid no later than it left X_free
+            x = Ak @ x
         return False

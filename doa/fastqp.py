@@ -55,9 +55,11 @@ class Entry:
     aux : slot for a caller's derived data (e.g. a fused closed-loop map), dropped with the entry
     sides, free, signed : the key as int8 sides, the inactive rows and the active rows whose multiplier
     sign is checked (kept so that a primal-dual step does not recompute them)
+    flips : ``(rows, sides)``, per margin the row a primal-dual step changes when that margin is negative and
+    its new side (+1 above, -1 below its bounds, 0 a wrong-signed multiplier); built on the first step
     """
 
-    __slots__ = ("key", "Mx", "m0", "Zx", "z0", "nfree", "succ", "aux", "sides", "free", "signed")
+    __slots__ = ("key", "Mx", "m0", "Zx", "z0", "nfree", "succ", "aux", "sides", "free", "signed", "flips")
 
     def __init__(self, key, Mx, m0, nz, nfree, sides=None, free=None, signed=None):
         self.key, self.Mx, self.m0, self.nfree = key, Mx, m0, nfree
@@ -65,6 +67,7 @@ class Entry:
         self.sides, self.free, self.signed = sides, free, signed  # int8 sides, inactive, sign-checked rows
         self.succ: list[Entry] = []  # the active sets that followed this one, most recent first
         self.aux = None
+        self.flips = None  # (rows, new sides) of the margins [hi - Gz; Gz - lo; s λ], made by step_sides
 
 
 class ActiveSetCache:
@@ -90,10 +93,17 @@ class ActiveSetCache:
         self.Kz = -Pinv @ Lx  # unconstrained minimiser z_u = Kz x + kz
         self.kz = -Pinv @ c0
         self.PiG = Pinv @ self.G.T  # P⁻¹ G' (nz, q)
+        self.PiGT = np.ascontiguousarray(self.PiG.T)
         self.GPiG = self.G @ self.PiG  # (q, q)
+        # gathers by take() on these transposes, transposed back: the F-ordered operands of G[:, rows]
+        self.GPiGT = np.ascontiguousarray(self.GPiG.T)
         self.Ka = np.column_stack([self.Kz, self.kz])  # z_u = Ka [x; 1]
         self.GKa = self.G @ self.Ka
         self.eq = self.lo == self.hi  # two-sided equalities: multiplier sign is free
+        self.signed = ~self.eq  # rows whose multiplier sign is checked when active
+        self.bound = np.vstack([self.lo, self.lo, self.hi])  # bound[side + 1, row]: b_A of an active row
+        self.hi_tol = self.hi + primal_tol  # margin offsets of the inactive rows
+        self.lo_tol = self.lo - primal_tol
         self.max_sets = max_sets
         self.primal_tol, self.dual_tol = primal_tol, dual_tol
         self.sets: OrderedDict[bytes, Entry] = OrderedDict()
@@ -110,37 +120,38 @@ class ActiveSetCache:
         if e is not None:
             self.sets.move_to_end(key)
             return e
-        rows = np.flatnonzero(sides)
-        free = np.flatnonzero(sides == 0)
+        act = sides != 0
+        rows = act.nonzero()[0]
+        free = (~act).nonzero()[0]
         nz, nA, nf = self.nz, rows.size, free.size
         if nA > nz:
             return None
-        d = rows[~self.eq[rows]]  # active rows whose multiplier sign is checked
+        sgn = self.signed[rows]
+        d = rows[sgn]  # active rows whose multiplier sign is checked
         # rows [z; hi - Gz; Gz - lo; s λ], columns [x 1]
         out = np.empty((nz + 2 * nf + d.size, self.Ka.shape[1]))
+        GZ = out[nz + nf:nz + 2 * nf]
         if nA:
-            M = self.GPiG[rows][:, rows]
-            cM, info = dpotrf(M, lower=False, clean=False, overwrite_a=True)
+            Gr = self.GPiGT.take(rows, 0)  # (G P⁻¹ G')[:, rows]'
+            cM, info = dpotrf(Gr.take(rows, 1).T, lower=False, clean=False, overwrite_a=True)
             if info != 0:
                 return None
             piv = np.diagonal(cM)
             if piv.min() <= RANK_TOL * max(1.0, piv.max()):
                 return None
-            sg = sides[rows].astype(float)
-            rhs = self.GKa[rows]
-            rhs[:, -1] -= np.where(sg > 0, self.hi[rows], self.lo[rows])
+            sr = sides[rows]
+            rhs = self.GKa.take(rows, 0)
+            rhs[:, -1] -= self.bound[sr + 1, rows]
             lam, info = dpotrs(cM, rhs, lower=False, overwrite_b=True)  # λ = lam [x; 1]
-            np.subtract(self.Ka, self.PiG[:, rows] @ lam, out=out[:nz])
-            GZ = self.GKa[free] - self.GPiG[free][:, rows] @ lam
-            dual = (sides[d].astype(float))[:, None] * lam[~self.eq[rows]]
-            out[nz + 2 * nf:] = dual
+            np.subtract(self.Ka, self.PiGT.take(rows, 0).T @ lam, out=out[:nz])
+            np.subtract(self.GKa.take(free, 0), Gr.take(free, 1).T @ lam, out=GZ)
+            np.multiply(sr[sgn][:, None], lam.compress(sgn, 0), out=out[nz + 2 * nf:])  # s λ (s = ±1: exact)
         else:
             out[:nz] = self.Ka
-            GZ = self.GKa
+            GZ[:] = self.GKa
         np.negative(GZ, out=out[nz:nz + nf])
-        out[nz + nf:nz + 2 * nf] = GZ
-        out[nz:nz + nf, -1] += self.hi[free] + self.primal_tol
-        out[nz + nf:nz + 2 * nf, -1] -= self.lo[free] - self.primal_tol
+        out[nz:nz + nf, -1] += self.hi_tol[free]
+        GZ[:, -1] -= self.lo_tol[free]
         out[nz + 2 * nf:, -1] += self.dual_tol
         e = Entry(key, np.ascontiguousarray(out[:, :-1]), out[:, -1].copy(), nz, nf, sides.copy(), free, d)
         self.sets[key] = e
@@ -196,12 +207,17 @@ class ActiveSetCache:
 
     def step_sides(self, e: Entry, v: np.ndarray) -> np.ndarray:
         """Sides after adding the violated inactive rows of ``e`` at ``v`` and dropping wrong-signed ones."""
+        flips = e.flips
+        if flips is None:  # a free row violates at most one of its bounds (lo <= hi): no row set twice
+            nf, nd = e.nfree, e.signed.size
+            val = np.zeros(2 * nf + nd, dtype=np.int8)
+            val[:nf] = 1
+            val[nf:2 * nf] = -1
+            flips = e.flips = (np.concatenate([e.free, e.free, e.signed]), val)
+        rows, val = flips
+        neg = v[self.nz:] < 0
         sides = e.sides.copy()
-        nz, nf = self.nz, e.nfree
-        free = e.free
-        sides[free[v[nz:nz + nf] < 0]] = 1
-        sides[free[v[nz + nf:nz + 2 * nf] < 0]] = -1
-        sides[e.signed[v[nz + 2 * nf:] < 0]] = 0
+        sides[rows[neg]] = val[neg]
         return sides
 
     def learn(self, x: np.ndarray, z_lo: np.ndarray, z_hi: np.ndarray, s_lo: np.ndarray,
