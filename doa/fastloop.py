@@ -86,6 +86,7 @@ class FusedLoop:
         np.negative(Ui, out=F[c + i.size:, :n])
         F[c + i.size:, n] = self.hi[i] - u0[i] + CLIP_TOL
         e.aux = (F, b, q0, b)
+        self.cache.count(e, F.nbytes)
         return e.aux
 
     def run(self, x0: np.ndarray, budget: int) -> tuple[str, int]:

@@ -34,8 +34,8 @@ from scipy.linalg.lapack import dpotrf, dpotrs
 
 PRIMAL_TOL = 1e-10  # accepted violation of an inactive row (absolute; the bounds are O(1))
 DUAL_TOL = 1e-10  # accepted wrong-signed multiplier of an active row
-MAX_SETS = 1024  # cached active sets per QP (least recently used evicted); ~10 kB each on mimo2x5
-MAX_BYTES = 24e6  # and at most this many bytes per cache (an entry counted twice: its fused matrix, aux)
+MAX_SETS = 2048  # cached active sets per QP (least recently used evicted); ~17 kB each on mimo2x5
+MAX_BYTES = 32e6  # and at most this many bytes of cached entries per cache (arrays and the aux a caller adds)
 SUCCESSORS = 3  # successors remembered per active set
 PDAS_STEPS = 3  # primal-dual active-set steps tried before asking piqp
 RANK_TOL = 1e-10  # active sets whose M = G_A P⁻¹ G_A' has a Cholesky pivot below this are not used
@@ -52,14 +52,17 @@ class Entry:
     Zx, z0 : views ``Mx[:nz]``, ``m0[:nz]`` (``z = Zx x + z0``)
     succ : the entries accepted after this one when it stopped checking, most recent first (at most
     ``SUCCESSORS``): a trajectory's next active set
-    aux : slot for a caller's derived data (e.g. a fused closed-loop map), dropped with the entry
+    aux : slot for a caller's derived data (e.g. a fused closed-loop map), dropped with the entry; a caller
+    that fills it counts its bytes with :meth:`ActiveSetCache.count`
+    nbytes : the bytes of the entry's arrays and aux, counted against the cache's byte bound
     sides, free, signed : the key as int8 sides, the inactive rows and the active rows whose multiplier
     sign is checked (kept so that a primal-dual step does not recompute them)
     flips : ``(rows, sides)``, per margin the row a primal-dual step changes when that margin is negative and
     its new side (+1 above, -1 below its bounds, 0 a wrong-signed multiplier); built on the first step
     """
 
-    __slots__ = ("key", "Mx", "m0", "Zx", "z0", "nfree", "succ", "aux", "sides", "free", "signed", "flips")
+    __slots__ = ("key", "Mx", "m0", "Zx", "z0", "nfree", "succ", "aux", "sides", "free", "signed", "flips",
+                 "nbytes")
 
     def __init__(self, key, Mx, m0, nz, nfree, sides=None, free=None, signed=None):
         self.key, self.Mx, self.m0, self.nfree = key, Mx, m0, nfree
@@ -68,6 +71,7 @@ class Entry:
         self.succ: list[Entry] = []  # the active sets that followed this one, most recent first
         self.aux = None
         self.flips = None  # (rows, new sides) of the margins [hi - Gz; Gz - lo; s λ], made by step_sides
+        self.nbytes = Mx.nbytes + m0.nbytes  # counted against the cache's bound while the entry is cached
 
 
 class ActiveSetCache:
@@ -77,11 +81,12 @@ class ActiveSetCache:
     ----------
     P : (nz, nz) positive definite; Lx : (nz, n); c0 : (nz,)
     G : (q, nz) or None (box bounds, ``G = I``); lo, hi : (q,)
-    max_sets : cache size (least recently used evicted)
+    max_sets, max_bytes : bounds on the cached entries, in number and in bytes of their arrays and aux
+    (least recently used evicted)
     """
 
     def __init__(self, P, Lx, c0, G, lo, hi, max_sets: int = MAX_SETS,
-                 primal_tol: float = PRIMAL_TOL, dual_tol: float = DUAL_TOL):
+                 primal_tol: float = PRIMAL_TOL, dual_tol: float = DUAL_TOL, max_bytes: float = MAX_BYTES):
         nz = P.shape[0]
         self.nz = nz
         self.G = np.eye(nz) if G is None else np.asarray(G, dtype=float)
@@ -104,7 +109,7 @@ class ActiveSetCache:
         self.bound = np.vstack([self.lo, self.lo, self.hi])  # bound[side + 1, row]: b_A of an active row
         self.hi_tol = self.hi + primal_tol  # margin offsets of the inactive rows
         self.lo_tol = self.lo - primal_tol
-        self.max_sets = max_sets
+        self.max_sets, self.max_bytes = max_sets, max_bytes
         self.primal_tol, self.dual_tol = primal_tol, dual_tol
         self.sets: OrderedDict[bytes, Entry] = OrderedDict()
         self.nbytes = 0
@@ -155,13 +160,19 @@ class ActiveSetCache:
         out[nz + 2 * nf:, -1] += self.dual_tol
         e = Entry(key, np.ascontiguousarray(out[:, :-1]), out[:, -1].copy(), nz, nf, sides.copy(), free, d)
         self.sets[key] = e
-        self.nbytes += 2 * (e.Mx.nbytes + e.m0.nbytes)
-        while len(self.sets) > self.max_sets or (self.nbytes > MAX_BYTES and len(self.sets) > 1):
+        self.nbytes += e.nbytes
+        while len(self.sets) > self.max_sets or (self.nbytes > self.max_bytes and len(self.sets) > 1):
             _, old = self.sets.popitem(last=False)
-            self.nbytes -= 2 * (old.Mx.nbytes + old.m0.nbytes)
+            self.nbytes -= old.nbytes
             old.succ = []  # an evicted entry may stay a successor of a live one, but holds no others
             old.aux = None
         return e
+
+    def count(self, e: Entry, nbytes: int) -> None:
+        """Count ``nbytes`` more for entry ``e`` (its aux) if cached; evictions follow at the next build."""
+        if self.sets.get(e.key) is e:
+            e.nbytes += nbytes
+            self.nbytes += nbytes
 
     # -- solving --------------------------------------------------------------------------------------
     def check(self, e: Entry, x: np.ndarray) -> np.ndarray | None:
