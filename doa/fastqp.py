@@ -34,8 +34,8 @@ from scipy.linalg.lapack import dpotrf, dpotrs
 
 PRIMAL_TOL = 1e-10  # accepted violation of an inactive row (absolute; the bounds are O(1))
 DUAL_TOL = 1e-10  # accepted wrong-signed multiplier of an active row
-MAX_SETS = 1024  # cached active sets per QP (least recently used evicted); ~10 kB each on mimo2x5
-MAX_BYTES = 24e6  # and at most this many bytes per cache (an entry counted twice: its fused matrix, aux)
+MAX_SETS = 2048  # cached active sets per QP (least recently used evicted); ~17 kB each on mimo2x5
+MAX_BYTES = 32e6  # and at most this many bytes of cached entries per cache (arrays and the aux a caller adds)
 SUCCESSORS = 3  # successors remembered per active set
 PDAS_STEPS = 3  # primal-dual active-set steps tried before asking piqp
 RANK_TOL = 1e-10  # active sets whose M = G_A P⁻¹ G_A' has a Cholesky pivot below this are not used
@@ -52,12 +52,17 @@ class Entry:
     Zx, z0 : views ``Mx[:nz]``, ``m0[:nz]`` (``z = Zx x + z0``)
     succ : the entries accepted after this one when it stopped checking, most recent first (at most
     ``SUCCESSORS``): a trajectory's next active set
-    aux : slot for a caller's derived data (e.g. a fused closed-loop map), dropped with the entry
+    aux : slot for a caller's derived data (e.g. a fused closed-loop map), dropped with the entry; a caller
+    that fills it counts its bytes with :meth:`ActiveSetCache.count`
+    nbytes : the bytes of the entry's arrays and aux, counted against the cache's byte bound
     sides, free, signed : the key as int8 sides, the inactive rows and the active rows whose multiplier
     sign is checked (kept so that a primal-dual step does not recompute them)
+    flips : ``(rows, sides)``, per margin the row a primal-dual step changes when that margin is negative and
+    its new side (+1 above, -1 below its bounds, 0 a wrong-signed multiplier); built on the first step
     """
 
-    __slots__ = ("key", "Mx", "m0", "Zx", "z0", "nfree", "succ", "aux", "sides", "free", "signed")
+    __slots__ = ("key", "Mx", "m0", "Zx", "z0", "nfree", "succ", "aux", "sides", "free", "signed", "flips",
+                 "nbytes")
 
     def __init__(self, key, Mx, m0, nz, nfree, sides=None, free=None, signed=None):
         self.key, self.Mx, self.m0, self.nfree = key, Mx, m0, nfree
@@ -65,6 +70,8 @@ class Entry:
         self.sides, self.free, self.signed = sides, free, signed  # int8 sides, inactive, sign-checked rows
         self.succ: list[Entry] = []  # the active sets that followed this one, most recent first
         self.aux = None
+        self.flips = None  # (rows, new sides) of the margins [hi - Gz; Gz - lo; s λ], made by step_sides
+        self.nbytes = Mx.nbytes + m0.nbytes  # counted against the cache's bound while the entry is cached
 
 
 class ActiveSetCache:
@@ -74,11 +81,12 @@ class ActiveSetCache:
     ----------
     P : (nz, nz) positive definite; Lx : (nz, n); c0 : (nz,)
     G : (q, nz) or None (box bounds, ``G = I``); lo, hi : (q,)
-    max_sets : cache size (least recently used evicted)
+    max_sets, max_bytes : bounds on the cached entries, in number and in bytes of their arrays and aux
+    (least recently used evicted)
     """
 
     def __init__(self, P, Lx, c0, G, lo, hi, max_sets: int = MAX_SETS,
-                 primal_tol: float = PRIMAL_TOL, dual_tol: float = DUAL_TOL):
+                 primal_tol: float = PRIMAL_TOL, dual_tol: float = DUAL_TOL, max_bytes: float = MAX_BYTES):
         nz = P.shape[0]
         self.nz = nz
         self.G = np.eye(nz) if G is None else np.asarray(G, dtype=float)
@@ -90,11 +98,18 @@ class ActiveSetCache:
         self.Kz = -Pinv @ Lx  # unconstrained minimiser z_u = Kz x + kz
         self.kz = -Pinv @ c0
         self.PiG = Pinv @ self.G.T  # P⁻¹ G' (nz, q)
+        self.PiGT = np.ascontiguousarray(self.PiG.T)
         self.GPiG = self.G @ self.PiG  # (q, q)
+        # gathers by take() on these transposes, transposed back: the F-ordered operands of G[:, rows]
+        self.GPiGT = np.ascontiguousarray(self.GPiG.T)
         self.Ka = np.column_stack([self.Kz, self.kz])  # z_u = Ka [x; 1]
         self.GKa = self.G @ self.Ka
         self.eq = self.lo == self.hi  # two-sided equalities: multiplier sign is free
-        self.max_sets = max_sets
+        self.signed = ~self.eq  # rows whose multiplier sign is checked when active
+        self.bound = np.vstack([self.lo, self.lo, self.hi])  # bound[side + 1, row]: b_A of an active row
+        self.hi_tol = self.hi + primal_tol  # margin offsets of the inactive rows
+        self.lo_tol = self.lo - primal_tol
+        self.max_sets, self.max_bytes = max_sets, max_bytes
         self.primal_tol, self.dual_tol = primal_tol, dual_tol
         self.sets: OrderedDict[bytes, Entry] = OrderedDict()
         self.nbytes = 0
@@ -110,47 +125,54 @@ class ActiveSetCache:
         if e is not None:
             self.sets.move_to_end(key)
             return e
-        rows = np.flatnonzero(sides)
-        free = np.flatnonzero(sides == 0)
+        act = sides != 0
+        rows = act.nonzero()[0]
+        free = (~act).nonzero()[0]
         nz, nA, nf = self.nz, rows.size, free.size
         if nA > nz:
             return None
-        d = rows[~self.eq[rows]]  # active rows whose multiplier sign is checked
+        sgn = self.signed[rows]
+        d = rows[sgn]  # active rows whose multiplier sign is checked
         # rows [z; hi - Gz; Gz - lo; s λ], columns [x 1]
         out = np.empty((nz + 2 * nf + d.size, self.Ka.shape[1]))
+        GZ = out[nz + nf:nz + 2 * nf]
         if nA:
-            M = self.GPiG[rows][:, rows]
-            cM, info = dpotrf(M, lower=False, clean=False, overwrite_a=True)
+            Gr = self.GPiGT.take(rows, 0)  # (G P⁻¹ G')[:, rows]'
+            cM, info = dpotrf(Gr.take(rows, 1).T, lower=False, clean=False, overwrite_a=True)
             if info != 0:
                 return None
             piv = np.diagonal(cM)
             if piv.min() <= RANK_TOL * max(1.0, piv.max()):
                 return None
-            sg = sides[rows].astype(float)
-            rhs = self.GKa[rows]
-            rhs[:, -1] -= np.where(sg > 0, self.hi[rows], self.lo[rows])
+            sr = sides[rows]
+            rhs = self.GKa.take(rows, 0)
+            rhs[:, -1] -= self.bound[sr + 1, rows]
             lam, info = dpotrs(cM, rhs, lower=False, overwrite_b=True)  # λ = lam [x; 1]
-            np.subtract(self.Ka, self.PiG[:, rows] @ lam, out=out[:nz])
-            GZ = self.GKa[free] - self.GPiG[free][:, rows] @ lam
-            dual = (sides[d].astype(float))[:, None] * lam[~self.eq[rows]]
-            out[nz + 2 * nf:] = dual
+            np.subtract(self.Ka, self.PiGT.take(rows, 0).T @ lam, out=out[:nz])
+            np.subtract(self.GKa.take(free, 0), Gr.take(free, 1).T @ lam, out=GZ)
+            np.multiply(sr[sgn][:, None], lam.compress(sgn, 0), out=out[nz + 2 * nf:])  # s λ (s = ±1: exact)
         else:
             out[:nz] = self.Ka
-            GZ = self.GKa
+            GZ[:] = self.GKa
         np.negative(GZ, out=out[nz:nz + nf])
-        out[nz + nf:nz + 2 * nf] = GZ
-        out[nz:nz + nf, -1] += self.hi[free] + self.primal_tol
-        out[nz + nf:nz + 2 * nf, -1] -= self.lo[free] - self.primal_tol
+        out[nz:nz + nf, -1] += self.hi_tol[free]
+        GZ[:, -1] -= self.lo_tol[free]
         out[nz + 2 * nf:, -1] += self.dual_tol
         e = Entry(key, np.ascontiguousarray(out[:, :-1]), out[:, -1].copy(), nz, nf, sides.copy(), free, d)
         self.sets[key] = e
-        self.nbytes += 2 * (e.Mx.nbytes + e.m0.nbytes)
-        while len(self.sets) > self.max_sets or (self.nbytes > MAX_BYTES and len(self.sets) > 1):
+        self.nbytes += e.nbytes
+        while len(self.sets) > self.max_sets or (self.nbytes > self.max_bytes and len(self.sets) > 1):
             _, old = self.sets.popitem(last=False)
-            self.nbytes -= 2 * (old.Mx.nbytes + old.m0.nbytes)
+            self.nbytes -= old.nbytes
             old.succ = []  # an evicted entry may stay a successor of a live one, but holds no others
             old.aux = None
         return e
+
+    def count(self, e: Entry, nbytes: int) -> None:
+        """Count ``nbytes`` more for entry ``e`` (its aux) if cached; evictions follow at the next build."""
+        if self.sets.get(e.key) is e:
+            e.nbytes += nbytes
+            self.nbytes += nbytes
 
     # -- solving --------------------------------------------------------------------------------------
     def check(self, e: Entry, x: np.ndarray) -> np.ndarray | None:
@@ -196,12 +218,17 @@ class ActiveSetCache:
 
     def step_sides(self, e: Entry, v: np.ndarray) -> np.ndarray:
         """Sides after adding the violated inactive rows of ``e`` at ``v`` and dropping wrong-signed ones."""
+        flips = e.flips
+        if flips is None:  # a free row violates at most one of its bounds (lo <= hi): no row set twice
+            nf, nd = e.nfree, e.signed.size
+            val = np.zeros(2 * nf + nd, dtype=np.int8)
+            val[:nf] = 1
+            val[nf:2 * nf] = -1
+            flips = e.flips = (np.concatenate([e.free, e.free, e.signed]), val)
+        rows, val = flips
+        neg = v[self.nz:] < 0
         sides = e.sides.copy()
-        nz, nf = self.nz, e.nfree
-        free = e.free
-        sides[free[v[nz:nz + nf] < 0]] = 1
-        sides[free[v[nz + nf:nz + 2 * nf] < 0]] = -1
-        sides[e.signed[v[nz + 2 * nf:] < 0]] = 0
+        sides[rows[neg]] = val[neg]
         return sides
 
     def learn(self, x: np.ndarray, z_lo: np.ndarray, z_hi: np.ndarray, s_lo: np.ndarray,
