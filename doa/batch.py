@@ -29,7 +29,7 @@ from ._version import __version__
 from .config import CONTROLLER_CHOICES, RAY_COST, EstimateConfig, ResolvedEstimate, belief_args, resolve
 from .errors import JobError, ResultsError
 from .locking import output_lock
-from .pool import local_backend, pool_starting, prestart, wait_warm
+from .pool import local_backend, pool_started, pool_starting, prestart, wait_warm
 from .results import plant_metadata, read_results, schema
 from .signals import Interrupted, Stop, signal_number, signals_ignored, stop_on_signals
 from .store import PartStore, check_output, with_belief_columns
@@ -43,6 +43,10 @@ BELIEF_COLUMNS = {"believed": pa.string(), "detection_delay": pa.int64()}
 
 PART_ROWS = 64  # rows per part file (also flushed every PART_SECONDS)
 PART_SECONDS = float(os.environ.get("DOA_FLUSH_SECONDS", "2.0"))  # at most this long between part files
+# a local pool is started only when the rays left are estimated above POOL_MIN_S seconds on one core,
+# measured over the first PROBE_S seconds of the search (DOA_POOL_MIN_S=0: start it at once)
+POOL_MIN_S = float(os.environ.get("DOA_POOL_MIN_S", "2.0"))
+PROBE_S = 0.25
 PASSES = 3  # searches of the missing rays (a part file found corrupt at the merge is searched again)
 
 prepare = resolve  # the former name
@@ -163,13 +167,15 @@ def _search(est: ResolvedEstimate, store: PartStore, stored: pd.DataFrame,
     gen = None
     with stop_on_signals():
         try:
-            for task in _while_pool_starts(est, tasks):  # this process searches until the workers are ready
+            here = _Here(est, tasks, total_cost - state["cost"])
+            for task in here:  # this process searches first: all of a small estimate, or until workers start
                 take(ray_row(est, task))
-            with _backend(est):
-                calls = (delayed(ray_row)(est, task) for task in tasks)
-                gen = Parallel(n_jobs=est.jobs, return_as="generator_unordered", batch_size=block)(calls)
-                for row in gen:
-                    take(row)
+            if not here.exhausted:
+                with _backend(est):
+                    calls = (delayed(ray_row)(est, task) for task in tasks)
+                    gen = Parallel(n_jobs=est.jobs, return_as="generator_unordered", batch_size=block)(calls)
+                    for row in gen:
+                        take(row)
             flush()
         except (KeyboardInterrupt, Stop) as exc:
             with signals_ignored():
@@ -180,20 +186,47 @@ def _search(est: ResolvedEstimate, store: PartStore, stored: pd.DataFrame,
     return state["done"] - len(have)
 
 
-def _while_pool_starts(est: ResolvedEstimate, tasks):
-    """Yield tasks of ``tasks`` for this process to search while the local workers start (none for one job).
+class _Here:
+    """The tasks this process searches itself before the local pool takes the rest (iterate it once).
 
-    The pool is started now unless it already is (:func:`doa.pool.prestart`); its workers' imports take
-    about as long as a default estimate's rays, so this process, whose loops are built, searches meanwhile.
+    A local pool pays for itself only when the work is large: each worker first imports numpy, scipy and
+    the estimator (~0.7 s of CPU on the 2-core development machine, on cores this process also needs).  So
+    the search starts here; after :data:`PROBE_S` seconds the seconds per cost unit measured so far
+    (:data:`~doa.config.RAY_COST`) estimate the work left, and only if it is above :data:`POOL_MIN_S` is the
+    pool started, this process searching on until its workers are ready.  Otherwise every task is searched
+    here (``exhausted`` is then true).  One job, or the Dask backend: nothing here, everything to the pool.
     """
-    if est.jobs < 2 or est.config.backend != "loky":
-        return
-    prestart(est.jobs)
-    while pool_starting():
-        task = next(tasks, None)
-        if task is None:
+
+    def __init__(self, est: ResolvedEstimate, tasks, todo_cost: float):
+        self.est, self.tasks, self.todo_cost = est, tasks, todo_cost
+        self.exhausted = False
+
+    def __iter__(self):
+        est = self.est
+        if est.jobs < 2 or est.config.backend != "loky":
             return
-        yield task
+        if POOL_MIN_S > 0 and not pool_started():
+            t0, cost = time.perf_counter(), 0.0
+            for task in self._next():
+                yield task
+                cost += est.cost(task.controller)
+                elapsed = time.perf_counter() - t0
+                if elapsed >= PROBE_S and (self.todo_cost - cost) * elapsed / cost > POOL_MIN_S:
+                    break
+            if self.exhausted:
+                return
+        prestart(est.jobs)
+        while pool_starting():
+            for task in self._next():
+                yield task
+                break
+            if self.exhausted:
+                return
+
+    def _next(self):
+        for task in self.tasks:
+            yield task
+        self.exhausted = True
 
 
 def _backend(est: ResolvedEstimate):

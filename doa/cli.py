@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -17,7 +18,7 @@ from typing import Callable, Optional
 import typer
 
 from .errors import DoaError
-from .pool import prestart, prestart_job
+from .pool import end_process
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Domain-of-attraction estimation for FCA-MPC versus standard MPC (over-actuated).")
@@ -136,9 +137,6 @@ def simulate_cmd(
         typer.echo(f"wrote {pth}")
 
 
-# ---------------------------------------------------------------------------------------- estimate
-
-
 def _progress_runner(quiet: bool):
     """Return a progress callback: a rich bar with elapsed time and ETA on a terminal, else plain lines."""
     from .display import PlainProgress, Rate, rich_progress
@@ -171,8 +169,6 @@ def _progress_runner(quiet: bool):
 
 def print_table(df, terminal: bool | None = None) -> None:
     """Print a summary: rich tables within 100 columns on a terminal (keys repeated), else Markdown."""
-    import shutil
-
     from rich.console import Console
 
     from .display import TABLE_WIDTH, rich_tables
@@ -247,7 +243,6 @@ def estimate_cmd(
     rates: bool = typer.Option(False, "--rates", help="Apply the faults' rate limits in the closed loop."),
 ):
     """Estimate domains of attraction by bisection over rays; write Parquet, figures and a summary."""
-    prestart(jobs, backend)  # the workers import while this process imports and resolves
     from .batch import CONTROLLER_CHOICES, EstimateConfig
     from .controllers import resolve_controllers
     from .rays import parse_outputs
@@ -301,7 +296,6 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
                                        "limits, and replacing a file that is not a doa results file of this "
                                        "kind.")):
     """Run a batch job file; a rerun computes only the rows not yet stored."""
-    prestart_job(job, jobs, backend)  # the workers of an estimate or sweep import while this one reads it
     from . import jobs as jobmod
     from . import (
         margins,  # noqa: F401  (registers the [margin] job kind)
@@ -395,5 +389,9 @@ def margin_cmd(job: Path = typer.Argument(..., help="Margin job file (jobs/margi
 
 
 def main():
-    """Console-script entry point."""
-    app()
+    """Console-script entry point; the process ends without the interpreter's teardown (pool.end_process)."""
+    try:
+        app()
+    except SystemExit as exc:
+        end_process(exc.code)
+    end_process(0)

@@ -1,15 +1,14 @@
-"""The local worker pool: joblib's loky processes, each watching its parent, started early when asked.
+"""The local worker pool: joblib's loky processes, each watching its parent and importing the estimator.
 
 A loky worker is a fresh Python process: before its first ray it imports numpy, scipy, piqp and the
-estimator (about 0.7 s on the 2-core development machine).  :func:`prestart` starts the pool and has every
-worker do those imports while this process is still importing and resolving its own work; the search's
-``Parallel`` then reuses the same (reusable) executor, whose arguments :func:`local_backend` keeps identical.
-Each worker imports those modules as it starts (:func:`start_worker`, loky's initializer), so a worker is
-warm before its first task whether or not the pool was started early.
-The pool is the one joblib's ``parallel_config(backend="loky")`` makes: no scheduler of our own.
+estimator (about 0.7 s of CPU on the 2-core development machine), as loky's initializer
+(:func:`start_worker`).  :func:`prestart` starts the pool in the background, so that the estimating
+process goes on searching rays itself while its workers import (``doa.batch``); the search's ``Parallel``
+then reuses the same reusable executor, whose arguments :func:`local_backend` keeps identical.  The pool is
+the one joblib's ``parallel_config(backend="loky")`` makes: no scheduler of our own.
 
-This module imports only the standard library and joblib, so the CLI can start the pool before it imports
-the rest of the package.
+:func:`end_process` ends a finished command without the interpreter's teardown (~0.5 s).  This module
+imports only the standard library (joblib when a pool is used).
 """
 
 from __future__ import annotations
@@ -101,24 +100,9 @@ def prestart(jobs: int, backend: str = "loky") -> None:
     thread.start()
 
 
-def prestart_job(path, jobs: int | None, backend: str | None) -> None:
-    """Start the workers of an estimate or sweep job file early (command-line ``jobs``/``backend`` first).
-
-    Only a readable file with one ``[estimate]`` or ``[sweep]`` table and a well-typed worker count starts a
-    pool; everything else is left to the job reader, which names what is wrong.
-    """
-    import tomllib
-
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except (OSError, ValueError):  # missing, unreadable or malformed: the job reader reports it
-        return
-    tables = [v for k, v in data.items() if k in ("estimate", "sweep") and isinstance(v, dict)]
-    if len(tables) != 1 or len(data) != 1:
-        return
-    table = tables[0]
-    prestart(jobs if jobs is not None else table.get("jobs", 2), backend or table.get("backend", "loky"))
+def pool_started() -> bool:
+    """Return whether :func:`prestart` has started this process's pool (it may still be starting)."""
+    return _WARM.get("thread") is not None
 
 
 def pool_starting() -> bool:
@@ -132,3 +116,39 @@ def wait_warm() -> None:
     thread = _WARM.get("thread")
     if thread is not None:
         thread.join()
+
+
+def end_process(code: int | None) -> None:
+    """Stop the local workers, flush the standard streams and end the process with status ``code``.
+
+    The interpreter's teardown of numpy, scipy, pandas and matplotlib costs ~0.5 s and does nothing for a
+    finished command: its files are closed and its workers are stopped here.  None is status 0; any other
+    non-integer (a message) is raised again as ``SystemExit``, for Python to print with status 1.
+    """
+    import atexit
+    import sys
+
+    if code is not None and not isinstance(code, int):
+        raise SystemExit(code)
+
+    shutdown()
+    atexit._run_exitfuncs()  # joblib's and loky's clean-ups (temporary folders, the resource tracker)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe or stream: nothing more can be written to it
+            pass
+    os._exit(code or 0)
+
+
+def shutdown() -> None:
+    """Stop the local workers of this process's pool, if it has one."""
+    import sys
+
+    if "joblib" not in sys.modules:  # no pool was ever started
+        return
+    from joblib.externals.loky import reusable_executor
+
+    ex = reusable_executor._executor
+    if ex is not None:
+        ex.shutdown(wait=True)

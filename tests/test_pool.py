@@ -65,38 +65,6 @@ def test_one_job_starts_no_pool(fresh_warm):
     assert fresh_warm == {}
 
 
-@pytest.mark.parametrize("text", [
-    "[estimate\nplant = 1",                       # malformed TOML: the job reader reports it
-    '[estimate]\njobs = "two"\n',                 # wrong type: the job reader names the field
-    '[estimate]\nbackend = "dask"\n',             # not the local pool
-    '[scenario]\nplant = "mimo2x5"\n',            # a kind whose runs do not use the pool
-    '[estimate]\njobs = 2\n[sweep]\njobs = 2\n',  # two tables: the job reader refuses it
-    '[estimate]\njobs = true\n',                  # a bool is not a worker count
-])
-def test_job_files_that_start_no_pool(fresh_warm, tmp_path, text):
-    p = tmp_path / "job.toml"
-    p.write_text(text)
-    pool.prestart_job(p, None, None)
-    assert fresh_warm == {}
-
-
-def test_missing_job_file_starts_no_pool(fresh_warm, tmp_path):
-    pool.prestart_job(tmp_path / "nope.toml", 2, None)
-    assert fresh_warm == {}
-
-
-@pytest.mark.skipif(pool.cpu_count() < 2, reason="needs two CPUs for two workers")
-def test_an_estimate_job_file_starts_its_pool(fresh_warm, tmp_path):
-    p = tmp_path / "job.toml"
-    p.write_text('[estimate]\nplant = "mimo2x5"\njobs = 2\n')
-    pool.prestart_job(p, None, None)
-    pool.wait_warm()
-    assert "error" not in fresh_warm and len(fresh_warm["pids"]) == 2
-    fresh_warm.clear()
-    pool.prestart_job(p, None, "dask")  # the command line's backend overrides the file's
-    assert fresh_warm == {}
-
-
 def test_this_process_searches_while_the_pool_starts(fresh_warm, tmp_path, monkeypatch):
     """Rays searched here before the workers are ready give the rows of a one-process run (wall_s aside)."""
     import doa.batch as batch
@@ -109,6 +77,7 @@ def test_this_process_searches_while_the_pool_starts(fresh_warm, tmp_path, monke
         calls["n"] += 1
         return calls["n"] <= 5
 
+    monkeypatch.setattr(batch, "POOL_MIN_S", 0.0)  # the pool is started at once, whatever the work
     monkeypatch.setattr(batch, "pool_starting", starting)
     seen = []
     monkeypatch.setattr(batch, "ray_row", _recording(batch.ray_row, seen))
@@ -120,8 +89,77 @@ def test_this_process_searches_while_the_pool_starts(fresh_warm, tmp_path, monke
     assert a.equals(b)
 
 
+CFG = dict(plant="mimo2x5", faults=("stuck",), controllers=("fca", "standard"), rays="grid:4")
+
+
+def _rows(df):
+    key = ["fault", "controller", "ray"]
+    return df.drop(columns="wall_s").sort_values(key).reset_index(drop=True)
+
+
+def test_small_estimates_stay_in_this_process(fresh_warm, tmp_path, monkeypatch):
+    """Eight rays (well under POOL_MIN_S of work) are all searched here: no pool is started for them."""
+    import doa.batch as batch
+
+    one = estimate(EstimateConfig(**CFG, jobs=1, out=str(tmp_path / "one.parquet")))
+    seen = []
+    monkeypatch.setattr(batch, "ray_row", _recording(batch.ray_row, seen))
+    two = estimate(EstimateConfig(**CFG, jobs=2, out=str(tmp_path / "two.parquet")))
+    assert seen == [os.getpid()] * 8 and fresh_warm == {}
+    assert _rows(one).equals(_rows(two))
+
+
+@pytest.mark.skipif(pool.cpu_count() < 2, reason="needs two CPUs for two workers")
+def test_the_probe_starts_the_pool_when_the_work_left_is_large(fresh_warm, tmp_path, monkeypatch):
+    import doa.batch as batch
+
+    one = estimate(EstimateConfig(**CFG, jobs=1, out=str(tmp_path / "one.parquet")))
+    monkeypatch.setattr(batch, "PROBE_S", 0.0)  # decide after the first ray ...
+    monkeypatch.setattr(batch, "POOL_MIN_S", 1e-9)  # ... that the seven left are worth a pool
+    two = estimate(EstimateConfig(**CFG, jobs=2, out=str(tmp_path / "two.parquet")))
+    assert fresh_warm.get("thread") is not None and "error" not in fresh_warm
+    assert _rows(one).equals(_rows(two))
+
+
 def _recording(fn, seen):
     def wrapped(est, task):
         seen.append(os.getpid())  # only calls made in this process are recorded (workers get the original)
         return fn(est, task)
     return wrapped
+
+
+def _doa(args, cwd):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "doa", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_the_command_ends_with_its_status_and_all_its_output(tmp_path):
+    ok = _doa(["plants"], tmp_path)
+    assert ok.returncode == 0 and "mimo2x5" in ok.stdout and ok.stdout.endswith("\n")
+    bad = _doa(["estimate", "--plant", "no-such-plant"], tmp_path)
+    assert bad.returncode == 2 and bad.stderr.startswith("doa: error:") and bad.stderr.count("\n") == 1
+
+
+@pytest.mark.skipif(pool.cpu_count() < 2, reason="needs two CPUs for two workers")
+def test_a_pool_run_ends_without_leaking_its_temporary_resources(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    shm = Path("/dev/shm")
+    before = set(shm.glob("joblib_*")) if shm.is_dir() else set()
+    monkeypatch.setenv("DOA_POOL_MIN_S", "0")  # start the workers at once, whatever the work
+    out = _doa(["estimate", "--plant", "mimo2x5", "--fault", "stuck", "--rays", "grid:8", "--jobs", "2",
+                "--no-figure", "--quiet", "--out", str(tmp_path / "r.parquet")], tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "leaked" not in out.stderr and "Warning" not in out.stderr, out.stderr
+    after = set(shm.glob("joblib_*")) if shm.is_dir() else set()
+    assert after <= before
+    assert len(pd_read(tmp_path / "r.parquet")) == 16
+
+
+def pd_read(p):
+    import pandas as pd
+
+    return pd.read_parquet(p)

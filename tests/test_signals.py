@@ -47,7 +47,7 @@ def _semaphores(pid: int) -> set[str]:
 
 
 def _start(tmp_path, rays: str = "grid:16"):
-    env = {**os.environ, "DOA_FLUSH_SECONDS": "0.1"}
+    env = {**os.environ, "DOA_FLUSH_SECONDS": "0.1", "DOA_POOL_MIN_S": "0"}  # workers, however small the run
     args = [a if a != "grid:16" else rays for a in ARGS]
     proc = subprocess.Popen([sys.executable, "-m", "doa", *args], cwd=tmp_path, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
