@@ -257,7 +257,7 @@ def run_bench(short: bool = False, memory_rays: int | None = None, walls: bool =
     res["throughput"] = throughput(rays="grid:4" if short else "grid:32")
     res["fused_step"] = fused_step(reps=2000 if short else 20000)
     res["plain_loop"] = plain_loop(n_rays=1, steps=400, tol=1e-2) if short else plain_loop()
-    res["walls"] = wall_benchmarks(short, memory_rays) if walls else []
+    res["walls"] = wall_benchmarks(short, memory_rays, 1 if short else 5) if walls else []
     res["first_ray"] = first_ray(1 if short else 3)
     if walls:  # whole processes: the 42-ray comparison of the targets (smaller in short mode)
         res["plain_vs_process"] = (plain_vs_process(("stuck",), 2, 1e-2, 1, 200, 1, ("fca",)) if short

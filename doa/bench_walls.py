@@ -79,19 +79,40 @@ def amdahl_bound(wall_s: float, phase_s: float, workers: int = 2) -> float:
     return wall_s / (wall_s - phase_s + phase_s / workers)
 
 
-def wall_benchmarks(short: bool, memory_rays: int) -> list[dict]:
-    """Wall times (fresh process) of the default estimate and a job file with 1 and 2 workers."""
+def _median_run(rs: list[dict]) -> dict:
+    """One row of repeated runs: median wall and estimate phase, peak memory over them, every wall listed."""
+    import statistics
+
+    bad = [r for r in rs if "error" in r]
+    if bad:
+        return bad[0]
+    row = {k: max(r[k] for r in rs) for k in ("peak_rss_mb", "peak_pss_mb", "peak_rss_one_process_mb")}
+    row["wall_s"] = round(statistics.median(r["wall_s"] for r in rs), 2)
+    if all("estimate_phase_s" in r for r in rs):
+        row["estimate_phase_s"] = round(statistics.median(r["estimate_phase_s"] for r in rs), 2)
+    row["walls_s"] = [r["wall_s"] for r in rs]
+    return row
+
+
+def wall_benchmarks(short: bool, memory_rays: int, repeats: int = 1) -> list[dict]:
+    """Wall times (fresh processes) of the default estimate and a job file with 1 and 2 workers.
+
+    The ``--jobs 1`` and ``--jobs 2`` runs alternate, ``repeats`` of each, each into a fresh output; a row
+    holds their medians (a shared or throttled machine moves single runs by tens of per cent).
+    """
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
         job = REPO / "jobs" / ("smoke.toml" if short else "figs10-12.toml")
         cases = [("estimate mimo2x5 stuck grid:32", ["estimate", "--plant", "mimo2x5", "--fault", "stuck"]),
                  (f"run jobs/{job.name}", ["run", str(job), "--quiet"])]
         for label, args in cases:
-            row = {"what": label}
-            for jobs in (1, 2):
-                out = str(Path(tmp) / f"{len(runs)}-{jobs}.parquet")
-                r = _run_cli([*args, "--jobs", str(jobs), "--out", out], tmp)
-                row[f"jobs{jobs}"] = r
+            got: dict[int, list[dict]] = {1: [], 2: []}
+            for k in range(repeats):
+                for jobs in (1, 2):
+                    out = str(Path(tmp) / f"{len(runs)}-{jobs}-{k}.parquet")
+                    got[jobs].append(_run_cli([*args, "--jobs", str(jobs), "--out", out], tmp))
+            row = {"what": label, "repeats": repeats, "jobs1": _median_run(got[1]),
+                   "jobs2": _median_run(got[2])}
             j1, j2 = row["jobs1"], row["jobs2"]
             if "error" not in j1 and "error" not in j2:
                 row["speedup_2_over_1"] = round(j1["wall_s"] / j2["wall_s"], 2)

@@ -225,7 +225,7 @@ def estimate_cmd(
     directions: Optional[Path] = typer.Option(None, help="File (.npy/.csv) of state-space directions, one "
                                               "per row."),
     tol: float = typer.Option(1e-3, help="Relative bracket width: stop when r_hi - r_lo <= tol r_hi."),
-    jobs: int = typer.Option(2, help="Parallel worker processes."),
+    jobs: int = typer.Option(2, help="Worker processes at most (started only for more than ~2 s of rays)."),
     seed: int = typer.Option(0, help="Seed of every random choice (sphere rays)."),
     max_steps: int = typer.Option(2000, help="Step budget of one simulation."),
     out: Optional[Path] = typer.Option(None, help="Results Parquet (default under results/)."),
