@@ -24,27 +24,31 @@ _WARM: dict = {}
 WORKER_MODULES = ("doa.config", "doa.worker", "scipy.optimize")
 
 
-def watch_parent(interval: float = 1.0) -> None:
-    """In a worker process: exit as soon as its parent process is gone (start once per process)."""
+def watch_parent(parent: int | None = None, interval: float = 1.0) -> None:
+    """In a worker process: exit as soon as ``parent`` (default: the current parent) is gone; start once.
+
+    A pool's workers are told the dispatching process's PID (:func:`start_worker`): one that boots after
+    its dispatcher died (reparented already, so ``os.getppid()`` would name the new parent) exits at once.
+    """
     if _WATCH.get("pid") == os.getpid():
         return
     _WATCH["pid"] = os.getpid()
-    parent = os.getppid()
+    parent = os.getppid() if parent is None else parent
 
     def watch():
         while True:
-            time.sleep(interval)
             if os.getppid() != parent:  # reparented: the dispatching process died
                 os._exit(1)
+            time.sleep(interval)
 
     threading.Thread(target=watch, name="doa-parent-watch", daemon=True).start()
 
 
-def start_worker() -> None:
-    """Start a worker process (loky's initializer): watch the parent, import the estimator's modules."""
+def start_worker(parent: int) -> None:
+    """Start a worker process (loky's initializer): watch ``parent``, import the estimator's modules."""
     import importlib
 
-    watch_parent()
+    watch_parent(parent)
     for name in WORKER_MODULES:
         importlib.import_module(name)
 
@@ -53,7 +57,7 @@ def local_backend():
     """Return joblib's local process pool, every worker started by :func:`start_worker`."""
     from joblib import parallel_config
 
-    return parallel_config(backend="loky", initializer=start_worker)
+    return parallel_config(backend="loky", initializer=start_worker, initargs=(os.getpid(),))
 
 
 def _worker_pid() -> int:

@@ -163,3 +163,16 @@ def pd_read(p):
     import pandas as pd
 
     return pd.read_parquet(p)
+
+
+def test_a_worker_whose_dispatcher_is_already_gone_exits_at_once(tmp_path):
+    """The race of a worker booting after its dispatcher was killed: told the dead PID, it exits (status 1)."""
+    import subprocess
+    import sys
+    import time
+
+    code = ("import os, time; from doa.pool import watch_parent; "
+            "watch_parent(parent=os.getppid() + 10**6); time.sleep(30)")  # no process has that PID
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, timeout=60)
+    assert proc.returncode == 1 and time.monotonic() - t0 < 20

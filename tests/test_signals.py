@@ -111,3 +111,24 @@ def test_workers_exit_when_their_parent_dies(tmp_path):
     proc.stdout.close()
     proc.stderr.close()
     assert not left, f"workers outlived their parent: {survivors}"
+
+
+def test_workers_exit_when_their_parent_dies_while_they_boot(tmp_path):
+    """The parent dies as soon as its workers exist, before they have booted: they exit all the same."""
+    env = {**os.environ, "DOA_POOL_MIN_S": "0"}
+    args = [a if a != "grid:16" else "grid:64" for a in ARGS]
+    proc = subprocess.Popen([sys.executable, "-m", "doa", *args], cwd=tmp_path, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline, workers = time.monotonic() + 120, set()
+    while time.monotonic() < deadline and not workers and proc.poll() is None:
+        workers = {p for p in _children(proc.pid) if "loky" in _describe(p).lower()}
+        time.sleep(0.005)
+    assert workers, "no worker processes seen"
+    time.sleep(0.1)  # the workers exist but have not run their initializer yet (0.05-0.3 s hit that)
+    proc.kill()
+    proc.wait(timeout=30)
+    left = _wait_gone(workers, seconds=30.0)
+    survivors = [_describe(p) for p in left]
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    assert not left, f"workers outlived their parent: {survivors}"
