@@ -207,7 +207,7 @@ class _Here:
             return
         if POOL_MIN_S > 0 and not pool_started():
             t0, cost = time.perf_counter(), 0.0
-            for task in self._next():
+            while (task := self._take()) is not None:
                 yield task
                 cost += est.cost(task.controller)
                 elapsed = time.perf_counter() - t0
@@ -216,17 +216,13 @@ class _Here:
             if self.exhausted:
                 return
         prestart(est.jobs)
-        while pool_starting():
-            for task in self._next():
-                yield task
-                break
-            if self.exhausted:
-                return
-
-    def _next(self):
-        for task in self.tasks:
+        while pool_starting() and (task := self._take()) is not None:
             yield task
-        self.exhausted = True
+
+    def _take(self):
+        task = next(self.tasks, None)
+        self.exhausted = task is None
+        return task
 
 
 def _backend(est: ResolvedEstimate):

@@ -197,7 +197,6 @@ def _file_hash(path: str) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-
 def resolve(config: EstimateConfig, plant: Plant | None = None) -> ResolvedEstimate:
     """Validate ``config``, load its plant (unless given) and rays, build every closed loop once.
 

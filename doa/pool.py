@@ -72,22 +72,13 @@ def cpu_count() -> int:
         return os.cpu_count() or 1
 
 
-def worker_count(jobs: int) -> int:
-    """Return the local worker count for ``jobs``, clamped as the estimate clamps it (to the CPUs)."""
-    return max(1, min(int(jobs), cpu_count()))
+def prestart(jobs: int) -> None:
+    """Start ``jobs`` local workers in the background; each imports the estimator as it starts.
 
-
-def prestart(jobs: int, backend: str = "loky") -> None:
-    """Start ``jobs`` local workers in the background and have each import the estimator.
-
-    A no-op for one worker, a backend other than ``"loky"``, or a second call in one process.
-
-    Returns at once; :func:`wait_warm` joins the start-up before a search uses the pool.
+    Returns at once (a no-op for fewer than two workers or a second call in one process);
+    :func:`wait_warm` joins the start-up before a search uses the pool.
     """
-    if backend != "loky" or type(jobs) is not int:
-        return
-    n = worker_count(jobs)
-    if n < 2 or _WARM.get("thread") is not None:
+    if jobs < 2 or _WARM.get("thread") is not None:
         return
 
     def run():
@@ -95,7 +86,7 @@ def prestart(jobs: int, backend: str = "loky") -> None:
 
         try:
             with local_backend():
-                _WARM["pids"] = Parallel(n_jobs=n)(delayed(_worker_pid)() for _ in range(n))
+                _WARM["pids"] = Parallel(n_jobs=jobs)(delayed(_worker_pid)() for _ in range(jobs))
         except Exception as exc:  # noqa: BLE001  (a failed warm-up only loses the head start; the search reports)
             _WARM["error"] = repr(exc)
 
