@@ -1,5 +1,5 @@
 """``python -m doa`` runs the command line."""
 
-from .cli import main
+from doa.cli.app import main
 
 main()

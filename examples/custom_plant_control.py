@@ -26,8 +26,8 @@ import control
 import numpy as np
 
 from doa import EstimateConfig, estimate
-from doa.figures import write_figures
-from doa.plant import Plant
+from doa.figures.domain import write_figures
+from doa.plant.model import Plant
 
 OUT = Path(os.environ.get("DOA_EXAMPLES_OUT", "results/examples"))
 

@@ -22,8 +22,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from doa.metrics import summarize_file  # noqa: E402
-from doa.sweeps import run_sweep, sweep_from_table  # noqa: E402
+from doa.results.metrics import summarize_file  # noqa: E402
+from doa.sweep.sweeps import run_sweep, sweep_from_table  # noqa: E402
 
 OUT = Path(os.environ.get("DOA_EXAMPLES_OUT", "results/examples"))
 RESULTS = OUT / "stuck-position-sweep.parquet"

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from doa.plant import load_plant
+from doa.plant.model import load_plant
 
 REPO = Path(__file__).resolve().parent.parent
 

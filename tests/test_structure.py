@@ -1,4 +1,5 @@
-"""The package's shape: no import cycles, no module over 400 lines, terminal output only in the CLI layer."""
+"""The package's shape: no import cycles, stages import only the stages below them, no module over 400 lines,
+terminal output only in the CLI layer, every module imported by a test."""
 
 from __future__ import annotations
 
@@ -11,6 +12,23 @@ import pytest
 PKG = Path(__file__).resolve().parent.parent / "doa"
 CLI_LAYER = {"cli", "bench", "__main__"}
 MAX_LINES = 400
+# The stages of doa/, lowest first: a module may import its own stage and the stages of lower levels, never a
+# stage of its own level or above (imports inside functions count).  doa/__init__.py, __main__.py and
+# _version.py sit outside the stages; only _version may be imported by a stage.
+LAYERS = [
+    ["core"],
+    ["plant"],
+    ["qp"],
+    ["controllers"],
+    ["loop"],
+    ["results"],
+    ["figures"],
+    ["simulation", "estimator"],
+    ["sweep", "margin"],
+    ["report", "bench"],
+    ["cli"],
+]
+LEVEL = {stage: i for i, level in enumerate(LAYERS) for stage in level}
 
 
 def _modules() -> dict[str, Path]:
@@ -72,7 +90,7 @@ def test_module_size(path):
 def test_no_terminal_output_outside_the_cli():
     bad = []
     for name, path in _modules().items():
-        if name.split(".")[-1] in CLI_LAYER:
+        if set(name.split(".")[1:2] + name.split(".")[-1:]) & CLI_LAYER:
             continue
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Call):
@@ -98,3 +116,65 @@ def test_the_checks_can_fail(tmp_path, monkeypatch):
     assert _imports("doa.b", fake / "b.py", mods) == {"doa.a"}
     with pytest.raises(AssertionError, match="import cycles"):
         test_no_import_cycles()
+
+
+def _layer_violations(mods: dict[str, Path]) -> list[str]:
+    bad = []
+    for name, path in sorted(mods.items()):
+        parts = name.split(".")
+        if len(parts) < 2 or parts[1] not in LEVEL:
+            continue
+        stage = parts[1]
+        for dep in sorted(_imports(name, path, mods)):
+            dparts = dep.split(".")
+            if dep == "doa._version" or dparts[1:2] == [stage]:
+                continue
+            dstage = dparts[1] if len(dparts) > 1 else "doa"
+            if dstage not in LEVEL or LEVEL[dstage] >= LEVEL[stage]:
+                bad.append(f"{name} -> {dep}")
+    return bad
+
+
+def test_every_module_sits_in_a_stage():
+    mods = _modules()
+    outside = sorted(n for n in mods if n.count(".") >= 1 and n.split(".")[1] not in LEVEL
+                     and n not in ("doa.__main__", "doa._version"))
+    assert not outside, f"modules outside the declared stages: {outside}"
+    top = sorted(p.name for p in PKG.glob("*.py"))
+    assert len(top) <= 6, top
+
+
+def test_stages_import_only_the_stages_below_them():
+    bad = _layer_violations(_modules())
+    assert not bad, f"layer violations (a stage importing its own level or above): {bad}"
+
+
+def test_the_layer_check_can_fail(tmp_path, monkeypatch):
+    """A lower stage importing a higher one, and two stages of one level importing each other, are caught."""
+    fake = tmp_path / "doa"
+    for stage in ("core", "plant", "sweep", "margin"):
+        (fake / stage).mkdir(parents=True)
+        (fake / stage / "__init__.py").write_text("")
+    (fake / "__init__.py").write_text("")
+    (fake / "core" / "a.py").write_text("def f():\n    from doa.plant.b import x\n")
+    (fake / "plant" / "b.py").write_text("from doa.core.a import f\n")
+    (fake / "sweep" / "c.py").write_text("from doa.margin import d\n")
+    (fake / "margin" / "d.py").write_text("from doa.plant.b import f\n")
+    monkeypatch.setattr(sys.modules[__name__], "PKG", fake)
+    assert _layer_violations(_modules()) == ["doa.core.a -> doa.plant.b", "doa.sweep.c -> doa.margin.d"]
+
+
+@pytest.mark.xfail(strict=True, reason="issue 19 item 6: tests for the remaining modules are being written")
+def test_every_module_is_imported_by_a_test():
+    """Each module of the package appears in some test's imports (directly, by its dotted name)."""
+    tests = Path(__file__).resolve().parent
+    text = "\n".join(p.read_text() for p in tests.rglob("*.py"))
+    missing = []
+    for name in sorted(_modules()):
+        if name in ("doa", "doa.__main__"):
+            continue
+        pkg, _, leaf = name.rpartition(".")
+        if name not in text and f"from {pkg} import {leaf}" not in text and not (
+                f"from {pkg} import" in text and f" {leaf}" in text.split(f"from {pkg} import", 1)[1][:200]):
+            missing.append(name)
+    assert not missing, f"modules no test imports: {missing}"

@@ -5,12 +5,11 @@ The protocols (:class:`Controller`, :class:`Estimable`) and the public registry 
 and ``dynamic-fca``.
 """
 
-from ..outcomes import SOLVED
-from . import (
+from doa.controllers import (
     comparators,  # noqa: F401  (registers unconstrained, dynamic-fca)
     mpc,  # noqa: F401  (registers fca, standard)
 )
-from .protocols import (
+from doa.controllers.protocols import (
     Controller,
     Estimable,
     Move,
@@ -24,6 +23,7 @@ from .protocols import (
     register,
     resolve_controllers,
 )
+from doa.core.outcomes import SOLVED
 
 __all__ = ["SOLVED", "Controller", "Estimable", "Move", "check_estimable", "controller_class",
            "controller_names", "controller_params", "estimable_controllers", "is_estimable",

@@ -2,7 +2,7 @@
 
 :func:`condensed_cost` condenses the output-regulation cost of eq. 16 over a horizon; :func:`condense`
 adds the constraints and returns a :class:`CondensedMPC` on piqp (set up by
-:func:`doa.qpsolver.dense_solver`) with its exact active-set cache (:mod:`doa.fastqp`).  The controller
+:func:`doa.qp.piqp_backend.dense_solver`) with its exact active-set cache (:mod:`doa.qp.fastqp`).  The controller
 protocol and registry are in :mod:`doa.controllers.protocols`.
 """
 
@@ -14,11 +14,11 @@ from typing import NamedTuple
 import numpy as np
 import piqp
 
-from ..fastqp import ActiveSetCache
-from ..outcomes import SOLVED
-from ..plant import Plant
-from ..qpsolver import dense_solver, status_of
-from .protocols import Move, controller_names, make_controller, register  # noqa: F401  (re-exported)
+from doa.controllers.protocols import Move, controller_names, make_controller, register  # noqa: F401  (re-exported)
+from doa.core.outcomes import SOLVED
+from doa.plant.model import Plant
+from doa.qp.fastqp import ActiveSetCache
+from doa.qp.piqp_backend import dense_solver, status_of
 
 
 def prediction(A: np.ndarray, Bin: np.ndarray, C: np.ndarray, N: int, w: np.ndarray | None = None):
@@ -59,7 +59,7 @@ def prediction(A: np.ndarray, Bin: np.ndarray, C: np.ndarray, N: int, w: np.ndar
 class CondensedMPC:
     """``min_z ½ z'Pz + (Lx x + c0)'z`` subject to ``lo <= G z <= hi`` (or box bounds), on piqp.
 
-    Built once.  A step first tries the exact solution of a cached active set (:mod:`doa.fastqp`); only
+    Built once.  A step first tries the exact solution of a cached active set (:mod:`doa.qp.fastqp`); only
     when none checks is piqp called (DenseSolver set up once, linear term updated) and its active set cached.
 
     Attributes
@@ -87,7 +87,7 @@ class CondensedMPC:
             self.solver.setup(P, c, None, None, None, None, None, self.lo, self.hi)
         else:
             self.solver.setup(P, c, None, None, np.asfortranarray(self.G), self.lo, self.hi, None, None)
-        # exact explicit solutions per active set (doa.fastqp); piqp only where no cached set checks
+        # exact explicit solutions per active set (doa.qp.fastqp); piqp only where no cached set checks
         self.cache = ActiveSetCache(self.P, self.Lx, self.c0, self.G, self.lo, self.hi)
         self._ref_cache: ActiveSetCache | None = None
         self._polish: ActiveSetCache | None = None  # exact KKT polish of budgeted solves (solve_budget)
@@ -99,7 +99,7 @@ class CondensedMPC:
         """Optimal z for state ``x`` (and stacked reference ``ref``, shape (N k,)).
 
         The exact KKT solution of the active set at the optimum when one checks (primal and dual
-        feasibility, :mod:`doa.fastqp`), else piqp's.  Status ``"solved"`` or
+        feasibility, :mod:`doa.qp.fastqp`), else piqp's.  Status ``"solved"`` or
         ``"solver_failed:<piqp status>"``.
         """
         if ref is None:

@@ -1,7 +1,7 @@
 """The paper's comparison schemes (§3.2, §4.1, §4.2) as controllers of the common protocol.
 
 * ``unconstrained`` — MPC in the virtual-control space with no constraints (its first move is the linear
-  law ``v_d = K x + K_w W``), followed by an optimisation allocator from :mod:`doa.allocators`: ``qp``
+  law ``v_d = K x + K_w W``), followed by an optimisation allocator from :mod:`doa.controllers.allocators`: ``qp``
   (QCAT WLS, Example 1) or ``dynamic-qp`` (Härkegård 2004, Example 2).  The allocator sees the current
   actuator box (position limits, stuck actuators pinned, and for ``dynamic-qp`` the rate limits of eq. 9)
   and the current effectiveness ``B(x)``; where ``v_d`` is not attainable it returns the least-violation
@@ -18,14 +18,14 @@ import math
 
 import numpy as np
 
-from ..allocation import Allocator, build_allocator
-from ..allocators import QPAllocator, make_allocator
-from ..errors import DoaError
-from ..plant import Fault, Plant
-from ..qpsolver import dense_solver, status_of
-from .base import condensed_cost
-from .mpc import check_mpc_params
-from .protocols import Move, attainable_range, register
+from doa.controllers.allocation import Allocator, build_allocator
+from doa.controllers.allocators import QPAllocator, make_allocator
+from doa.controllers.base import condensed_cost
+from doa.controllers.mpc import check_mpc_params
+from doa.controllers.protocols import Move, attainable_range, register
+from doa.core.errors import DoaError
+from doa.plant.model import Fault, Plant
+from doa.qp.piqp_backend import dense_solver, status_of
 
 
 def _weights(plant: Plant, Q, R):
@@ -77,7 +77,7 @@ class UnconstrainedMPC:
     Estimable (:class:`~doa.controllers.protocols.Estimable`) with the static ``qp`` allocator (finite
     ``gamma``, no rate limits) on a constant ``B``: its admissible set is the attainable set
     ``{B_eff u : u in the pinned box}``; near the origin the allocator is the affine map ``u = Mv v + m0`` of
-    :func:`doa.allocators.unsaturated_map`, so ``x+ = (A + B_v B_eff Mv K) x + B_v B_eff m0`` wherever
+    :func:`doa.controllers.allocators.unsaturated_map`, so ``x+ = (A + B_v B_eff Mv K) x + B_v B_eff m0`` wherever
     ``Mv K x + m0`` is inside the box (the MPC itself has no constraint; only the allocation saturates).
     """
 

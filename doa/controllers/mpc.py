@@ -15,14 +15,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..actuators import ActuatorCondition as Fault
-from ..allocation import Polytope, build_allocator, pseudo_inverse
-from ..errors import DoaError, FaultError
-from ..outcomes import SOLVED
-from ..plant import Plant
-from ..qpsolver import dense_solver, status_of
-from .base import condense
-from .protocols import Move, attainable_range, register
+from doa.controllers.allocation import Polytope, build_allocator, pseudo_inverse
+from doa.controllers.base import condense
+from doa.controllers.protocols import Move, attainable_range, register
+from doa.core.errors import DoaError, FaultError
+from doa.core.outcomes import SOLVED
+from doa.plant.actuators import ActuatorCondition as Fault
+from doa.plant.model import Plant
+from doa.qp.piqp_backend import dense_solver, status_of
 
 
 def check_mpc_params(N, Q_scale, R_scale) -> None:

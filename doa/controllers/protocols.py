@@ -1,7 +1,7 @@
 """What a controller is, what it declares it can do, and the registry that finds it by name.
 
 * :class:`Controller` — ``step(x, u_prev, ref) -> Move``: all a simulation needs.
-* :class:`Estimable` — what the estimator's certificates need (``doa/certificates.py``): the admissible set
+* :class:`Estimable` — what the estimator's certificates need (``doa/loop/certificates.py``): the admissible set
   of virtual controls (``v_range``), the affine law near the origin (``A_cl``, ``a_cl``) and the region where
   that law holds (``free_region``).  A class says it offers them with ``estimable = True``; an instance whose
   parameters take that away (e.g. a rate-dependent allocator) sets ``estimable = False`` and
@@ -19,11 +19,11 @@ from typing import TYPE_CHECKING, ClassVar, Iterable, NamedTuple, Protocol, runt
 
 import numpy as np
 
-from ..errors import ControllerError, unknown_name
+from doa.core.errors import ControllerError, unknown_name
 
 if TYPE_CHECKING:
-    from ..actuators import ActuatorCondition
-    from ..plant import Plant
+    from doa.plant.actuators import ActuatorCondition
+    from doa.plant.model import Plant
 
 # names the estimator accepts besides the registered estimable controllers
 ALIASES = {"both": ("fca", "standard")}  # "all" expands to every estimable controller
@@ -123,14 +123,14 @@ def make_controller(name: str, plant: Plant, fault: ActuatorCondition, **params)
 
 
 def check_estimable(name, field: str = "controller", aliases: bool = False) -> None:
-    """Raise :class:`~doa.errors.ControllerError` unless ``name`` is a registered estimable controller.
+    """Raise :class:`~doa.core.errors.ControllerError` unless ``name`` is a registered estimable controller.
 
     The message names ``field`` and the value and lists the valid names (with ``all`` and ``both`` when
     ``aliases``).
     """
     est = estimable_controllers()
     if name in est or getattr(_REGISTRY.get(name), "simulation_estimable", False):
-        return  # (a dynamic scheme is estimated by simulation only: doa.closedloop)
+        return  # (a dynamic scheme is estimated by simulation only: doa.loop.closedloop)
     valid = ", ".join([*est, *(("all", *ALIASES) if aliases else ())])
     if name in _REGISTRY:
         raise ControllerError(f"{field}: got {name!r}, a controller the estimator cannot use (no fixed "
@@ -143,7 +143,7 @@ def resolve_controllers(names: Iterable[str], field: str = "--controller") -> tu
     """Estimable controller names from user input, aliases expanded, duplicates dropped, order kept.
 
     ``all`` is every estimable controller, ``both`` is ``fca`` and ``standard``.  An unknown or
-    non-estimable name raises :class:`~doa.errors.ControllerError` naming ``field`` and listing the valid
+    non-estimable name raises :class:`~doa.core.errors.ControllerError` naming ``field`` and listing the valid
     ones.
     """
     names = list(names)

@@ -1,0 +1,81 @@
+"""``doa plot`` and ``doa estimate``'s outputs: the figures of a results file, beside it, and its summary."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from doa.core.errors import DoaError
+
+
+@dataclass
+class EstimateOutputs:
+    """What ``doa estimate`` shows: the brief summary, notes, the JSON record, the files written."""
+
+    table: pd.DataFrame
+    record: dict
+    lines: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+
+def estimate_outputs(df: pd.DataFrame, figures: Path | None, wall_s: float) -> EstimateOutputs:
+    """Summarise an estimate; draw its figures into ``figures`` (None: none), named after its file."""
+    from doa.figures.domain import figure_stem, write_figures
+    from doa.results.metrics import brief, summarize, summary_records
+
+    table = brief(summarize(df))
+    notes = []
+    if df.attrs.get("replaced"):
+        notes.append(f"{df.attrs['path']} held results of another configuration ({df.attrs['replaced']}); "
+                     "they were replaced")
+    written = []
+    if figures is not None and n_outputs(df) < 2:
+        notes.append(f"no output-plane figure: plant {df.plant.iloc[0] if len(df) else '?'} has one output "
+                     "(the figures of Figs. 10-12 need two)")
+        figures = None
+    if figures is not None:  # named after the results file: estimates sharing a folder keep their figures
+        written = [p for p in write_figures(df, figures, stem=figure_stem(df.attrs["path"]))
+                   if p.suffix == ".png"]
+    record = {"path": df.attrs["path"], "rows": len(df), "computed": df.attrs.get("computed", 0),
+              "wall_s": round(wall_s, 3), "config_hash": df.attrs["config_hash"],
+              "figures": [str(p) for p in written], "summary": summary_records(table)}
+    lines = [f"wrote {df.attrs['path']} ({len(df)} rows, {df.attrs.get('computed', 0)} rays computed, "
+             f"{wall_s:.1f} s)"] + [f"wrote {p}" for p in written]
+    return EstimateOutputs(table, record, lines, notes)
+
+
+def plot_file(results: Path, out_dir: Path | None = None) -> list[Path]:
+    """Draw ``results`` and return the files written.
+
+    An estimate: Figs. 10-12 style, one figure per fault; a sweep: its metrics against the swept parameters; a
+    ``doa simulate`` file: its trajectory.  Files are named after the results file
+    (``doa-<stem>-<fault>.png``, ``<stem>-vs-<param>.png``, ``<stem>.png``), so two results files never
+    overwrite each other's figures.
+    """
+    from doa.results.schema import read_results
+    from doa.simulation.files import is_simulation_file
+
+    results = Path(results)
+    folder = Path(out_dir) if out_dir is not None else results.parent
+    if results.is_file() and is_simulation_file(results):
+        from doa.simulation.figures import write_simulation_figures
+        from doa.simulation.files import read_simulation
+
+        return list(write_simulation_figures(read_simulation(results), folder, stem=results.stem))
+    df = read_results(results)
+    if df.attrs.get("sweep_params"):
+        from doa.sweep.figures import sweep_stem, write_sweep_figures
+
+        return list(write_sweep_figures(df, folder, stem=sweep_stem(results)))
+    from doa.figures.domain import figure_stem, write_figures
+
+    if n_outputs(df) < 2:
+        raise DoaError(f"{results}: the plant has one output; the output-plane figures need two")
+    return list(write_figures(df, folder, stem=figure_stem(results)))
+
+
+def n_outputs(df: pd.DataFrame) -> int:
+    """Return the number of output columns ``y_0, y_1, ...`` of an estimate's rows."""
+    return sum(1 for c in df.columns if c.startswith("y_") and c[2:].isdigit())

@@ -1,0 +1,47 @@
+"""Foundations every stage stands on: errors, outcome strings, atomic writes, locks, signals, job files.
+
+Modules: ``atomic``, ``errors``, ``jobfiles``, ``lazy``, ``locking``, ``outcomes``, ``signals``.  The names
+below are loaded on first use (importing the package imports none of its modules), so a worker pays only for
+what it asks.
+"""
+
+from doa.core.lazy import lazy_exports
+
+_EXPORTS = {
+    "atomic_path": "atomic",
+    "save_figure": "atomic",
+    "write_bytes": "atomic",
+    "write_text": "atomic",
+    "AllocatorError": "errors",
+    "ControllerError": "errors",
+    "CorruptResults": "errors",
+    "DoaError": "errors",
+    "FaultError": "errors",
+    "JobError": "errors",
+    "MarginError": "errors",
+    "PlantError": "errors",
+    "ResultsError": "errors",
+    "ScenarioError": "errors",
+    "unknown_name": "errors",
+    "JOB_KINDS": "jobfiles",
+    "check_sweep_size": "jobfiles",
+    "job_path": "jobfiles",
+    "read_job": "jobfiles",
+    "OutputBusy": "locking",
+    "output_lock": "locking",
+    "BOUNDED": "outcomes",
+    "NO_CERTIFICATE": "outcomes",
+    "NO_EQUILIBRIUM": "outcomes",
+    "OK_SIMULATED": "outcomes",
+    "RAY_STATUSES": "outcomes",
+    "SOLVED": "outcomes",
+    "SOLVER_FAILED": "outcomes",
+    "solver_failed": "outcomes",
+    "Interrupted": "signals",
+    "Stop": "signals",
+    "signal_number": "signals",
+    "signals_ignored": "signals",
+    "stop_on_signals": "signals",
+}
+
+__getattr__, __dir__, __all__ = lazy_exports(__name__, _EXPORTS)

@@ -1,0 +1,269 @@
+"""The estimate: every (fault, controller, ray) searched in parallel with joblib, rows streamed to disk.
+
+``estimate(config)`` is the one call behind ``doa estimate`` and ``doa run``; it returns the results as a
+pandas DataFrame.  The configuration is resolved once (:func:`doa.estimator.config.resolve`: plant loaded once, rays
+checked, every closed loop built once) and the resolved estimate travels whole to the workers, with the
+tasks generated lazily (memory does not grow with the ray count).  Workers return rows; this process
+alone writes, holding the output's lock (:mod:`doa.core.locking`: a second run on the same output fails at once,
+naming the holder's PID).  Finished rays are written as atomic part files as they arrive
+(:mod:`doa.estimator.store`), so a killed run loses at most the rays in flight; a rerun of the same configuration
+computes only the missing rays, then merges every row into one Parquet file, checked against the task list,
+and removes the parts.  A different configuration (tolerance, rays, plant file content, parameters) has a
+different hash and never mixes its rows with the old ones.  SIGTERM and SIGINT flush the finished rows,
+stop the workers and raise :class:`doa.core.signals.Interrupted`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict
+from typing import Callable
+
+import pandas as pd
+import pyarrow as pa
+from joblib import Parallel, delayed, parallel_config
+
+from doa._version import __version__
+from doa.core.errors import JobError, ResultsError
+from doa.core.locking import output_lock
+from doa.core.signals import Interrupted, Stop, signal_number, signals_ignored, stop_on_signals
+from doa.estimator.config import (
+    CONTROLLER_CHOICES,
+    RAY_COST,
+    EstimateConfig,
+    ResolvedEstimate,
+    belief_args,
+    resolve,
+)
+from doa.estimator.pool import local_backend, pool_started, pool_starting, prestart, wait_warm
+from doa.estimator.store import PartStore, check_output, with_belief_columns
+from doa.estimator.worker import ray_row
+from doa.results.schema import plant_metadata, read_results, schema
+
+__all__ = ["BELIEF_COLUMNS", "CONTROLLER_CHOICES", "EstimateConfig", "RAY_COST", "ResolvedEstimate",
+           "belief_args", "estimate", "prepare", "resolve", "with_belief_columns"]
+
+# after the schema's fixed columns: the fault the controller was designed for and the detection delay
+BELIEF_COLUMNS = {"believed": pa.string(), "detection_delay": pa.int64()}
+
+PART_ROWS = 64  # rows per part file (also flushed every PART_SECONDS)
+PART_SECONDS = float(os.environ.get("DOA_FLUSH_SECONDS", "2.0"))  # at most this long between part files
+# a local pool is started only when the rays left are estimated above POOL_MIN_S seconds on one core,
+# measured over the first PROBE_S seconds of the search (DOA_POOL_MIN_S=0: start it at once)
+POOL_MIN_S = float(os.environ.get("DOA_POOL_MIN_S", "2.0"))
+PROBE_S = 0.25
+PASSES = 3  # searches of the missing rays (a part file found corrupt at the merge is searched again)
+
+prepare = resolve  # the former name
+
+
+def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None = None,
+             notes: Callable[[str], None] | None = None,
+             work: Callable[[float, float], None] | None = None) -> pd.DataFrame:
+    """Run (or resume) an estimate and return its rows, also written to ``config.out``.
+
+    Parameters
+    ----------
+    config : EstimateConfig
+    progress : callable ``(done, total)``, optional
+        Called as ray searches finish (one per fault, controller and ray; stored ones count as done).
+    notes : callable ``(text)``, optional
+        Told what the caller should know (a clamped worker count, a corrupt file moved aside).
+    work : callable ``(done, total)``, optional
+        Like ``progress``, in units of CPU cost (:data:`RAY_COST` per controller's ray): a rate and an
+        ETA from it account for the controllers' different costs and for the dispatch order (largest first).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per (fault, controller, ray), schema in :mod:`doa.results.schema`; ``df.attrs`` holds the
+        metadata (``config``, ``config_hash``, ``plant_hash``, ``version``, ``seed``, ``names``, ...) plus
+        ``path``, ``computed`` and ``replaced`` (the hash of a replaced file of another configuration).
+
+    Raises
+    ------
+    doa.core.signals.Interrupted
+        On SIGTERM or SIGINT, after the finished rows are stored.
+
+    Examples
+    --------
+    >>> from doa import EstimateConfig, estimate
+    >>> df = estimate(EstimateConfig(plant="mimo2x5", faults=("stuck",), rays="grid:8"))  # doctest: +SKIP
+    """
+    est = resolve(config)
+    note = notes or (lambda text: None)
+    for text in est.notes:
+        note(text)
+    plant = est.plant
+    out = config.out_path(plant.name)
+    meta = estimate_metadata(est)
+    with output_lock(out):
+        existed = out.exists()
+        previous = check_output(out, "estimate", config.force)
+        store = PartStore(est, out, schema(plant.n, plant.k, BELIEF_COLUMNS), meta, note)
+        store.clean_temporaries()
+        computed = 0
+        for attempt in range(PASSES):
+            rows = store.load()
+            if attempt == 0:
+                _report(est, rows.controller, progress, work)
+            if len(rows) == est.n_tasks:
+                break
+            out.parent.mkdir(parents=True, exist_ok=True)
+            computed += _search(est, store, rows, progress, work)
+        else:
+            raise ResultsError(f"{out}: rows still missing after {PASSES} passes")
+        store.finish(rows)
+    result = read_results(out)
+    result.attrs["path"] = str(out)
+    result.attrs["computed"] = computed
+    if existed and previous != est.config_hash:
+        result.attrs["replaced"] = previous or "not a doa estimate results file"
+    return result
+
+
+def estimate_metadata(est: ResolvedEstimate) -> dict[str, str]:
+    """Return the key-value metadata of the results files of ``est`` (see :mod:`doa.results.schema`)."""
+    return {"kind": "estimate", "version": __version__,
+            "config": json.dumps(est.record, sort_keys=True, default=str), "config_hash": est.config_hash,
+            "plant_hash": est.plant.content_hash, "seed": est.config.seed, **plant_metadata(est.plant)}
+
+
+def _total_cost(est: ResolvedEstimate) -> float:
+    return sum(est.cost(c) for c in est.controllers) * len(est.faults) * est.rays.count
+
+
+def _report(est: ResolvedEstimate, controllers, progress, work) -> None:
+    """Tell the callbacks what is stored before the search starts."""
+    if progress:
+        progress(len(controllers), est.n_tasks)
+    if work:
+        work(float(sum(est.cost(c) for c in controllers)), _total_cost(est))
+
+
+def _search(est: ResolvedEstimate, store: PartStore, stored: pd.DataFrame,
+            progress: Callable[[int, int], None] | None, work: Callable[[float, float], None] | None) -> int:
+    """Search every task not in ``stored``; rows go to part files as they arrive.  Returns the count."""
+    have = set(zip(stored.fault, stored.controller, stored.ray.astype(int), strict=True))
+    total, n_todo, total_cost = est.n_tasks, est.n_tasks - len(have), _total_cost(est)
+    # consecutive rays share the worker's active-set cache: batches of up to 16, at least 4 per worker
+    block = max(1, min(16, n_todo // (4 * est.jobs)))
+    tasks = est.tasks(skip=have)
+    buffer: list[dict] = []
+    state = {"done": len(have), "flushed": time.monotonic(), "cost": sum(est.cost(c) for _, c, _ in have)}
+
+    def flush():
+        if buffer:
+            store.write_part(buffer)
+            buffer.clear()
+        state["flushed"] = time.monotonic()
+
+    def take(row):
+        buffer.append(row)
+        state["done"] += 1
+        if len(buffer) >= PART_ROWS or time.monotonic() - state["flushed"] > PART_SECONDS:
+            flush()
+        if progress:
+            progress(state["done"], total)
+        if work:
+            state["cost"] += est.cost(row["controller"])
+            work(state["cost"], total_cost)
+
+    gen = None
+    with stop_on_signals():
+        try:
+            here = _Here(est, tasks, total_cost - state["cost"])
+            for task in here:  # this process searches first: all of a small estimate, or until workers start
+                take(ray_row(est, task))
+            if not here.exhausted:
+                with _backend(est):
+                    calls = (delayed(ray_row)(est, task) for task in tasks)
+                    gen = Parallel(n_jobs=est.jobs, return_as="generator_unordered", batch_size=block)(calls)
+                    for row in gen:
+                        take(row)
+            flush()
+        except (KeyboardInterrupt, Stop) as exc:
+            with signals_ignored():
+                if gen is not None:
+                    gen.close()  # joblib aborts: the workers are terminated
+                flush()
+            raise Interrupted(signal_number(exc), state["done"], total) from None
+    return state["done"] - len(have)
+
+
+class _Here:
+    """The tasks this process searches itself before the local pool takes the rest (iterate it once).
+
+    A local pool pays for itself only when the work is large: each worker first imports numpy, scipy and
+    the estimator (~0.7 s of CPU on the 2-core development machine, on cores this process also needs).  So
+    the search starts here; after :data:`PROBE_S` seconds the seconds per cost unit measured so far
+    (:data:`~doa.estimator.config.RAY_COST`) estimate the work left, and only if it is above :data:`POOL_MIN_S` is the
+    pool started, this process searching on until its workers are ready.  Otherwise every task is searched
+    here (``exhausted`` is then true).  One job, or the Dask backend: nothing here, everything to the pool.
+    """
+
+    def __init__(self, est: ResolvedEstimate, tasks, todo_cost: float):
+        self.est, self.tasks, self.todo_cost = est, tasks, todo_cost
+        self.exhausted = False
+
+    def __iter__(self):
+        est = self.est
+        if est.jobs < 2 or est.config.backend != "loky":
+            return
+        if POOL_MIN_S > 0 and not pool_started():
+            t0, cost = time.perf_counter(), 0.0
+            while (task := self._take()) is not None:
+                yield task
+                cost += est.cost(task.controller)
+                elapsed = time.perf_counter() - t0
+                if elapsed >= PROBE_S and (self.todo_cost - cost) * elapsed / cost > POOL_MIN_S:
+                    break
+            if self.exhausted:
+                return
+        prestart(est.jobs)
+        while pool_starting() and (task := self._take()) is not None:
+            yield task
+
+    def _take(self):
+        task = next(self.tasks, None)
+        self.exhausted = task is None
+        return task
+
+
+def _backend(est: ResolvedEstimate):
+    """Joblib's local process pool, or a Dask cluster through joblib's Dask backend."""
+    config = est.config
+    if config.backend == "dask":
+        try:
+            from distributed import Client
+        except ImportError:
+            raise JobError("backend 'dask' needs the distributed extra: "
+                           "pip install '.[distributed]'") from None
+        client = Client(config.scheduler)
+        return _DaskContext(client)
+    wait_warm()  # workers started early (doa.estimator.pool.prestart) are reused, already warm
+    return local_backend()  # each worker watches its parent from its start: it exits when this process dies
+
+
+class _DaskContext:
+    """Run joblib on a Dask client for the duration of a ``with`` block, then close the client."""
+
+    def __init__(self, client):
+        self.client = client
+        self.cfg = parallel_config(backend="dask")
+
+    def __enter__(self):
+        self.cfg.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        self.cfg.__exit__(*exc)
+        self.client.close()
+        return False
+
+
+def config_dict(config: EstimateConfig) -> dict:
+    """Return a JSON-friendly view of the configuration."""
+    return asdict(config)

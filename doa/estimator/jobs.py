@@ -1,0 +1,106 @@
+"""Job files (``jobs/*.toml``): data describing a batch run, executed with ``doa run JOB``.
+
+A job file holds one top-level table naming its kind.  ``[estimate]`` keys mirror ``doa estimate``::
+
+    [estimate]
+    plant = "mimo2x5"
+    faults = ["none", "tighter", "stuck"]     # default: every fault of the plant
+    controllers = ["fca", "standard"]         # estimable names; "all": every one, "both": these two
+    rays = "grid:64"                          # or "sphere:K"; or directions = "file.npy"
+    outputs = [0, 1]
+    tol = 1e-3
+    seed = 0
+    max_steps = 2000
+    r_cap = 1e6
+    jobs = 2
+    out = "../results/figs10-12.parquet"      # relative paths are relative to the job file
+    figures = "../results/figs10-12"          # optional: write the figures there (default: none)
+    backend = "loky"                          # or "dask" with scheduler = "tcp://HOST:PORT"
+    believed = "none"                         # optional: the fault the controllers are designed for
+    detection_delay = 0                       # optional: samples of the none design first
+    rates = false                             # optional: apply the rate limits (eq. 9)
+
+Paths in a job file (``out``, ``figures``, ``directions``, a ``plant`` ending in ``.toml``) are resolved
+relative to the job file and must stay under the job file's folder or the working directory: a job file
+cannot make ``doa run`` write (or read) elsewhere without a word.  A path given on the command line is
+taken as given; with ``--out`` on the command line, the job's figures go beside that results file.
+
+Reading job files, the registry of kinds and the path rules live in :mod:`doa.core.jobfiles`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from doa.controllers import resolve_controllers
+from doa.core.errors import JobError
+from doa.core.jobfiles import job_path
+from doa.estimator.batch import CONTROLLER_CHOICES, EstimateConfig
+
+ESTIMATE_KEYS = {"plant", "faults", "controllers", "rays", "outputs", "directions", "tol", "seed",
+                 "max_steps", "r_cap", "params", "jobs", "out", "figures", "backend", "scheduler",
+                 "believed", "detection_delay", "rates"}
+
+
+def _typed(p: Path, table: dict, key: str, kind, what: str, default):
+    if key not in table:
+        return default
+    v = table[key]
+    if not isinstance(v, kind) or isinstance(v, bool) and kind is not bool:
+        raise JobError(f"{p}: field 'estimate.{key}': got {v!r}, expected {what}")
+    return v
+
+
+def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, str | None]:
+    """Build the :class:`EstimateConfig` of an ``[estimate]`` table (plus its figures folder).
+
+    ``overrides`` come from the command line (``jobs``, ``out``, ``backend``, ``scheduler``, ``force``):
+    ``None`` values are ignored; paths among them are taken as given.
+    """
+    unknown = sorted(set(table) - ESTIMATE_KEYS)
+    if unknown:
+        raise JobError(f"{p}: unknown field(s) {unknown} in [estimate]; "
+                       f"valid: {', '.join(sorted(ESTIMATE_KEYS))}")
+    if "plant" not in table:
+        raise JobError(f"{p}: missing required field 'estimate.plant'")
+    outputs = _typed(p, table, "outputs", list, "two output indices", [0, 1])
+    if len(outputs) != 2 or not all(isinstance(i, int) for i in outputs):
+        raise JobError(f"{p}: field 'estimate.outputs': got {outputs!r}, expected two output indices")
+    kw = dict(
+        plant=_typed(p, table, "plant", str, "a plant name", None),
+        faults=tuple(_typed(p, table, "faults", list, "a list of fault names", [])),
+        controllers=resolve_controllers(
+            _typed(p, table, "controllers", list, "a list of controller names", list(CONTROLLER_CHOICES)),
+            f"{p}: field 'estimate.controllers'"),
+        rays=_typed(p, table, "rays", str, "a ray spec grid:K or sphere:K", "grid:32"),
+        outputs=tuple(outputs),
+        directions=_typed(p, table, "directions", str, "a path", None),
+        tol=_typed(p, table, "tol", (int, float), "a relative tolerance in (0, 1)", 1e-3),
+        seed=_typed(p, table, "seed", int, "an integer seed", 0),
+        max_steps=_typed(p, table, "max_steps", int, "a positive integer", 2000),
+        r_cap=_typed(p, table, "r_cap", (int, float), "a positive radius", 1e6),
+        params=_typed(p, table, "params", dict, "a table of controller parameters", {}),
+        jobs=_typed(p, table, "jobs", int, "a positive integer", 2),
+        out=_typed(p, table, "out", str, "a path", None),
+        backend=_typed(p, table, "backend", str, "loky or dask", "loky"),
+        scheduler=_typed(p, table, "scheduler", str, "a scheduler address", None),
+        believed=_typed(p, table, "believed", str, "a fault name of the plant", None),
+        detection_delay=_typed(p, table, "detection_delay", int, "a non-negative number of samples", 0),
+        rates=_typed(p, table, "rates", bool, "true or false", False),
+    )
+    given = {k: v for k, v in overrides.items() if v is not None}
+    kw.update(given)
+    EstimateConfig(**kw).validate()
+    for key in ("directions", "out"):  # resolved against the job file unless given on the command line
+        if kw[key] is not None and key not in given:
+            kw[key] = job_path(p, kw[key], f"estimate.{key}")
+    if isinstance(kw["plant"], str) and kw["plant"].endswith(".toml") and "plant" not in given:
+        kw["plant"] = job_path(p, kw["plant"], "estimate.plant")
+    figures = _typed(p, table, "figures", str, "a folder path", None)
+    if figures is not None:
+        if "out" in given:  # beside the results file named on the command line
+            figures = str(Path(given["out"]).parent)
+        else:
+            figures = job_path(p, figures, "estimate.figures")
+    cfg = EstimateConfig(**kw)
+    return cfg, figures

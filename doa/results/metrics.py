@@ -1,0 +1,330 @@
+"""Size of a domain from its rays, with uncertainty (data in, numbers out; nothing here simulates).
+
+* :func:`radial_volume` — volume of a star-shaped set from its radial function over quasi-uniform
+  directions: ``V = V_n mean(r^n)`` (``V_n`` the unit-ball volume), in log space (``n = 14`` overflows
+  nothing), with a bootstrap confidence interval over the rays.
+* :func:`volume_ratio` — ``mean(r_a^n) / mean(r_b^n)`` on the same rays (paired bootstrap): FCA-MPC over
+  standard MPC, or a domain over its NCR bound.
+* :func:`shoelace` — area of a polygon through ordered points (grid rays: the projected boundary).
+* :func:`fraction_greater` — fraction of paired rays where one radius exceeds the other, Wilson interval.
+* :func:`summarize` — all of these per group of a results DataFrame (sweep parameters, fault, controller):
+  the one summary of an estimate or a sweep, printed by ``doa estimate``, ``doa run`` and ``doa summarize``,
+  written beside the figures of ``doa plot`` and quoted by the report.  Its columns
+  (:data:`METRIC_COLUMNS`) are documented once, in the README's "Sweeps and domain-size metrics" table;
+  :data:`BRIEF_COLUMNS` is the subset printed after a run.
+
+Inf and capped radii: a capped ray (no divergence up to ``r_cap``; its ``r_lo >= r_cap`` is only a lower
+bound).  Volumes (sphere rays) take it as unbounded, ``r = inf``, as an NCR bound along a direction that
+excites no anti-stable mode is: a set with an infinite radius has infinite volume, and a ratio is computed
+over the rays where both radii are finite, with the number of rays left out reported (``n_inf``).  Areas
+(grid rays): ``area`` goes through every ray's ``r_lo`` (a lower bound when a ray is capped,
+``area_lower_bound``), ``area_common`` through the rays capped for no controller of that fault, and the
+FCA/standard area ratio is taken on ``area_common``, so the controllers are compared on the same directions.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from scipy.special import gammaln, logsumexp, ndtri  # ndtri: scipy.stats.norm.ppf without scipy.stats
+
+N_BOOT = 2000  # bootstrap resamples
+LEVEL = 0.95  # confidence level of every interval
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """A point estimate with a confidence interval ``[lo, hi]`` at level :data:`LEVEL`."""
+
+    value: float
+    lo: float
+    hi: float
+    n: int  # rays used
+    n_inf: int = 0  # rays excluded because a radius is infinite
+
+
+def log_unit_ball(n: int) -> float:
+    """``log V_n``, the log-volume of the unit ball in ``R^n``: ``(n/2) log π − log Γ(n/2 + 1)``."""
+    return 0.5 * n * math.log(math.pi) - float(gammaln(0.5 * n + 1))
+
+
+def _log_mean_pow(logr: np.ndarray, n: int, axis=-1) -> np.ndarray:
+    """``log mean(r^n)`` along ``axis`` from ``log r`` (log-sum-exp; r = 0 gives log r = -inf)."""
+    return logsumexp(n * logr, axis=axis) - math.log(logr.shape[axis])
+
+
+def _boot_log_ratio(la: np.ndarray, lb: np.ndarray | None, n: int, seed: int, n_boot: int) -> np.ndarray:
+    """Bootstrap replicates of ``log mean(r_a^n) [- log mean(r_b^n)]``, rays resampled in pairs."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for start in range(0, n_boot, 100):  # chunks bound the memory to 100 K indices
+        idx = rng.integers(0, la.size, size=(min(100, n_boot - start), la.size))
+        rep = _log_mean_pow(la[idx], n)
+        if lb is not None:
+            rep = rep - _log_mean_pow(lb[idx], n)
+        out.append(rep)
+    return np.concatenate(out)
+
+
+def _interval(samples: np.ndarray) -> tuple[float, float]:
+    a = (1 - LEVEL) / 2
+    return float(np.quantile(samples, a)), float(np.quantile(samples, 1 - a))
+
+
+def _log(r: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore"):
+        return np.log(np.asarray(r, dtype=float))
+
+
+def radial_volume(r: np.ndarray, n: int, seed: int = 0, n_boot: int = N_BOOT) -> Estimate:
+    """Volume of the star-shaped set ``{t d : 0 <= t <= r(d)}`` from radii ``r`` on uniform directions.
+
+    Parameters
+    ----------
+    r : (K,) radii along K directions spread uniformly over the unit sphere of ``R^n`` (``inf`` allowed)
+    n : dimension of the space
+    seed : seed of the bootstrap resampling
+
+    Returns
+    -------
+    Estimate
+        ``V_n mean(r^n)`` with a percentile-bootstrap interval over the rays; all ``inf`` when a radius is.
+    """
+    r = np.asarray(r, dtype=float)
+    r = r[~np.isnan(r)]  # rays without a radial value (see :func:`radius`)
+    if r.size == 0:
+        return Estimate(np.nan, np.nan, np.nan, 0)
+    if np.any(np.isinf(r)):
+        return Estimate(np.inf, np.inf, np.inf, r.size, int(np.isinf(r).sum()))
+    logr = _log(r)
+    base = log_unit_ball(n)
+    value = math.exp(base + float(_log_mean_pow(logr, n)))
+    boot = np.exp(base + _boot_log_ratio(logr, None, n, seed, n_boot))
+    return Estimate(value, *_interval(boot), r.size)
+
+
+def volume_ratio(r_a: np.ndarray, r_b: np.ndarray, n: int, seed: int = 0, n_boot: int = N_BOOT) -> Estimate:
+    """``vol(A) / vol(B) = mean(r_a^n) / mean(r_b^n)`` over the same rays, with a paired bootstrap interval.
+
+    Rays where either radius is infinite are excluded (counted in ``n_inf``).
+    """
+    r_a, r_b = np.asarray(r_a, dtype=float), np.asarray(r_b, dtype=float)
+    keep = np.isfinite(r_a) & np.isfinite(r_b)
+    la, lb = _log(r_a[keep]), _log(r_b[keep])
+    n_inf = int((~keep).sum())
+    if la.size == 0 or np.all(np.isneginf(lb)):
+        return Estimate(np.nan, np.nan, np.nan, int(la.size), n_inf)
+    value = math.exp(float(_log_mean_pow(la, n) - _log_mean_pow(lb, n)))
+    with np.errstate(invalid="ignore"):
+        boot = np.exp(_boot_log_ratio(la, lb, n, seed, n_boot))
+    boot = boot[np.isfinite(boot)]
+    lo, hi = _interval(boot) if boot.size else (np.nan, np.nan)
+    return Estimate(value, lo, hi, int(la.size), n_inf)
+
+
+def wilson(k: int, n: int) -> tuple[float, float]:
+    """Wilson score interval at level :data:`LEVEL` for ``k`` successes out of ``n``."""
+    if n == 0:
+        return np.nan, np.nan
+    z = float(ndtri(0.5 + LEVEL / 2))
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def fraction_greater(a: np.ndarray, b: np.ndarray, rel: float = 0.0) -> Estimate:
+    """Fraction of pairs with ``a > b (1 + rel)``, with its Wilson interval (NaN pairs excluded)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    keep = ~(np.isnan(a) | np.isnan(b))
+    k, n = int((a[keep] > b[keep] * (1 + rel)).sum()), int(keep.sum())
+    return Estimate(k / n if n else np.nan, *wilson(k, n), n)
+
+
+def shoelace(points: np.ndarray) -> float:
+    """Area of the polygon through ``points`` (shape (q, 2)) in the given order (absolute value)."""
+    x, y = points[:, 0], points[:, 1]
+    return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
+# ------------------------------------------------------------------------------------------- summary
+
+
+def plane_outputs(df: pd.DataFrame) -> tuple[int, int]:
+    """Return the output indices ``(i, j)`` of the plane the grid rays live in (the job's ``outputs``)."""
+    out = (df.attrs.get("config") or {}).get("outputs", [0, 1])
+    return int(out[0]), int(out[1])
+
+
+def is_grid(part: pd.DataFrame) -> bool:
+    """Whether the rows are grid rays (every ray has an angle ``theta`` in the output plane)."""
+    return bool(np.isfinite(part.theta).all())
+
+
+def polygon_area(part: pd.DataFrame, cols: list[str]) -> float:
+    """Shoelace area through the points ``part[cols]`` of grid rays taken in the order of ``theta``.
+
+    NaN with fewer than three rays or a non-finite point (an NCR bound point where ``r_ncr`` is inf).
+    """
+    pts = part[cols].to_numpy(float)
+    if len(part) < 3 or not np.all(np.isfinite(pts)):
+        return np.nan
+    return shoelace(pts[np.argsort(part.theta.to_numpy())])
+
+
+def sweep_params(df: pd.DataFrame) -> list[str]:
+    """Names of the swept-parameter columns of a results frame (empty for a plain estimate)."""
+    names = df.attrs.get("sweep_params")
+    if isinstance(names, str):
+        names = json.loads(names)
+    return [c for c in (names or []) if c in df.columns]
+
+
+def _kind(part: pd.DataFrame) -> str:
+    cfg = part.attrs.get("config") or {}
+    spec = str(cfg.get("rays", ""))
+    if spec.startswith("sphere"):
+        return "sphere"
+    return "grid" if is_grid(part) else "directions"
+
+
+# the columns of the summary after the group keys, in order (the README's metrics table documents each)
+METRIC_COLUMNS = ["rays", "ok", "capped", "other", "log10_volume", "vol_over_ncr", "vol_over_ncr_lo",
+                  "vol_over_ncr_hi", "n_inf_vol", "area", "area_lower_bound", "area_common", "area_over_ncr",
+                  "mean_r_over_ncr", "min_r_over_ncr", "n_inf_ncr", "fca_over_standard",
+                  "fca_over_standard_lo", "fca_over_standard_hi", "n_inf_pair", "area_fca_over_standard",
+                  "frac_fca_gt_standard", "frac_lo", "frac_hi", "frac_certified", "n_sims", "n_steps", "note"]
+# printed after a run: the point estimates without their intervals, counts of left-out rays and costs
+BRIEF_COLUMNS = ["rays", "ok", "capped", "other", "log10_volume", "vol_over_ncr", "area", "area_common",
+                 "area_over_ncr", "fca_over_standard", "area_fca_over_standard", "mean_r_over_ncr",
+                 "min_r_over_ncr", "frac_fca_gt_standard", "frac_certified", "note"]
+
+
+RELIABLE = ("ok", "capped")  # statuses whose r_lo is a radius of a star-shaped domain along the ray
+
+
+def radius(part: pd.DataFrame) -> np.ndarray:
+    """Radii of the domain along the rays.
+
+    ``r_lo``, ``inf`` where the ray was capped, NaN where the search ended ``not_star_shaped``,
+    ``undecided`` or ``solver_failed`` (no radial value: left out of volumes, ratios and win fractions).
+    """
+    st = part.status.to_numpy()
+    r = np.where(st == "capped", np.inf, part.r_lo.to_numpy(float))
+    return np.where(np.isin(st, RELIABLE), r, np.nan)
+
+
+def _controller_metrics(part: pd.DataFrame, kind: str, n: int, outputs: tuple[int, int], seed: int,
+                        bounded: np.ndarray) -> dict:
+    finite = np.isfinite(part.r_ncr.to_numpy())
+    q = (part.r_lo[finite] / part.r_ncr[finite]).to_numpy()
+    counts = part.status.value_counts()
+    rec = {"rays": len(part), "ok": int(counts.get("ok", 0)), "capped": int(counts.get("capped", 0)),
+           "other": ",".join(f"{s}:{c}" for s, c in counts.items() if s not in ("ok", "capped")),
+           "mean_r_over_ncr": float(q.mean()) if q.size else np.nan,
+           "min_r_over_ncr": float(q.min()) if q.size else np.nan, "n_inf_ncr": int((~finite).sum()),
+           "n_sims": int(part.n_sims.sum()) if "n_sims" in part else np.nan,
+           "n_steps": int(part.n_steps.sum()) if "n_steps" in part else np.nan}
+    if kind == "sphere":
+        vol = radial_volume(radius(part), n, seed)
+        rec["log10_volume"] = math.log10(vol.value) if vol.value > 0 else -np.inf
+        ratio = volume_ratio(radius(part), part.r_ncr.to_numpy(), n, seed)
+        rec.update(vol_over_ncr=ratio.value, vol_over_ncr_lo=ratio.lo, vol_over_ncr_hi=ratio.hi,
+                   n_inf_vol=ratio.n_inf)
+    elif kind == "grid":
+        i, j = outputs
+        rec["area"] = polygon_area(part, [f"y_{i}", f"y_{j}"])
+        rec["area_lower_bound"] = bool((part.status == "capped").any())
+        rec["area_common"] = polygon_area(part[part.ray.isin(bounded)], [f"y_{i}", f"y_{j}"])
+        ncr = polygon_area(part, [f"yncr_{i}", f"yncr_{j}"])  # NaN when the NCR is unbounded along a ray
+        rec["area_over_ncr"] = rec["area"] / ncr if ncr > 0 else np.nan
+    return rec
+
+
+def _comparison(fca: pd.DataFrame, std: pd.DataFrame, kind: str, n: int, outputs: tuple[int, int], seed: int,
+                tol: float, bounded: np.ndarray) -> dict:
+    pair = fca.merge(std, on="ray", suffixes=("_f", "_s"))
+    rec = {}
+    if kind == "grid":
+        cols = [f"y_{outputs[0]}", f"y_{outputs[1]}"]
+        a_f, a_s = (polygon_area(p[p.ray.isin(bounded)], cols) for p in (fca, std))
+        rec["area_fca_over_standard"] = a_f / a_s if a_s > 0 else np.nan
+    ok = pair.status_f.isin(RELIABLE).to_numpy() & pair.status_s.isin(RELIABLE).to_numpy()
+    if kind == "sphere":
+        r_f = np.where(ok, np.where(pair.status_f == "capped", np.inf, pair.r_lo_f), np.nan)
+        r_s = np.where(ok, np.where(pair.status_s == "capped", np.inf, pair.r_lo_s), np.nan)
+        ratio = volume_ratio(r_f, r_s, n, seed)
+        rec.update(fca_over_standard=ratio.value, fca_over_standard_lo=ratio.lo,
+                   fca_over_standard_hi=ratio.hi, n_inf_pair=ratio.n_inf)
+    r_lo_f = np.where(ok, pair.r_lo_f.to_numpy(float), np.nan)  # pairs with a non-star ray are left out
+    frac = fraction_greater(r_lo_f, pair.r_lo_s.to_numpy(), rel=tol)
+    cert = fraction_greater(r_lo_f, pair.r_hi_s.to_numpy())
+    rec.update(frac_fca_gt_standard=frac.value, frac_lo=frac.lo, frac_hi=frac.hi, frac_certified=cert.value)
+    return rec
+
+
+def summarize(df: pd.DataFrame, infeasible: list[dict] | None = None, seed: int = 0) -> pd.DataFrame:
+    """One row per (swept parameters..., fault, controller) with the metrics of :data:`METRIC_COLUMNS`.
+
+    ``vol_*`` for sphere rays, ``area*`` for grid rays; the FCA-versus-standard columns sit on the
+    ``fca`` row of each group (paired by ray).  ``frac_fca_gt_standard`` counts rays where FCA-MPC's
+    ``r_lo`` exceeds standard MPC's by more than the bisection tolerance, ``frac_certified`` rays where
+    FCA-MPC's ``r_lo`` exceeds standard MPC's ``r_hi`` (certain despite the brackets).  ``infeasible``
+    entries (points whose fault cannot be realised) become rows with ``note`` set and no metrics.
+    """
+    params = sweep_params(df)
+    if isinstance(infeasible, str):
+        infeasible = json.loads(infeasible)
+    cfg = df.attrs.get("config") or {}
+    tol = float(cfg.get("tol", 1e-3))
+    kind = _kind(df)
+    n = sum(1 for c in df.columns if c.startswith("d_"))
+    outputs = plane_outputs(df)
+    keys = params + ["fault"]
+    recs = []
+    groups = df.groupby(keys, sort=False, dropna=False) if len(df) else []
+    for gkey, grp in groups:
+        gkey = gkey if isinstance(gkey, tuple) else (gkey,)
+        by_ctl = {c: p.sort_values("ray") for c, p in grp.groupby("controller", sort=False)}
+        bounded = np.setdiff1d(grp.ray.unique(), grp.ray[grp.status == "capped"].unique())
+        for ctl, part in by_ctl.items():
+            rec = dict(zip(keys, gkey, strict=True), controller=ctl)
+            rec.update(_controller_metrics(part, kind, n, outputs, seed, bounded))
+            if ctl == "fca" and "standard" in by_ctl:
+                rec.update(_comparison(part, by_ctl["standard"], kind, n, outputs, seed, tol, bounded))
+            recs.append(rec)
+    for bad in infeasible or []:
+        rec = {k: bad.get(k) for k in keys}
+        rec.update(controller=bad.get("controller"), rays=0, note=f"infeasible: {bad.get('reason', '')}")
+        recs.append(rec)
+    out = pd.DataFrame(recs, columns=keys + ["controller"] + METRIC_COLUMNS)
+    empty = [c for c in METRIC_COLUMNS if out[c].isna().all()]
+    return out.drop(columns=empty)
+
+
+def brief(table: pd.DataFrame) -> pd.DataFrame:
+    """Select the columns of a :func:`summarize` table printed after a run: keys and :data:`BRIEF_COLUMNS`."""
+    keys = [c for c in table.columns if c not in METRIC_COLUMNS]
+    return table[keys + [c for c in BRIEF_COLUMNS if c in table.columns]]
+
+
+def summary_records(table: pd.DataFrame) -> list[dict]:
+    """JSON-ready records of a summary table: NaN as ``None``, infinities as ``"inf"``/``"-inf"``."""
+    def clean(v):
+        if isinstance(v, (float, np.floating)):
+            return None if math.isnan(v) else (str(float(v)) if math.isinf(v) else float(v))
+        return v.item() if isinstance(v, np.generic) else v
+
+    return [{k: clean(v) for k, v in rec.items()} for rec in table.to_dict("records")]
+
+
+def summarize_file(path) -> pd.DataFrame:
+    """Read a results file (sweep or plain estimate) and return its :func:`summarize` table."""
+    from doa.results.schema import read_results
+
+    df = read_results(path)
+    return summarize(df, df.attrs.get("infeasible"))

@@ -1,0 +1,116 @@
+"""The parameters a sweep can vary, their validation and the points of a ``[sweep]`` job (:mod:`doa.sweep.sweeps`).
+
+Controller parameters (:data:`CONTROLLER_PARAMS`, with the controllers that take them), fault parameters
+(:data:`doa.plant.faultparams.FAULT_PARAMS`) and what the controller knows (:data:`BELIEF_PARAMS`, fields of
+:class:`~doa.estimator.batch.EstimateConfig`); :data:`COLUMN_TYPES` is the type of each one's results column.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+
+import numpy as np
+import pyarrow as pa
+
+from doa.core.errors import JobError
+from doa.estimator.batch import BELIEF_COLUMNS
+from doa.plant.faultparams import FAULT_PARAMS, check_fault_params
+
+# sweepable controller parameters and the controllers that take them (the README's table); which ones a
+# controller really receives is read from its signature (doa.estimator.worker.params_for)
+BOTH = ("fca", "standard")
+CONTROLLER_PARAMS = {"N": BOTH, "Q_scale": BOTH, "R_scale": BOTH, "W_p": ("fca",), "target": ("standard",),
+                     "max_iter": BOTH}
+BELIEF_PARAMS = ("believed", "detection_delay")  # EstimateConfig fields; the rows carry them as columns
+SWEEP_PARAMS = (*CONTROLLER_PARAMS, *FAULT_PARAMS, *BELIEF_PARAMS)
+EXACT = "exact"  # the max_iter value of exact solves (no budget)
+# max_iter is a string column so that "exact" has a place among the budgets; believed and detection_delay
+# have the types of the results' belief columns (doa.estimator.batch.BELIEF_COLUMNS)
+COLUMN_TYPES = {"N": pa.int64(), "Q_scale": pa.float64(), "R_scale": pa.float64(), "W_p": pa.string(),
+                "target": pa.string(), "max_iter": pa.string(), "stuck_actuator": pa.int64(),
+                "stuck_position": pa.float64(), "limit_scale": pa.float64(),
+                "effectiveness_actuator": pa.int64(), "effectiveness": pa.float64(), **BELIEF_COLUMNS}
+
+
+def _positive(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+
+
+def _count(v, least: int) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= least
+
+
+def check_value(name: str, value, m: int, fault_names: tuple[str, ...] | None = None) -> None:
+    """Validate one swept value (``m`` actuators, the plant's faults) with the bad value in the message."""
+    if name not in SWEEP_PARAMS:
+        raise JobError(f"unknown sweep parameter {name!r}; valid: {', '.join(SWEEP_PARAMS)}")
+    if name == "N" and not _count(value, 1):
+        raise JobError(f"sweep parameter N: got {value!r}, expected a positive integer horizon")
+    if name == "max_iter" and not (_count(value, 1) or value == EXACT):
+        raise JobError(f"sweep parameter max_iter: got {value!r}, expected a positive integer number of QP "
+                       f"iterations per sample or {EXACT!r}")
+    if name == "detection_delay" and not _count(value, 0):
+        raise JobError(f"sweep parameter detection_delay: got {value!r}, expected a non-negative integer "
+                       "number of samples")
+    if name == "believed" and not (isinstance(value, str) and (fault_names is None or value in fault_names)):
+        valid = f"one of {', '.join(fault_names)}" if fault_names else "a fault name of the plant"
+        raise JobError(f"sweep parameter believed: got {value!r}, expected {valid}")
+    if name in ("Q_scale", "R_scale") and not _positive(value):
+        raise JobError(f"sweep parameter {name}: got {value!r}, expected a positive finite scale")
+    if name == "target" and value not in ("steady", "zero"):
+        raise JobError(f"sweep parameter target: got {value!r}, expected one of steady, zero")
+    if name == "W_p":
+        W = np.asarray(value, dtype=object)
+        ok = W.shape in ((m,), (m, m)) and all(_positive(w) or (W.ndim == 2 and isinstance(w, (int, float))
+                                                                and not isinstance(w, bool)) for w in W.flat)
+        if ok and W.ndim == 2:
+            Wf = W.astype(float)
+            ok = np.allclose(Wf, Wf.T) and np.linalg.eigvalsh(Wf).min() > 0
+        if not ok:
+            raise JobError(f"sweep parameter W_p: got {value!r}, expected {m} positive diagonal weights "
+                           f"or a symmetric positive definite {m}x{m} matrix")
+    if name in FAULT_PARAMS:
+        check_fault_params({name: value}, m)
+
+
+def expand(grid: dict | None, points: list | None, m: int,
+           fault_names: tuple[str, ...] | None = None) -> tuple[tuple[str, ...], tuple[dict, ...]]:
+    """Parameter names and points of a sweep: the Cartesian product of ``grid`` or the list ``points``.
+
+    ``m`` is the plant's number of actuators and ``fault_names`` its faults (for ``believed``).
+    """
+    valid = ", ".join(SWEEP_PARAMS)
+    if grid is not None and points is not None:
+        raise JobError("a sweep takes either [sweep.grid] (Cartesian product) or points = [...], not both")
+    if grid is not None:
+        if not isinstance(grid, dict) or not grid:
+            raise JobError(f"empty sweep: [sweep.grid] names no parameter; valid: {valid}")
+        for name, values in grid.items():
+            if name not in SWEEP_PARAMS:
+                raise JobError(f"unknown sweep parameter {name!r}; valid: {valid}")
+            if not isinstance(values, list) or not values:
+                raise JobError(f"empty sweep: parameter {name!r} needs a non-empty list of values, "
+                               f"got {values!r}")
+        names = tuple(grid)
+        pts = tuple(dict(zip(names, combo, strict=True)) for combo in itertools.product(*grid.values()))
+    elif points is not None:
+        if not isinstance(points, list) or not points or not all(isinstance(p, dict) and p for p in points):
+            raise JobError("empty sweep: points must be a non-empty list of tables of parameters; "
+                           f"valid: {valid}")
+        names = tuple(dict.fromkeys(k for p in points for k in p))
+        pts = tuple(dict(p) for p in points)
+    else:
+        raise JobError(f"empty sweep: give [sweep.grid] or points = [...]; valid parameters: {valid}")
+    for p in pts:
+        for name, value in p.items():
+            check_value(name, value, m, fault_names)
+        fp = {k: v for k, v in p.items() if k in FAULT_PARAMS}
+        if fp:
+            check_fault_params(fp, m)  # the combination (effectiveness_actuator needs effectiveness)
+    keys = [json.dumps(p, sort_keys=True) for p in pts]
+    if len(set(keys)) != len(keys):
+        dup = next(k for k in keys if keys.count(k) > 1)
+        raise JobError(f"sweep point {dup} appears twice")
+    return names, pts

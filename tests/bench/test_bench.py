@@ -1,0 +1,96 @@
+"""The benchmark runs end to end in its short mode and reports its figures (no thresholds: speed is
+measured by ``doa bench``, never asserted in tests)."""
+
+import json
+
+import numpy as np
+from typer.testing import CliRunner
+
+from doa.bench.run import estimate_states, format_table, step_benchmarks
+from doa.cli.app import app
+from doa.estimator.bisection import ClosedLoop
+from doa.estimator.rays import make_rays
+
+
+def test_estimate_states_are_the_states_the_bisection_visits(mimo):
+    loop = ClosedLoop(mimo, "stuck", "fca")
+    D = make_rays("grid:4", mimo.C, 0, (0, 1), None).D
+    states = estimate_states(loop, D[:1], 10_000)
+    assert states.shape[1] == mimo.n and len(states) > 10
+    assert loop.fused is not None  # restored after recording
+
+
+def test_step_benchmarks_report_every_method(mimo):
+    res = step_benchmarks(n_states=40, n_rays=2, cvxpy_states=0, plants=("mimo2x5",))
+    methods = {(r["controller"], r["method"]) for r in res["steps"] if "error" not in r}
+    assert {("fca", "step"), ("fca", "piqp"), ("standard", "step"), ("standard", "piqp")} <= methods
+    assert all(r["median_us"] > 0 for r in res["steps"] if "median_us" in r)
+    assert "| fca | step |" in format_table({**res, "throughput": [], "walls": []})
+
+
+def test_bench_cli_json_short_without_walls():
+    out = CliRunner().invoke(app, ["bench", "--short", "--no-walls", "--json"])
+    assert out.exit_code == 0, out.output
+    res = json.loads(out.output)
+    assert res["mode"] == "short"
+    assert {"steps", "ratios", "throughput", "walls", "machine"} <= set(res)
+    assert np.isfinite([r["steps_per_s"] for r in res["throughput"]]).all()
+
+
+def test_targets_compare_each_figure_with_its_target():
+    from doa.bench.targets import format_targets, targets
+
+    res = {"throughput": [{"controller": "fca", "us_per_step": 0.8, "rays": "grid:32"},
+                          {"controller": "standard", "us_per_step": 3.0, "rays": "grid:32"}],
+           "walls": [{"what": "estimate mimo2x5 stuck grid:32", "speedup_2_over_1": 1.35,
+                      "jobs1": {"wall_s": 2.7}, "jobs2": {"wall_s": 2.0}},
+                     {"what": "run jobs/figs10-12.toml", "speedup_2_over_1": 1.5,
+                      "jobs1": {"wall_s": 15.0}, "jobs2": {"wall_s": 10.0}}],
+           "ratios": [{"plant": "admire", "controller": "standard", "piqp_over_step": 12.0}],
+           "sweep": {"rays": "sphere:4096", "runs": 18, "cores": 2, "extrapolated_s": 200.0}}
+    met = {r["what"].split(":")[0].split(" (")[0]: r["met"] for r in targets(res)}
+    assert met["MPC steps inside an estimate"] is False  # standard above 1 µs
+    assert met["estimate mimo2x5 stuck grid"] is True  # 1.35 >= 1.3
+    assert met["run jobs/figs10-12.toml"] is False  # 1.5 < 1.8
+    assert met["ADMIRE standard step vs the straightforward piqp step"] is True
+    assert met["stuck sweep at sphere"] is False
+    assert "| ✗ |" in "\n".join(format_targets(targets(res)))
+
+
+def test_fused_step_and_sweep_rows_are_measured():
+    from doa.bench.targets import fused_step, sweep_extrapolation
+
+    rows = fused_step(reps=50)
+    assert {r["controller"] for r in rows} == {"fca", "standard"}
+    assert all(r["numpy_us"] > 0 and r["rows"] > r["cols"] for r in rows)
+    sw = sweep_extrapolation((0.0,), 1, 8, n_positions=9)
+    assert sw["extrapolated_s"] > 0 and set(sw["s_per_ray"]) == {"fca", "standard"}
+
+
+def test_amdahl_bound_and_the_estimate_phase_line(tmp_path):
+    from doa.bench.walls import _PHASE, amdahl_bound
+
+    assert amdahl_bound(10.0, 6.0) == 10.0 / 7.0  # 4 s that stay, 6 s split in two
+    assert amdahl_bound(10.0, 0.0) == 1.0 and amdahl_bound(10.0, 10.0, 4) == 4.0
+    out = CliRunner().invoke(app, ["estimate", "--plant", "mimo2x5", "--fault", "stuck", "--rays", "grid:2",
+                                   "--jobs", "1", "--no-figure", "--quiet",
+                                   "--out", str(tmp_path / "r.parquet")])
+    assert out.exit_code == 0, out.output
+    m = _PHASE.search(out.output)  # the line the bench reads its estimate phase from
+    assert m is not None and float(m.group(1)) >= 0.0, out.output
+
+
+def test_targets_show_the_phase_bound_and_the_first_ray():
+    from doa.bench.targets import targets
+
+    res = {"walls": [{"what": "estimate mimo2x5 stuck grid:32", "speedup_2_over_1": 1.1,
+                      "phase_speedup_2_over_1": 1.8, "amdahl_bound_2": 1.26,
+                      "jobs1": {"wall_s": 2.9, "estimate_phase_s": 1.2},
+                      "jobs2": {"wall_s": 2.6, "estimate_phase_s": 0.7}}],
+           "first_ray": {"to_first_ray_s": 0.9, "interpreter_s": 0.04, "cli_import_s": 0.07,
+                         "estimator_import_s": 0.57, "resolve_s": 0.2, "first_ray_s": 0.06}}
+    rows = {r["what"]: r for r in targets(res)}
+    w = rows["estimate mimo2x5 stuck grid:32: --jobs 2 over --jobs 1 (whole process)"]
+    assert "estimate phase 1.8×" in w["now"] and "bound 1.26×" in w["now"] and w["met"] is False
+    fr = rows["fresh process to the default estimate's first ray (--jobs 1)"]
+    assert fr["met"] is False and fr["now"].startswith("0.9 s")

@@ -1,0 +1,46 @@
+"""The distributed backend: jobs/smoke.toml on a real two-worker Dask LocalCluster equals the local run."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from doa.cli.app import app
+from doa.results.schema import read_results
+
+from ..conftest import REPO
+
+distributed = pytest.importorskip("distributed")  # part of the test extra; skipped only outside it
+
+
+def _built_loops() -> int:
+    from doa.estimator import worker
+
+    return len(worker._LOOPS)
+
+
+def test_smoke_job_on_a_local_dask_cluster_equals_local(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    job = str(REPO / "jobs" / "smoke.toml")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        res = CliRunner().invoke(app, ["run", job, "--quiet", "--out", "dask.parquet", "--backend", "dask",
+                                       "--scheduler", cluster.scheduler_address])
+        assert res.exit_code == 0, res.output
+        with distributed.Client(cluster) as client:  # the rays really ran on the workers
+            cached = client.run(_built_loops)
+            assert len(cached) == 2 and all(v >= 1 for v in cached.values())  # both workers searched rays
+    res = CliRunner().invoke(app, ["run", job, "--quiet", "--out", "local.parquet", "--jobs", "2"])
+    assert res.exit_code == 0, res.output
+    on_dask, local = read_results("dask.parquet"), read_results("local.parquet")
+    assert len(local) == 48
+    pd.testing.assert_frame_equal(on_dask.drop(columns="wall_s"), local.drop(columns="wall_s"))
+    assert on_dask.attrs["config_hash"] == local.attrs["config_hash"]
+
+
+def test_dask_backend_without_scheduler_is_an_error(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    res = CliRunner().invoke(app, ["run", str(REPO / "jobs" / "smoke.toml"), "--backend", "dask"])
+    assert res.exit_code == 2
+    assert "needs a scheduler address" in res.output
