@@ -145,17 +145,24 @@ def test_the_command_ends_with_its_status_and_all_its_output(tmp_path):
 
 @pytest.mark.skipif(pool.cpu_count() < 2, reason="needs two CPUs for two workers")
 def test_a_pool_run_ends_without_leaking_its_temporary_resources(tmp_path, monkeypatch):
+    """Only this run's own /dev/shm entries are checked (their names carry its PID): other programs on the
+    machine may use joblib too, and their memmapping folders come and go meanwhile."""
+    import subprocess
+    import sys
     from pathlib import Path
 
     shm = Path("/dev/shm")
-    before = set(shm.glob("joblib_*")) if shm.is_dir() else set()
     monkeypatch.setenv("DOA_POOL_MIN_S", "0")  # start the workers at once, whatever the work
-    out = _doa(["estimate", "--plant", "mimo2x5", "--fault", "stuck", "--rays", "grid:8", "--jobs", "2",
-                "--no-figure", "--quiet", "--out", str(tmp_path / "r.parquet")], tmp_path)
-    assert out.returncode == 0, out.stderr
-    assert "leaked" not in out.stderr and "Warning" not in out.stderr, out.stderr
-    after = set(shm.glob("joblib_*")) if shm.is_dir() else set()
-    assert after <= before
+    args = ["estimate", "--plant", "mimo2x5", "--fault", "stuck", "--rays", "grid:8", "--jobs", "2",
+            "--no-figure", "--quiet", "--out", str(tmp_path / "r.parquet")]
+    proc = subprocess.Popen([sys.executable, "-m", "doa", *args], cwd=tmp_path, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    assert "leaked" not in err and "Warning" not in err, err
+    own = (f"joblib_memmapping_folder_{proc.pid}_*", f"sem.loky-{proc.pid}-*")
+    left = [p.name for pattern in own for p in shm.glob(pattern)] if shm.is_dir() else []
+    assert not left, left
     assert len(pd_read(tmp_path / "r.parquet")) == 16
 
 
