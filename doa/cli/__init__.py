@@ -1,6 +1,7 @@
 """The command line (typer): the only layer that writes to the terminal.
 
-Modules: ``app``, ``display``, ``plot``, ``text``.  The names below are loaded on first use (importing the
+Modules: ``app``, ``display``, ``errors``, ``plot``, ``text``.
+The names below are loaded on first use (importing the
 package imports none of its modules), so a worker pays only for what it asks.
 """
 

@@ -6,9 +6,7 @@ traceback instead).
 
 from __future__ import annotations
 
-import functools
 import json
-import os
 import shutil
 import sys
 import time
@@ -17,12 +15,13 @@ from typing import Callable, Optional
 
 import typer
 
+from doa.cli.errors import _fail, _readable_metavars, _state, handles_errors
 from doa.core.errors import DoaError
 from doa.estimator.pool import end_process
 
+_readable_metavars()
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Domain-of-attraction estimation for FCA-MPC versus standard MPC (over-actuated).")
-_state = {"debug": False}
 
 
 @app.callback()
@@ -42,44 +41,6 @@ def _root(debug: bool = typer.Option(False, "--debug", help="Show tracebacks ins
         _fail(str(exc))
 
 
-def _fail(msg: str) -> None:
-    typer.echo(f"doa: error: {msg}", err=True)
-    raise typer.Exit(2)
-
-
-def handles_errors(fn: Callable) -> Callable:
-    """Bad input (DoaError, unreadable files) is one line on stderr and exit 2; SIGTERM/SIGINT 143/130."""
-
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
-        from doa.core.signals import Interrupted
-
-        try:
-            return fn(*args, **kwargs)
-        except typer.Exit:
-            raise
-        except Interrupted as exc:
-            typer.echo(f"doa: {exc}", err=True)
-            raise typer.Exit(exc.exit_code) from None
-        except KeyboardInterrupt:
-            typer.echo("doa: interrupted", err=True)
-            raise typer.Exit(130) from None
-        except BrokenPipeError:  # the reader of our output went away (| head): stop quietly, as cat does
-            sys.stdout = open(os.devnull, "w")  # no second error when Python flushes stdout at exit
-            raise typer.Exit(141) from None
-        except (DoaError, OSError) as exc:
-            if _state["debug"]:
-                raise
-            if isinstance(exc, DoaError):
-                msg = " ".join(str(exc).split())  # one line, whatever the message holds
-            else:
-                where = getattr(exc, "filename", None)
-                msg = f"{where}: {exc.strerror or exc}" if where else str(exc.strerror or exc)
-            _fail(msg)
-
-    return wrapper
-
-
 # ------------------------------------------------------------------------------------------ plants
 
 
@@ -96,6 +57,16 @@ def plants_cmd():
         typer.echo(f"doa: error: {msg}", err=True)
     if bad:
         raise typer.Exit(2)
+
+
+@app.command("jobs")
+@handles_errors
+def jobs_cmd():
+    """List the shipped job files (run one with doa run NAME): name, kind, first line of its comment."""
+    from doa.cli.text import jobs_listing
+
+    for line in jobs_listing():
+        typer.echo(line)
 
 
 @app.command("plant")
@@ -127,11 +98,13 @@ def simulate_cmd(
     target: Optional[str] = typer.Option(None, help="standard MPC input target: steady (default) or zero."),
     out: Path = typer.Option(Path("results/simulate.parquet"), help="Trajectory Parquet file."),
     figure: bool = typer.Option(True, "--figure/--no-figure", help="Write the figure beside the Parquet."),
+    force: bool = typer.Option(False, "--force", help="Allow more than 1000000 steps and replacing a file "
+                               "that is not a doa simulation file."),
 ):
     """Simulate one closed loop; write the trajectory (Parquet, 1-based columns, metadata) and its figure."""
     from doa.simulation.files import simulate_to_file
 
-    summary, written = simulate_to_file(plant, fault, controller, x0, y0, steps, target, out, figure)
+    summary, written = simulate_to_file(plant, fault, controller, x0, y0, steps, target, out, figure, force)
     typer.echo(summary)
     for pth in written:
         typer.echo(f"wrote {pth}")
@@ -253,6 +226,12 @@ def estimate_cmd(
                          tol=tol, seed=seed, max_steps=max_steps, jobs=jobs,
                          out=str(out) if out else None, backend=backend, scheduler=scheduler, force=force,
                          believed=believed_fault, detection_delay=detection_delay, rates=rates)
+    if "all" in (controller or ()):  # a controller refused for this plant and fault is skipped, with a note
+        from doa.estimator.config import without_refused
+
+        cfg, skipped = without_refused(cfg)
+        for text in skipped:
+            typer.echo(f"note: {text}", err=True)
     folder = Path(cfg.out).parent if cfg.out else Path("results")  # default results paths are in results/
     _run_estimate(cfg, folder if figure else None, quiet or as_json, as_json)
 
@@ -286,7 +265,7 @@ def _show_outcome(kind: str, res, quiet: bool) -> None:
 
 @app.command("run")
 @handles_errors
-def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
+def run_cmd(job: Path = typer.Argument(..., help="Job file, or the name of a shipped job (see doa jobs)."),
             jobs: Optional[int] = typer.Option(None, help="Override the job's worker count."),
             out: Optional[Path] = typer.Option(None, help="Override the job's results path."),
             backend: Optional[str] = typer.Option(None, help="Override the job's backend: loky or dask."),
@@ -294,7 +273,10 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
             quiet: bool = typer.Option(False, "--quiet", help="No progress and no summary table."),
             force: bool = typer.Option(False, "--force", help="Allow more rays or sweep points than the "
                                        "limits, and replacing a file that is not a doa results file of this "
-                                       "kind.")):
+                                       "kind."),
+            figure: bool = typer.Option(True, "--figure/--no-figure", help="[estimate] jobs: write the "
+                                        "projected figures (to the job's figures folder, else beside the "
+                                        "Parquet).")):
     """Run a batch job file; a rerun computes only the rows not yet stored."""
     from doa.core import jobfiles
     from doa.estimator import jobs as jobmod
@@ -306,11 +288,12 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file (jobs/*.toml)."),
     if kind == "estimate":
         cfg, figures = jobmod.estimate_config(table, path, jobs=jobs, out=str(out) if out else None,
                                               backend=backend, scheduler=scheduler, force=force or None)
-        _run_estimate(cfg, Path(figures) if figures else None, quiet)
+        folder = Path(figures) if figures else (Path(cfg.out).parent if cfg.out else Path("results"))
+        _run_estimate(cfg, folder if figure else None, quiet)  # figures by default, as doa estimate
         return
     overrides = {k: v for k, v in (("out", str(out) if out else None), ("backend", backend),
                                    ("scheduler", scheduler)) if v is not None}
-    if force and kind == "sweep":
+    if force:  # every kind: replacing a file that is not its kind's results file (sweeps: more points)
         overrides["force"] = True
     res = jobfiles.JOB_KINDS[kind](table, path, jobs=jobs, on_event=_job_events(quiet), **overrides)
     _show_outcome(kind, res, quiet)
@@ -342,6 +325,11 @@ def summarize_cmd(results: Path = typer.Argument(..., help="Results Parquet writ
     from doa.results.metrics import summarize_file, summary_records
 
     table = summarize_file(results)
+    from doa.cli.plot import belief_notes
+    from doa.results.schema import read_results
+
+    for note in belief_notes(read_results(results)):
+        typer.echo(f"note: {note}", err=True)
     if as_json:
         _json_out(summary_records(table))
     else:
@@ -380,11 +368,13 @@ def bench_cmd(short: bool = typer.Option(False, "--short", help="CI mode: fewer 
 def margin_cmd(job: Path = typer.Argument(..., help="Margin job file (jobs/margin-*.toml)."),
                jobs: Optional[int] = typer.Option(None, help="Override the job's worker count."),
                out: Optional[Path] = typer.Option(None, help="Override the job's results path."),
-               quiet: bool = typer.Option(False, "--quiet", help="No progress and no table.")):
+               quiet: bool = typer.Option(False, "--quiet", help="No progress and no table."),
+               force: bool = typer.Option(False, "--force", help="Allow replacing a file that is not a doa "
+                                          "margin results file.")):
     """Margins: bisect one scalar per method (x0 scale, stuck position, fault time, limits, reference)."""
     from doa.margin.job import margin_job_file
 
-    _show_outcome("margin", margin_job_file(job, jobs, out, _job_events(quiet)), quiet)
+    _show_outcome("margin", margin_job_file(job, jobs, out, _job_events(quiet), force), quiet)
 
 
 def main():

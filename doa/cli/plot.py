@@ -26,7 +26,7 @@ def estimate_outputs(df: pd.DataFrame, figures: Path | None, wall_s: float) -> E
     from doa.results.metrics import brief, summarize, summary_records
 
     table = brief(summarize(df))
-    notes = []
+    notes = lower_bound_notes(df) + belief_notes(df)
     if df.attrs.get("replaced"):
         notes.append(f"{df.attrs['path']} held results of another configuration ({df.attrs['replaced']}); "
                      "they were replaced")
@@ -44,6 +44,41 @@ def estimate_outputs(df: pd.DataFrame, figures: Path | None, wall_s: float) -> E
     lines = [f"wrote {df.attrs['path']} ({len(df)} rows, {df.attrs.get('computed', 0)} rays computed, "
              f"{wall_s:.1f} s)"] + [f"wrote {p}" for p in written]
     return EstimateOutputs(table, record, lines, notes)
+
+
+def lower_bound_notes(df: pd.DataFrame) -> list[str]:
+    """One note per (fault, controller) with capped rays: its domain size in the table is a lower bound.
+
+    A capped ray converged up to ``r_cap`` without finding the boundary, so any area or volume that counts
+    it at ``r_cap`` is a lower bound, not an estimate (a table shows ``5.4e+08`` beside ``6.3e+05``).
+    """
+    if not len(df) or "status" not in df:
+        return []
+    out = []
+    r_cap = (df.attrs.get("config") or {}).get("r_cap") if isinstance(df.attrs.get("config"), dict) else None
+    for (fault, ctl), g in df.groupby(["fault", "controller"], sort=False):
+        capped = int((g.status == "capped").sum())
+        if capped:
+            cap = f" at r_cap = {r_cap:g}" if isinstance(r_cap, (int, float)) else ""
+            out.append(f"{ctl} under {fault}: {capped} of {len(g)} rays capped{cap} (no boundary found): its "
+                       "area or volume is a lower bound")
+    return out
+
+
+BELIEF_NOTE = ("r_ncr (and the *_over_ncr columns) is the null-controllable bound of the controller's own "
+               "admissible set when it is designed for the true fault, of the plant's attainable set "
+               "otherwise (believed another fault, or a detection delay): compare those ratio columns only "
+               "between rows of the same kind; r_lo, the areas and volumes compare across beliefs")
+
+
+def belief_notes(df: pd.DataFrame) -> list[str]:
+    """Return the note on r_ncr when rows designed for the true fault and for another are shown together."""
+    if not len(df) or "believed" not in df or "fault" not in df:
+        return []
+    knows = (df.believed.astype(object) == df.fault.astype(object))
+    if "detection_delay" in df:
+        knows &= df.detection_delay.fillna(0).astype(int) == 0
+    return [BELIEF_NOTE] if knows.any() and not knows.all() else []
 
 
 def plot_file(results: Path, out_dir: Path | None = None) -> list[Path]:

@@ -99,3 +99,18 @@ def outcome_lines(kind: str, res, quiet: bool) -> list[str]:
         lines += [f"wrote {p}" for p in res.figures]
         lines.append(f"wrote {res.path} ({len(res.rows)} rows, {res.wall_s:.1f} s)")
     return lines
+
+
+def jobs_listing() -> list[str]:
+    """Lines of ``doa jobs``: each shipped job's name, kind and the first line of its leading comment."""
+    from doa.core.jobfiles import jobs_folder, read_job, shipped_jobs
+
+    rows = []
+    for p in shipped_jobs():
+        kind = read_job(p)[0]
+        lines = p.read_text().splitlines()
+        comment = next((ln.lstrip("# ").strip() for ln in lines if ln.startswith("#")), "")
+        rows.append((p.stem, kind, comment))
+    width = max((len(r[0]) for r in rows), default=0)
+    lines = [f"{name:<{width}}  {kind:<8}  {comment}".rstrip() for name, kind, comment in rows]
+    return lines + [f"({len(rows)} jobs in {jobs_folder()}; run one with: doa run NAME)"]

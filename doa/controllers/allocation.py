@@ -162,9 +162,17 @@ def attainable_vertices(B, lo, hi, healthy, v_st) -> np.ndarray:
     return pts[ConvexHull(pts).vertices]
 
 
+def actuator_label(i: int, names=None) -> str:
+    """``2 (prop_stbd)``: the 1-based number of actuator ``i`` and its plant name, when known."""
+    if names is not None and 0 <= i < len(names):
+        return f"{i + 1} ({names[i]})"
+    return str(i + 1)
+
+
 def build_allocator(B: np.ndarray, fault: ActuatorCondition, W: np.ndarray | None = None,
                     u_d: np.ndarray | None = None, lo: np.ndarray | None = None,
-                    hi: np.ndarray | None = None, check_origin: bool = True) -> Allocator:
+                    hi: np.ndarray | None = None, check_origin: bool = True,
+                    names=None) -> Allocator:
     """Pseudo-inverse allocator for ``fault`` (eq. 11, 21-23), repeated over every stuck actuator.
 
     Parameters
@@ -212,6 +220,6 @@ def build_allocator(B: np.ndarray, fault: ActuatorCondition, W: np.ndarray | Non
         if np.any(viol > 0):
             i = int(np.flatnonzero(h)[np.argmax(viol)])
             raise FaultError(f"fault {fault.name!r}: the origin is not admissible for the allocator "
-                             f"(v = 0 needs actuator {i + 1} at {u0[i]:.4g}, outside "
+                             f"(v = 0 needs actuator {actuator_label(i, names)} at {u0[i]:.4g}, outside "
                              f"[{lo[i]:.4g}, {hi[i]:.4g}])")
     return alloc

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from doa.controllers.allocation import Polytope, build_allocator, pseudo_inverse
+from doa.controllers.allocation import Polytope, actuator_label, build_allocator, pseudo_inverse
 from doa.controllers.base import condense
 from doa.controllers.protocols import Move, attainable_range, register
 from doa.core.errors import DoaError, FaultError
@@ -147,7 +147,8 @@ class FCAMPC(MPCController):
                                f"({plant.m}, {plant.m}) "
                                f"matrix or a positive vector of {plant.m} diagonal entries")
         self.N = df.N if N is None else int(N)
-        self.alloc = build_allocator(plant.B, fault, df.W_p if W_p is None else W_p)
+        self.alloc = build_allocator(plant.B, fault, df.W_p if W_p is None else W_p,
+                                     names=plant.actuator_names)
         self.B = fault.B_eff(plant.B)
         region = self.alloc.region()
         self.region = region
@@ -241,7 +242,8 @@ class StandardMPC(MPCController):
             if np.any(viol > 0):
                 i = int(np.flatnonzero(h)[np.argmax(viol)])
                 raise FaultError(f"fault {fault.name!r}: the origin is not reachable for standard MPC: "
-                                 f"its steady-state target needs actuator {i + 1} at "
+                                 f"its steady-state target needs actuator "
+                                 f"{actuator_label(i, plant.actuator_names)} at "
                                  f"{u_star[np.argmax(viol)]:.4g}, "
                                  f"outside [{fault.lo[i]:.4g}, {fault.hi[i]:.4g}]")
         self.u_star = u_star

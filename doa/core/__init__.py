@@ -1,6 +1,7 @@
 """Foundations every stage stands on: errors, outcome strings, atomic writes, locks, signals, job files.
 
-Modules: ``atomic``, ``errors``, ``jobfiles``, ``lazy``, ``locking``, ``outcomes``, ``signals``.  The names
+Modules: ``atomic``, ``errors``, ``jobfiles``, ``lazy``, ``locking``, ``outcomes``, ``outputs`` (the output
+discipline every command asks), ``signals``.  The names
 below are loaded on first use (importing the package imports none of its modules), so a worker pays only for
 what it asks.
 """
@@ -25,10 +26,18 @@ _EXPORTS = {
     "unknown_name": "errors",
     "JOB_KINDS": "jobfiles",
     "check_sweep_size": "jobfiles",
+    "find_job": "jobfiles",
     "job_path": "jobfiles",
+    "shipped_job": "jobfiles",
+    "shipped_jobs": "jobfiles",
     "read_job": "jobfiles",
     "OutputBusy": "locking",
     "output_lock": "locking",
+    "verify_held": "locking",
+    "OutputRefused": "outputs",
+    "claim": "outputs",
+    "env_number": "outputs",
+    "out_path": "outputs",
     "BOUNDED": "outcomes",
     "NO_CERTIFICATE": "outcomes",
     "NO_EQUILIBRIUM": "outcomes",

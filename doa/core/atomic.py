@@ -9,15 +9,23 @@ either the old file or the complete new one, never a half-written file.  The tem
 * :func:`atomic_path` — context manager yielding the temporary path, for writers that take a path
   (``pyarrow.parquet.write_table``, ``Figure.savefig``).
 * :func:`write_bytes`, :func:`write_text`, :func:`save_figure` — the common cases.
+
+A destination that exists and is not a regular file (a folder, device, FIFO or socket) is refused with
+:class:`~doa.core.errors.JobError`: renaming over it would replace ``/dev/null`` or a pipe another program
+reads.  Before the rename, the locks this process holds are checked (:func:`doa.core.locking.verify_held`),
+so a run whose lock file was removed and taken by another run writes nothing more.
 """
 
 from __future__ import annotations
 
 import os
 import secrets
+import stat
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+
+from doa.core.errors import JobError
 
 
 def _create_temporary(path: Path) -> Path:
@@ -30,6 +38,18 @@ def _create_temporary(path: Path) -> Path:
         except FileExistsError:
             continue
         return tmp
+
+
+def refuse_special(path: Path) -> None:
+    """Raise :class:`~doa.core.errors.JobError` if ``path`` exists and is not a regular file (or a link)."""
+    try:
+        st = os.stat(path, follow_symlinks=False)
+    except OSError:
+        return
+    if stat.S_ISDIR(st.st_mode):
+        raise JobError(f"{path}: is a folder, expected a file path")
+    if not (stat.S_ISREG(st.st_mode) or stat.S_ISLNK(st.st_mode)):
+        raise JobError(f"{path}: is not a regular file (a device, FIFO or socket); refusing to replace it")
 
 
 def _fsync(path: Path) -> None:
@@ -53,12 +73,16 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     >>> with atomic_path("results/t.parquet") as tmp:  # doctest: +SKIP
     ...     pq.write_table(pa.table({"a": [1]}), tmp)
     """
+    from doa.core.locking import verify_held
+
     path = Path(path)
+    refuse_special(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = _create_temporary(path)
     try:
         yield tmp
         _fsync(tmp)
+        verify_held()
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)

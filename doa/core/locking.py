@@ -5,11 +5,18 @@ the run that holds the lock (exit code 2 on the command line), because two runs 
 only duplicate work, and a run of another configuration would replace the first one's file.  The lock is
 ``flock(2)`` on the lock file: the kernel releases it when its holder dies (even by ``SIGKILL``), so a stale
 lock file never blocks a rerun.  Platforms without ``fcntl`` run without the lock.
+
+The lock file is opened with ``O_NOFOLLOW``: a symbolic link (or anything but a regular file) at the lock
+path is refused, never written through.  A lock file removed (or replaced) while its run holds it would let a
+second run take a new one; :func:`verify_held`, called by the atomic writer before every file it renames into
+place, notices it: the run takes the lock again if nobody else did, and otherwise stops with
+:class:`OutputBusy` before writing anything more.
 """
 
 from __future__ import annotations
 
 import os
+import stat
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -31,6 +38,59 @@ def lock_path(out: str | Path) -> Path:
     return out.parent / f"{out.name}.lock"
 
 
+_HELD: dict[Path, list] = {}  # lock path -> [fd, output] of the locks this process holds
+_FLAGS = os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+
+
+def _open(path: Path, out) -> int:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, _FLAGS, 0o666)
+    except OSError as exc:
+        if path.is_symlink():
+            raise JobError(f"lock file {path} of {out} is a symbolic link; refusing to write through it "
+                           "(remove it)") from None
+        raise JobError(f"output path {out} cannot be written: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise JobError(f"lock file {path} of {out} is not a regular file; refusing to use it (remove it)")
+    return fd
+
+
+def _same_file(path: Path, fd: int) -> bool:
+    try:
+        st, own = os.stat(path, follow_symlinks=False), os.fstat(fd)
+    except FileNotFoundError:
+        return False
+    return (st.st_ino, st.st_dev) == (own.st_ino, own.st_dev)
+
+
+def verify_held() -> None:
+    """Check that every lock this process holds is still its lock file (see the module docstring).
+
+    A removed or replaced lock file is taken again when free; raises :class:`OutputBusy` when another run
+    took it meanwhile.
+    """
+    if fcntl is None:
+        return
+    for path, entry in list(_HELD.items()):
+        fd, out = entry
+        if _same_file(path, fd):
+            continue
+        new = _open(path, out)
+        try:
+            fcntl.flock(new, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = _holder(new)
+            os.close(new)
+            raise OutputBusy(f"the lock file {path} was removed during this run and another doa run (PID "
+                             f"{holder}) now writes {out}; stopping without writing it") from None
+        os.ftruncate(new, 0)
+        os.pwrite(new, f"{os.getpid()}\n".encode(), 0)
+        os.close(fd)
+        entry[0] = new
+
+
 def _holder(fd: int) -> str:
     try:
         text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
@@ -47,11 +107,7 @@ def output_lock(out: str | Path):
         return
     path = lock_path(out)
     while True:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
-        except OSError as exc:
-            raise JobError(f"output path {out} cannot be written: {exc.strerror or exc}") from None
+        fd = _open(path, out)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -59,20 +115,20 @@ def output_lock(out: str | Path):
             os.close(fd)
             raise OutputBusy(f"{out} is being written by another doa run (PID {holder}, lock file {path}); "
                              "wait for it to finish or choose another --out") from None
-        try:  # the holder before us may have removed the file between our open and our lock: retry
-            same = os.stat(path).st_ino == os.fstat(fd).st_ino
-        except FileNotFoundError:
-            same = False
-        if same:
+        if _same_file(path, fd):  # the holder before us may have removed it between our open and lock: retry
             break
         os.close(fd)
+    entry = [fd, out]
     try:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        _HELD[path] = entry
         yield
     finally:
-        try:
-            path.unlink()
-        except OSError:
-            pass
-        os.close(fd)
+        _HELD.pop(path, None)
+        if _same_file(path, entry[0]):  # never remove a lock file another run has taken since
+            try:
+                path.unlink()
+            except OSError:
+                pass
+        os.close(entry[0])

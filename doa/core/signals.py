@@ -22,11 +22,15 @@ class Stop(BaseException):
 
 
 class Interrupted(Exception):
-    """An estimate stopped by a signal after storing ``stored`` of its ``total`` rays."""
+    """A command stopped by a signal: an estimate after storing ``stored`` of its ``total`` rays.
 
-    def __init__(self, signum: int, stored: int, total: int):
+    ``text`` replaces the message of an estimate's count (a margin, sweep or scenario says what it kept).
+    """
+
+    def __init__(self, signum: int, stored: int = 0, total: int = 0, text: str | None = None):
         self.signum, self.stored, self.total = signum, stored, total
-        super().__init__(f"interrupted: {stored} of {total} rays stored; rerun the same command to finish")
+        super().__init__(text or f"interrupted: {stored} of {total} rays stored; rerun the same command to "
+                                 "finish")
 
     @property
     def exit_code(self) -> int:

@@ -16,7 +16,6 @@ stop the workers and raise :class:`doa.core.signals.Interrupted`.
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import asdict
 from typing import Callable
@@ -28,6 +27,7 @@ from joblib import Parallel, delayed, parallel_config
 from doa._version import __version__
 from doa.core.errors import JobError, ResultsError
 from doa.core.locking import output_lock
+from doa.core.outputs import env_number, out_path
 from doa.core.signals import Interrupted, Stop, signal_number, signals_ignored, stop_on_signals
 from doa.estimator.config import (
     CONTROLLER_CHOICES,
@@ -49,10 +49,10 @@ __all__ = ["BELIEF_COLUMNS", "CONTROLLER_CHOICES", "EstimateConfig", "RAY_COST",
 BELIEF_COLUMNS = {"believed": pa.string(), "detection_delay": pa.int64()}
 
 PART_ROWS = 64  # rows per part file (also flushed every PART_SECONDS)
-PART_SECONDS = float(os.environ.get("DOA_FLUSH_SECONDS", "2.0"))  # at most this long between part files
+PART_SECONDS = env_number("DOA_FLUSH_SECONDS", 2.0)  # at most this long between part files
 # a local pool is started only when the rays left are estimated above POOL_MIN_S seconds on one core,
 # measured over the first PROBE_S seconds of the search (DOA_POOL_MIN_S=0: start it at once)
-POOL_MIN_S = float(os.environ.get("DOA_POOL_MIN_S", "2.0"))
+POOL_MIN_S = env_number("DOA_POOL_MIN_S", 2.0)  # a bad value: a one-line error naming the variable
 PROBE_S = 0.25
 PASSES = 3  # searches of the missing rays (a part file found corrupt at the merge is searched again)
 
@@ -97,7 +97,7 @@ def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None
     for text in est.notes:
         note(text)
     plant = est.plant
-    out = config.out_path(plant.name)
+    out = out_path(config.out_path(plant.name))  # a symbolic link: its target, one lock for both
     meta = estimate_metadata(est)
     with output_lock(out):
         existed = out.exists()

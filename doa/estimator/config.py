@@ -65,6 +65,12 @@ class EstimateConfig:
     scheduler: str | None = None
     force: bool = False
 
+    def __post_init__(self):  # numpy scalars as the Python numbers they stand for (same hash, same JSON)
+        for name in ("tol", "r_cap", "seed", "max_steps", "jobs", "detection_delay"):
+            v = getattr(self, name)
+            if isinstance(v, (np.integer, np.floating)) and not isinstance(v, np.bool_):
+                object.__setattr__(self, name, v.item())
+
     def validate(self) -> None:
         """Check the options once, up front, with the bad value in the message."""
         if not (_number(self.tol) and TOL_MIN <= self.tol < 1):
@@ -82,6 +88,9 @@ class EstimateConfig:
             raise JobError(f"outputs: got {self.outputs!r}, expected two output indices")
         if not self.controllers:
             raise JobError("controllers: got an empty list, expected at least one controller")
+        if self.out is not None and (not isinstance(self.out, (str, os.PathLike)) or not os.fspath(self.out)
+                                     or "\0" in os.fspath(self.out)):
+            raise JobError(f"out: got {self.out!r}, expected a file path (a string, no null byte) or None")
         for what, names in (("controller", self.controllers), ("fault", self.faults)):
             dup = [n for i, n in enumerate(names) if n in names[:i]]
             if dup:
@@ -103,6 +112,8 @@ class EstimateConfig:
     def default_out(self, name: str | None = None) -> Path:
         """Default results path under ``results/``, named after the plant's ``name`` (also given by path)."""
         rays = self.rays.replace(":", "")
+        if self.rays.startswith("grid:") and tuple(self.outputs) != (0, 1):  # another plane, another file
+            rays += f"-y{self.outputs[0]}{self.outputs[1]}"
         label = name if name is not None else plant_label(self.plant)
         return Path("results") / f"{label}-{'-'.join(self.faults) or 'all'}-{rays}.parquet"
 
@@ -111,8 +122,9 @@ class EstimateConfig:
         return Path(self.out) if self.out else self.default_out(name)
 
 
-def _number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+def _number(v) -> bool:  # numpy scalars too (np.float32(0.01) is a tolerance like 0.01)
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_)) \
+        and math.isfinite(v)
 
 
 def _integer(v) -> bool:
@@ -195,6 +207,39 @@ def belief_args(config: EstimateConfig, only_set: bool = False) -> dict:
 
 def _file_hash(path: str) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def without_refused(config: EstimateConfig) -> tuple[EstimateConfig, list[str]]:
+    """``config`` without the controllers whose closed loop is refused under one of its faults, and notes.
+
+    For ``--controller all``: a controller the estimator cannot use for this plant and fault (no origin
+    equilibrium, not estimable) is skipped with a note naming it and why; the others run.  When every
+    controller is refused, the first refusal is raised.
+    """
+    import dataclasses
+
+    from doa.core.errors import DoaError
+    from doa.estimator.worker import closed_loop, params_for
+    from doa.plant.faultparams import apply_fault_params
+    from doa.plant.model import resolve_plant
+
+    config.validate()
+    plant = apply_fault_params(resolve_plant(config.plant), config.fault_params, config.faults)
+    faults = config.faults or tuple(plant.faults)
+    keep, notes, first = [], [], None
+    for c in config.controllers:
+        try:
+            for f in faults:
+                closed_loop(plant, f, c, params_for(c, config.params), config.max_steps,
+                            **belief_args(config))
+        except DoaError as exc:
+            first = first or exc
+            notes.append(f"controller {c!r} skipped (--controller all): {' '.join(str(exc).split())}")
+            continue
+        keep.append(c)
+    if not keep:
+        raise first
+    return dataclasses.replace(config, controllers=tuple(keep)), notes
 
 
 def resolve(config: EstimateConfig, plant: Plant | None = None) -> ResolvedEstimate:

@@ -93,7 +93,7 @@ def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, 
     EstimateConfig(**kw).validate()
     for key in ("directions", "out"):  # resolved against the job file unless given on the command line
         if kw[key] is not None and key not in given:
-            kw[key] = job_path(p, kw[key], f"estimate.{key}")
+            kw[key] = job_path(p, kw[key], f"estimate.{key}", output=key == "out")
     if isinstance(kw["plant"], str) and kw["plant"].endswith(".toml") and "plant" not in given:
         kw["plant"] = job_path(p, kw["plant"], "estimate.plant")
     figures = _typed(p, table, "figures", str, "a folder path", None)
@@ -101,6 +101,6 @@ def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, 
         if "out" in given:  # beside the results file named on the command line
             figures = str(Path(given["out"]).parent)
         else:
-            figures = job_path(p, figures, "estimate.figures")
+            figures = job_path(p, figures, "estimate.figures", output=True)
     cfg = EstimateConfig(**kw)
     return cfg, figures

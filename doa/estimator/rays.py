@@ -14,6 +14,7 @@ directions lazily in chunks of :data:`CHUNK` rays (memory does not grow with the
 from __future__ import annotations
 
 import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterator
@@ -195,7 +196,10 @@ def _load_rows(p: Path, n: int, limit: int) -> np.ndarray:
         raise JobError(f"{p}: directions file of {p.stat().st_size} bytes, expected at most {limit} rows "
                        f"of {n} numbers (use --force for more rays)")
     try:
-        D = np.load(p, allow_pickle=False) if p.suffix == ".npy" else np.loadtxt(p, delimiter=",", ndmin=2)
+        with warnings.catch_warnings():  # an empty text file is refused below, not a warning
+            warnings.simplefilter("ignore", UserWarning)
+            D = np.load(p, allow_pickle=False) if p.suffix == ".npy" else \
+                np.loadtxt(p, delimiter=",", ndmin=2)
     except (ValueError, OSError, UnicodeDecodeError, EOFError) as exc:
         where = _ROW_COL.search(str(exc))
         at = f" (row {int(where[1]) + 1}, column {where[2]})" if where else ""
@@ -215,6 +219,8 @@ def file_source(path: str | Path, n: int, limit: int = RAY_LIMIT) -> RaySource:
     if not p.is_file():
         raise JobError(f"{p}: directions file not found")
     D = _load_rows(p, n, limit)
+    if D.size == 0:
+        raise JobError(f"{p}: no directions in the file, expected at least one row of {n} numbers")
     if D.dtype.kind not in "iuf":
         raise JobError(f"{p}: directions of type {D.dtype}, expected real numbers")
     D = np.atleast_2d(D.astype(float))

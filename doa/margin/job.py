@@ -61,9 +61,16 @@ def margin_tables(df: pd.DataFrame) -> dict[str, pd.DataFrame]:
 
 def margin_job(table: dict, path: Path, jobs: int | None = None, out: str | None = None,
                on_event: Callable[[str, dict], None] | None = None, **unsupported) -> MarginOutcome:
-    """Run every scan of a ``[margin]`` job (``doa run``, ``doa margin``); write its Parquet and figures."""
+    """Run every scan of a ``[margin]`` job (``doa run``, ``doa margin``); write its Parquet and figures.
+
+    The output is claimed first (:func:`doa.core.outputs.claim`: one writer, no device, FIFO or foreign
+    file without ``force``).  SIGTERM and SIGINT stop the workers (they also exit on their own when this
+    process dies, :func:`doa.estimator.pool.watch_parent`) and end with one line, nothing written.
+    """
+    from doa.core.outputs import claim
     from doa.margin.figures import write_margin_figures
 
+    force = bool(unsupported.pop("force", False))
     if unsupported:
         raise JobError(f"{path}: {', '.join('--' + k for k in sorted(unsupported))} does not apply to margin "
                        "jobs (they run on the local process pool)")
@@ -77,7 +84,9 @@ def margin_job(table: dict, path: Path, jobs: int | None = None, out: str | None
         def progress(done: int, total: int, label: str) -> None:
             on_event("margin", {"done": done, "total": total, "label": label})
     t0 = time.perf_counter()
-    df = run_margins(job, progress=progress)
+    with claim(job.out, "margin", force) as target:
+        job = dataclasses.replace(job, out=str(target))
+        df = _interruptible(job, progress)
     res = Path(df.attrs["path"])
     figs = Path(job.figures) if job.figures else res.parent
     labels = {s.name: {m.key: m.label for m in s.scenario.methods}
@@ -86,15 +95,33 @@ def margin_job(table: dict, path: Path, jobs: int | None = None, out: str | None
     return MarginOutcome(df, margin_tables(df), res, list(written), time.perf_counter() - t0)
 
 
+def _interruptible(job: MarginJob, progress) -> pd.DataFrame:
+    """:func:`run_margins` on the watched local pool; a signal stops the workers, raises ``Interrupted``."""
+    from doa.core.signals import Interrupted, Stop, signal_number, signals_ignored
+    from doa.estimator.pool import local_backend, shutdown
+
+    try:
+        with local_backend():
+            return run_margins(job, progress=progress)
+    except (KeyboardInterrupt, Stop, Interrupted) as exc:
+        signum = exc.signum if isinstance(exc, Interrupted) else signal_number(exc)
+        with signals_ignored():
+            shutdown()
+        raise Interrupted(signum, text=f"interrupted: margin job {job.name} stopped, {job.out} not written "
+                                       "(its estimates keep their finished rays); rerun the same "
+                                       "command") from None
+
+
 def margin_job_file(job: Path, jobs: int | None = None, out: Path | None = None,
-                    on_event: Callable[[str, dict], None] | None = None) -> MarginOutcome:
+                    on_event: Callable[[str, dict], None] | None = None,
+                    force: bool = False) -> MarginOutcome:
     """``doa margin JOB``: read a ``[margin]`` job file and run it (another kind of job is an error)."""
     from doa.core.jobfiles import read_job
 
     kind, table, path = read_job(job)
     if kind != "margin":
         raise JobError(f"{path}: expected a [margin] job, got [{kind}] (run it with doa run)")
-    return margin_job(table, path, jobs=jobs, out=str(out) if out else None, on_event=on_event)
+    return margin_job(table, path, jobs=jobs, out=str(out) if out else None, on_event=on_event, force=force)
 
 
 JOB_KINDS["margin"] = margin_job

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from doa.core.errors import MarginError
+from doa.core.jobfiles import job_path
 from doa.plant.faultparams import FAULT_PARAMS
 from doa.plant.model import Plant, load_plant
 
@@ -202,7 +203,8 @@ def parse_scan(p: Path, s: dict, i: int, job: dict, plant: Plant | None) -> Scan
     if "scenario" in s:
         from doa.simulation.scenarios import read_scenario
 
-        scenario = read_scenario(_get(p, s, "scenario", str, "a scenario job file", None, pre))
+        ref = _get(p, s, "scenario", str, "a scenario job file", None, pre)
+        scenario = read_scenario(job_path(p, ref, pre + "scenario"))  # resolved against this job file
     elif scalar not in CERTIFIED_SCALARS:
         raise MarginError(f"{p}: field '{pre}scalar': got {scalar!r} without a scenario, expected one of "
                           f"{', '.join(CERTIFIED_SCALARS)} (or give '{pre}scenario')")
@@ -333,7 +335,8 @@ def parse_margin_job(table: dict, p: Path) -> MarginJob:
     name = _get(p, table, "name", str, "a name", _REQUIRED, "margin.")
     plant = x0 = None
     if "plant" in table:
-        plant = load_plant(_get(p, table, "plant", str, "a plant name", None, "margin."))
+        ref = _get(p, table, "plant", str, "a plant name", None, "margin.")
+        plant = load_plant(job_path(p, ref, "margin.plant") if ref.endswith(".toml") else ref)
         x0 = _x0(p, table, plant)
     fallback = _get(p, table, "fallback", str, "skip or simulated", "skip", "margin.")
     if fallback not in FALLBACKS:
@@ -352,10 +355,14 @@ def parse_margin_job(table: dict, p: Path) -> MarginJob:
     names = [s.name for s in parsed]
     if len(set(names)) != len(names):
         raise MarginError(f"{p}: field 'margin.scan.name': got duplicates in {names}, expected unique names")
-    return MarginJob(name, plant, x0, parsed, float(table.get("tol", 1e-3)), max_steps, jobs,
-                     str(_get(p, table, "out", str, "a path", f"results/{name}.parquet", "margin.")),
-                     _get(p, table, "figures", str, "a folder path", None, "margin."), fallback, float(dur),
-                     raw=json.loads(json.dumps(table)))
+    out = f"results/{name}.parquet"  # the default: under the working folder, as an estimate's
+    if "out" in table:
+        out = job_path(p, _get(p, table, "out", str, "a path", None, "margin."), "margin.out", output=True)
+    figures = _get(p, table, "figures", str, "a folder path", None, "margin.")
+    if figures is not None:
+        figures = job_path(p, figures, "margin.figures", output=True)
+    return MarginJob(name, plant, x0, parsed, float(table.get("tol", 1e-3)), max_steps, jobs, out, figures,
+                     fallback, float(dur), raw=json.loads(json.dumps(table)))
 
 
 def read_margin_job(path: str | Path) -> MarginJob:

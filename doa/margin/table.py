@@ -44,10 +44,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from doa.core.errors import ResultsError
-from doa.results.schema import read_metadata, to_table, write_atomic
+from doa.results.schema import read_metadata, read_table_checked, to_table, write_atomic
 
 _S, _F = pa.string(), pa.float64()
 MARGIN_SCHEMA = pa.schema([
@@ -92,7 +91,13 @@ def read_margins(path: str | Path) -> pd.DataFrame:
     if meta.get("kind") != "margin":
         raise ResultsError(f"{path}: not a margin results file (metadata 'doa.kind' is {meta.get('kind')!r}, "
                            "expected 'margin')")
-    df = pq.read_table(path).to_pandas()
+    df = read_table_checked(path, meta).to_pandas()
     df.attrs.update(meta)
-    df.attrs["config"] = json.loads(meta["config"])
+    try:
+        df.attrs["config"] = json.loads(meta["config"])
+    except (KeyError, ValueError):
+        raise ResultsError(f"{path}: corrupted margin results file (metadata 'doa.config' "
+                           "unreadable)") from None
+    if list(df.columns) != MARGIN_SCHEMA.names:
+        raise ResultsError(f"{path}: corrupted margin results file (columns differ from the margin schema)")
     return df

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from doa.core.errors import PlantError, unknown_name
+from doa.core.errors import DoaError, PlantError, unknown_name
 from doa.plant.keys import NAME_RE
 
 ENV = "DOA_PLANTS"
@@ -98,9 +98,17 @@ def read_plant_file(name_or_path) -> tuple[dict, str, str]:
     p = Path(name_or_path) if is_path(name_or_path) else find_plant(str(name_or_path))
     if not p.is_file():
         raise PlantError(f"{p}: plant file not found")
+    from doa.core.outputs import check_nesting
+
     raw = p.read_bytes()
     try:
         data = tomllib.loads(raw.decode())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise PlantError(f"{p}: malformed TOML: {exc}") from None
+    except RecursionError:
+        raise PlantError(f"{p}: nested too deeply to read (arrays or tables hundreds deep)") from None
+    try:
+        check_nesting(data, str(p))
+    except DoaError as exc:
+        raise PlantError(str(exc)) from None
     return data, str(p), hashlib.sha256(raw).hexdigest()

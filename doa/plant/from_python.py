@@ -43,7 +43,7 @@ def _broadcast(value, B):
 
 def state_space_data(A, Bv, C, B, lo, hi, *, Ts, name, description="", faults=None, controller=None,
                      state_names=None, output_names=None, actuator_names=None, rate=None,
-                     continuous=False) -> dict:
+                     continuous=False, units: dict | None = None) -> dict:
     """Return the plant-file dictionary of a state-space plant (:meth:`doa.plant.model.Plant.from_state_space`)."""
     kind = "continuous_state_space" if continuous else "discrete_state_space"
     model = {"kind": kind, "A": A, "Bv": Bv, "C": C}
@@ -61,6 +61,9 @@ def state_space_data(A, Bv, C, B, lo, hi, *, Ts, name, description="", faults=No
         data["output_names"] = output_names
     if actuator_names is not None:
         data["actuator_names"] = actuator_names
+    for key, value in (units or {}).items():  # output_units, actuator_units, virtual_units, state_units
+        if value is not None:
+            data[key] = value
     return plain(data)
 
 

@@ -37,6 +37,7 @@ TOP_KEYS = {
                      "drawn in degrees; optional, default none)"),
     "actuator_units": "m units of the actuator positions (same conventions; optional)",
     "virtual_units": "d units of the virtual controls `v = B u` (same conventions; optional)",
+    "state_units": "n units of the states (same conventions; optional; trajectories and tables show them)",
     "model": "table: the dynamics `x+ = A x + B_v v`, `y = C x` (a `kind` and its keys)",
     "effectiveness": "table: the control effectiveness `v = B u` (a `kind` and its keys)",
     "limits": "table: the nominal actuator limits",
@@ -183,7 +184,7 @@ class FieldReader:
         what = "a numeric matrix with rows of equal length" if ndim == 2 else "a numeric vector"
         try:
             arr = np.asarray(value)
-            if arr.dtype.kind not in "iuf":
+            if arr.dtype.kind not in "iuf" or _holds_bool(value):  # [true, 1.0] would read as [1.0, 1.0]
                 raise TypeError
             arr = arr.astype(float)
         except (TypeError, ValueError):
@@ -221,3 +222,15 @@ class FieldReader:
         if key + "_deg" in table:
             return np.deg2rad(self.matrix(table[key + "_deg"], prefix + key + "_deg", (m,), ndim=1))
         return default
+
+
+def _holds_bool(value) -> bool:
+    """Whether a (nested) list holds a boolean anywhere (numpy would read ``true`` as 1.0)."""
+    stack = [value]
+    while stack:
+        v = stack.pop()
+        if isinstance(v, (bool, np.bool_)):
+            return True
+        if isinstance(v, (list, tuple)):
+            stack.extend(v)
+    return False

@@ -78,6 +78,7 @@ class Plant:
     output_units: tuple[str, ...] = ()  # empty: not given (figures then print no unit)
     actuator_units: tuple[str, ...] = ()
     virtual_units: tuple[str, ...] = ()
+    state_units: tuple[str, ...] = ()
 
     @property
     def n(self) -> int:
@@ -121,6 +122,7 @@ class Plant:
             "state_names": list(self.state_names), "output_names": list(self.output_names),
             "actuator_names": list(self.actuator_names), "output_units": list(self.output_units),
             "actuator_units": list(self.actuator_units), "virtual_units": list(self.virtual_units),
+            "state_units": list(self.state_units),
             "limits": {"lo": self.limits.lo.tolist(), "hi": self.limits.hi.tolist(),
                        "rate": None if self.limits.rate is None else self.limits.rate.tolist()},
             "faults": {f.name: f.to_dict() for f in self.faults.values()},
@@ -135,7 +137,8 @@ class Plant:
     def from_state_space(cls, A, Bv, C, B, lo, hi, *, Ts: float, name: str = "custom", description: str = "",
                          faults: dict | None = None, controller: dict | None = None, state_names=None,
                          output_names=None, actuator_names=None, rate=None,
-                         continuous: bool = False) -> "Plant":
+                         continuous: bool = False, output_units=None, actuator_units=None,
+                         virtual_units=None, state_units=None) -> "Plant":
         """Build a plant from matrices, validated like a plant file.
 
         Parameters
@@ -157,8 +160,12 @@ class Plant:
         controller : dict, optional
             Plant-file ``[controller]`` keys (``N``, ``Q``, ``R_v``, ``R_u``, ``W_p``).
         state_names, output_names, actuator_names : sequences of str, optional
+            The plant file's ``model.state_names``, ``output_names`` and ``actuator_names``.
         rate : array_like, shape (m,), optional
             Rate limits per second.
+        output_units, actuator_units, virtual_units, state_units : sequences of str, optional
+            The plant file's keys of the same names (``"rad"``, ``"rad/s"`` and ``"rad/s^2"`` are drawn in
+            degrees); figures and simulation files carry them.
 
         Returns
         -------
@@ -167,7 +174,9 @@ class Plant:
         """
         data = state_space_data(A, Bv, C, B, lo, hi, Ts=Ts, name=name, description=description, faults=faults,
                                 controller=controller, state_names=state_names, output_names=output_names,
-                                actuator_names=actuator_names, rate=rate, continuous=continuous)
+                                actuator_names=actuator_names, rate=rate, continuous=continuous,
+                                units={"output_units": output_units, "actuator_units": actuator_units,
+                                       "virtual_units": virtual_units, "state_units": state_units})
         return _from_data(data, f"plant {name!r}", None, "")
 
     @classmethod

@@ -228,7 +228,8 @@ def read_plant(data: dict, where: str) -> dict:
         "actuator_names": rd.names(data["actuator_names"], "actuator_names", m) if "actuator_names" in data
         else tuple(f"u{i + 1}" for i in range(m)),
         **{key: rd.units(data[key], key, size) for key, size in
-           (("output_units", k), ("actuator_units", m), ("virtual_units", d)) if key in data},
+           (("output_units", k), ("actuator_units", m), ("virtual_units", d), ("state_units", n))
+           if key in data},
         "limits": nominal, "faults": faults, "controller": _read_controller(rd, data, k, d, m),
         "motors": motors, "position_states": pos_states, "notes": model.notes,
     }

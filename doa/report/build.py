@@ -52,16 +52,16 @@ FACTORS = (0.5, 2.0)  # the factor-2 neighbours of each scenario's point
 
 
 def _scenario_todo(jobs: int) -> list:
-    from doa.core.jobfiles import read_job
+    from doa.core.jobfiles import find_job, read_job
     from doa.simulation.scenarios import parse_scenario, run_scenario, write_scenario
 
     todo = []
     for job in SCENARIO_JOBS:
-        sc = parse_scenario(*read_job(REPO / job)[1:])
+        sc = parse_scenario(*read_job(find_job(job))[1:])
         todo.append((sc.name, job, Path(sc.out), lambda sc=sc: write_scenario(run_scenario(sc), sc)))
     for job, sc in (
-        (SCENARIO_JOBS[0], parse_scenario(*read_job(REPO / SCENARIO_JOBS[0])[1:])),
-        (SCENARIO_JOBS[1], parse_scenario(*read_job(REPO / SCENARIO_JOBS[1])[1:])),
+        (SCENARIO_JOBS[0], parse_scenario(*read_job(find_job(SCENARIO_JOBS[0]))[1:])),
+        (SCENARIO_JOBS[1], parse_scenario(*read_job(find_job(SCENARIO_JOBS[1]))[1:])),
     ):
         for f in FACTORS:
             var = scaled_scenario(sc, f)
@@ -96,7 +96,7 @@ def ensure_results(jobs: int = 2, on_event: Callable[[str, dict], None] | None =
     Every job file is read and validated first; ``on_event("job", {"job": ..., "out": ...})`` is called
     before each job that has to run.
     """
-    from doa.core.jobfiles import read_job
+    from doa.core.jobfiles import find_job, read_job
     from doa.estimator.batch import estimate
     from doa.estimator.jobs import estimate_config
     from doa.margin.job import parse_margin_job, run_margins
@@ -104,13 +104,13 @@ def ensure_results(jobs: int = 2, on_event: Callable[[str, dict], None] | None =
 
     todo = _scenario_todo(jobs)
     for key, job in {"figs10-12": DOA_JOB, **FIG_JOBS}.items():
-        cfg, _ = estimate_config(*read_job(REPO / job)[1:], jobs=jobs)
+        cfg, _ = estimate_config(*read_job(find_job(job))[1:], jobs=jobs)
         todo.append((key, job, Path(cfg.out), lambda cfg=cfg: estimate(cfg)))
     for job in (*SWEEP_JOBS, *KNOWLEDGE_JOBS.values()):
-        sweep, _ = sweep_from_table(*read_job(REPO / job)[1:], jobs=jobs)
+        sweep, _ = sweep_from_table(*read_job(find_job(job))[1:], jobs=jobs)
         todo.append((Path(job).stem, job, Path(sweep.base.out), lambda sweep=sweep: run_sweep(sweep)))
     for job in MARGIN_JOBS:
-        mj = dataclasses.replace(parse_margin_job(*read_job(REPO / job)[1:]), jobs=jobs)
+        mj = dataclasses.replace(parse_margin_job(*read_job(find_job(job))[1:]), jobs=jobs)
         todo.append((Path(job).stem, job, Path(mj.out), lambda mj=mj: run_margins(mj)))
     paths = {}
     for key, job, out, compute in todo:
@@ -138,13 +138,14 @@ def _with_matched(base: Path, matched: Path | None) -> pd.DataFrame:
 
 def gather(paths: dict, jobs: int = 2) -> tuple[Evidence, dict]:
     """Read every result the report uses; return the claims' :class:`Evidence` and the sections' extras."""
+    from doa.core.jobfiles import find_job
     from doa.margin.job import read_margins
     from doa.results.metrics import summarize
     from doa.simulation.scenario_figures import region_polygons
     from doa.simulation.scenarios import read_records, read_scenario, scenario_tables
     from doa.sweep.sweeps import read_sweep
 
-    scs = [read_scenario(REPO / j) for j in SCENARIO_JOBS]
+    scs = [read_scenario(find_job(j)) for j in SCENARIO_JOBS]
     recs = {sc.name: read_records(paths[sc.name]) for sc in scs}
     tabs = [scenario_tables(recs[sc.name], sc) for sc in scs]
     ex1 = {1.0: tabs[0]}
@@ -213,7 +214,7 @@ def claims_section(rows) -> list[str]:
 
 
 def build_report(
-    out: str | Path = REPO / "reports" / "REPORT.md",
+    out: str | Path = "reports/REPORT.md",
     figures: str | Path | None = None,
     jobs: int = 2,
     on_event: Callable[[str, dict], None] | None = None,

@@ -38,9 +38,28 @@ PAPER_FIGURES = {
 CERTIFIED = {"standard": "standard", "fca": "fca", "qp": "unconstrained"}  # scenario key -> controller
 
 
-def assumptions_table(readme: Path = REPO / "README.md") -> str:
-    """Return the README's "Assumptions" table, verbatim."""
-    lines = readme.read_text().splitlines()
+def _readme_text(readme: Path | None) -> str:
+    """Return the README: the clone's file, or (installed from a wheel) the package's long description."""
+    readme = REPO / "README.md" if readme is None else Path(readme)
+    if readme.is_file():
+        return readme.read_text()
+    from importlib.metadata import PackageNotFoundError, metadata
+
+    try:
+        text = metadata("doa").get_payload() or metadata("doa").get("Description", "")
+    except PackageNotFoundError:
+        text = ""
+    if "## Assumptions" not in text:
+        from doa.core.errors import DoaError
+
+        raise DoaError(f"{readme}: README not found (nor in the installed package's metadata); the report "
+                       "quotes its Assumptions table")
+    return text
+
+
+def assumptions_table(readme: Path | None = None) -> str:
+    """Return the README's "Assumptions" table, verbatim (from the package metadata when installed)."""
+    lines = _readme_text(readme).splitlines()
     start = next(i for i, ln in enumerate(lines) if ln.startswith("## Assumptions"))
     rows = []
     for ln in lines[start + 1 :]:

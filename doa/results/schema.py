@@ -30,7 +30,9 @@ yncr_0..       float64   output projection of the NCR bound point r_ncr C d (NaN
 Key-value metadata: ``doa.schema`` (schema version), ``doa.kind`` (``estimate`` or ``sweep``),
 ``doa.version``, ``doa.estimator.config`` (JSON of the job configuration), ``doa.config_hash``, ``doa.plant_hash``
 (SHA-256 of the plant file), ``doa.seed``, ``doa.names`` (JSON: the plant's ``states``, ``outputs`` and
-``actuators``), ``doa.units`` and ``doa.output_matrix`` (C, JSON).  The same, with the JSON values parsed,
+``actuators``), ``doa.units`` and ``doa.output_matrix`` (C, JSON), ``doa.rows_digest`` (:func:`rows_digest`: SHA-256 of the
+column names, types and every value, so that a file rewritten with its metadata kept, rows changed, is
+found on read) and ``doa.digest`` (of the metadata itself).  The same, with the JSON values parsed,
 is stored under ``PANDAS_ATTRS``, so that a plain ``pandas.read_parquet`` fills ``df.attrs``.  ``theta``
 carries ``unit: rad`` in its field metadata, ``wall_s`` ``unit: s``.
 
@@ -115,11 +117,42 @@ def to_table(df: pd.DataFrame, sch: pa.Schema, metadata: dict[str, str]) -> pa.T
     table = pa.Table.from_pandas(df[sch.names], schema=sch, preserve_index=False)
     doa = {"schema": SCHEMA_VERSION, **{k: str(v) for k, v in metadata.items()}}
     doa.pop("digest", None)
+    doa["rows_digest"] = rows_digest(table)
     pandas_attrs = json.dumps(attrs_from_metadata(doa), default=str)
     doa["digest"] = _digest(doa, pandas_attrs)
     meta = {f"doa.{k}".encode(): v.encode() for k, v in doa.items()}
     meta[b"PANDAS_ATTRS"] = pandas_attrs.encode()
     return table.replace_schema_metadata(meta)
+
+
+def rows_digest(table: pa.Table) -> str:
+    """SHA-256 (16 hex digits) of a table's content: column names and types, null masks and every value.
+
+    Numbers are hashed as their float64 or int64 bytes, everything else (strings, lists, booleans) as the JSON
+    of its Python values, so the digest is the same for the table written and the table read back.
+    """
+    h = hashlib.sha256()
+    types = [re.sub(r"<(item|element): ", "<", str(f.type)) for f in table.schema]  # list child: a name only
+    h.update(json.dumps([[f.name, t] for f, t in zip(table.schema, types)], separators=(",", ":")).encode())
+    h.update(str(table.num_rows).encode())
+    for col in table.columns:
+        col = col.combine_chunks() if isinstance(col, pa.ChunkedArray) else col
+        h.update(np.asarray(col.is_null(), dtype=bool).tobytes())
+        typ = col.type
+        if pa.types.is_floating(typ) or pa.types.is_integer(typ):
+            want = np.float64 if pa.types.is_floating(typ) else np.int64
+            h.update(np.ascontiguousarray(col.fill_null(0).to_numpy(zero_copy_only=False), dtype=want).tobytes())
+        else:
+            h.update(json.dumps(col.to_pylist(), default=str, separators=(",", ":")).encode())
+    return h.hexdigest()[:16]
+
+
+def check_rows_digest(path, table: pa.Table, meta: dict[str, str]) -> None:
+    """Raise :class:`~doa.core.errors.CorruptResults` when ``table`` does not match ``doa.rows_digest``."""
+    want = meta.get("rows_digest")
+    if want is not None and rows_digest(table) != want:  # files written before the digest have none
+        raise CorruptResults(f"{path}: its rows were changed after it was written (the content digest in its "
+                             "metadata does not match; a file rewritten with its metadata kept)")
 
 
 def _digest(doa: dict[str, str], pandas_attrs: str) -> str:
@@ -146,6 +179,19 @@ def _reason(exc: BaseException) -> str:
     """Return the first line of a reader's error, shortened (the file's own bytes are never quoted)."""
     text = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
     return re.sub(r"'[^']*'", "'...'", text)[:120]
+
+
+def read_table_checked(path: str | Path, meta: dict[str, str]) -> pa.Table:
+    """Read the table of ``path`` with its page checksums and content digest verified (errors name it).
+
+    ``meta`` is the file's ``doa.*`` metadata (:func:`read_metadata`, or a kind's own reader).
+    """
+    try:
+        table = pq.read_table(path, page_checksum_verification=True)
+    except (pa.ArrowException, OSError, ValueError, TypeError, KeyError, IndexError, MemoryError) as exc:
+        raise CorruptResults(f"{path}: unreadable results file ({_reason(exc)})") from None
+    check_rows_digest(path, table, meta)
+    return table
 
 
 def read_metadata(path: str | Path) -> dict[str, str]:
@@ -223,6 +269,7 @@ def _verified(path: Path, meta: dict, complete: bool) -> tuple[pd.DataFrame, dic
     check_rows(df, str(path), n, k, tol=tol if isinstance(tol, float) else None,
                r_cap=r_cap if isinstance(r_cap, (int, float)) else None, C=C)
     _check_keys(df, path, meta, cfg, extra, complete)
+    check_rows_digest(path, table, meta)  # last: a rule a row breaks is named first, the digest finds the rest
     return df, attrs
 
 

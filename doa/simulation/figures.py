@@ -71,7 +71,8 @@ def plot_simulation(df: pd.DataFrame, title: str | None = None):
         c = colors[i % len(colors)]
         axes[1].plot(t, df[col], color=c, label=f"desired v{i + 1} (v_d)")
         axes[1].plot(t, df[f"v_{i + 1}"], ":", lw=2, color=c, label=f"produced v{i + 1} (B u)")
-    axes[1].set_ylabel("(b) virtual control")
+    vds = [c for c in df.columns if c.startswith("vd_")]
+    axes[1].set_ylabel(_label("(b) virtual control", _common_unit(units, vds)))
 
     us = _family(df, "u")
     for i, col in enumerate(us):

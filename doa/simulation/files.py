@@ -28,12 +28,17 @@ Key-value metadata (``doa.<key>``; JSON for lists and mappings): ``kind`` (``sim
 ``detection_delay`` (samples), ``x0``, ``steps`` (asked
 for), ``samples`` (recorded: a run stops early on a failed solve or a blow-up), ``final_status``,
 ``x_final``, ``Ts``, ``enforce_rates``, ``events``, ``state_names``, ``output_names``,
-``actuator_names``, ``units`` (file column to unit).  The same mapping is stored under ``PANDAS_ATTRS``,
-so a plain ``pandas.read_parquet`` fills ``df.attrs`` too.
+``actuator_names``, ``units`` (file column to unit), ``rows_digest`` (SHA-256 of the rows,
+:func:`doa.results.schema.rows_digest`) and ``digest`` (of the metadata).  The same mapping is stored under
+``PANDAS_ATTRS``, so a plain ``pandas.read_parquet`` fills ``df.attrs`` too.
+
+Reading a file verifies its page checksums, both digests and its columns against the declared schema, so a
+flipped bit or a rewritten file is an error naming the file, never a changed trajectory.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import asdict
 from pathlib import Path
@@ -44,8 +49,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from doa._version import __version__
-from doa.core.errors import DoaError, ResultsError
-from doa.results.schema import write_atomic
+from doa.core.errors import CorruptResults, DoaError, ResultsError
+from doa.results.schema import read_table_checked, rows_digest, write_atomic
 
 KIND = "simulation"
 SCHEMA_VERSION = "simulation-1"
@@ -58,7 +63,8 @@ NAME_SOURCES = {"x": "state_names", "y": "output_names", "ucmd": "actuator_names
                 "lo": "actuator_names", "hi": "actuator_names", "w": "output_names"}
 _JSON_KEYS = ("params", "detection_delay", "x0", "steps", "samples", "x_final", "Ts", "enforce_rates",
               "events", "state_names", "output_names", "actuator_names", "units")
-_UNIT_SOURCES = {"x": "state_units", "y": "output_units", "w": "output_units", "ucmd": "actuator_units",
+_UNIT_SOURCES = {"x": "state_units", "y": "output_units", "w": "output_units", "vd": "virtual_units",
+                 "v": "virtual_units", "ucmd": "actuator_units",
                  "u": "actuator_units", "lo": "actuator_units", "hi": "actuator_units"}
 
 
@@ -94,8 +100,9 @@ def _plant_units(plant) -> dict[str, str]:
     signal without one carries no unit entry.
     """
     units = {"time_s": "s", "solve_us": "us"}
-    sizes = {"x": plant.n, "y": plant.k, "w": plant.k, "ucmd": plant.m, "u": plant.m, "lo": plant.m,
-             "hi": plant.m}
+    d = getattr(plant, "d", 0)  # virtual controls (a stand-in plant may not declare them)
+    sizes = {"x": plant.n, "y": plant.k, "w": plant.k, "vd": d, "v": d, "ucmd": plant.m,
+             "u": plant.m, "lo": plant.m, "hi": plant.m}
     for fam, attr in _UNIT_SOURCES.items():
         declared = tuple(getattr(plant, attr, ()) or ())
         for i in range(min(sizes[fam], len(declared))):
@@ -144,10 +151,19 @@ def simulation_table(record: pd.DataFrame, spec) -> pa.Table:
                            f"unexpected {extra})")
     table = pa.Table.from_pandas(df[sch.names], schema=sch, preserve_index=False)
     meta = simulation_metadata(spec, record)
-    kv = {f"doa.{key}".encode(): (_json(val) if key in _JSON_KEYS else str(val)).encode()
-          for key, val in meta.items()}
-    kv[b"PANDAS_ATTRS"] = _json(meta).encode()
+    meta["rows_digest"] = rows_digest(table)
+    text = {key: (_json(val) if key in _JSON_KEYS else str(val)) for key, val in meta.items()}
+    attrs = _json(meta)
+    text["digest"] = _meta_digest(text, attrs)
+    kv = {f"doa.{key}".encode(): val.encode() for key, val in text.items()}
+    kv[b"PANDAS_ATTRS"] = attrs.encode()
     return table.replace_schema_metadata(kv)
+
+
+def _meta_digest(text: dict[str, str], attrs: str) -> str:
+    """SHA-256 (16 hex digits) of the ``doa.*`` metadata and ``PANDAS_ATTRS``, the digest itself left out."""
+    body = json.dumps([sorted((k, v) for k, v in text.items() if k != "digest"), attrs])
+    return hashlib.sha256(body.encode()).hexdigest()[:16]
 
 
 def write_simulation(record: pd.DataFrame, spec, path: str | Path) -> Path:
@@ -160,8 +176,9 @@ def _raw_metadata(path: Path) -> dict[bytes, bytes]:
         raise ResultsError(f"{path}: simulation file not found")
     try:
         return pq.read_schema(path).metadata or {}
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise ResultsError(f"{path}: not a Parquet file ({exc})") from None
+    except (pa.ArrowException, OSError, ValueError, TypeError, IndexError, MemoryError) as exc:
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:120]
+        raise ResultsError(f"{path}: not a Parquet file ({first})") from None
 
 
 def is_simulation_file(path: str | Path) -> bool:
@@ -173,21 +190,41 @@ def read_simulation_metadata(path: str | Path) -> dict:
     """Return the metadata of a simulation file, JSON values parsed (raises if it is not one)."""
     path = Path(path)
     raw = _raw_metadata(path)
-    meta = {k.decode()[4:]: v.decode() for k, v in raw.items() if k.startswith(b"doa.")}
+    try:
+        meta = {k.decode()[4:]: v.decode() for k, v in raw.items() if k.startswith(b"doa.")}
+        attrs = raw.get(b"PANDAS_ATTRS", b"").decode()
+    except UnicodeDecodeError:
+        raise CorruptResults(f"{path}: corrupted simulation file (metadata is not text)") from None
     if meta.get("kind") != KIND or meta.get("schema") != SCHEMA_VERSION:
-        raise ResultsError(f"{path}: not a doa simulation file (metadata 'doa.kind' is {meta.get('kind')!r}, "
-                           f"'doa.schema' {meta.get('schema')!r}; expected {KIND!r}, {SCHEMA_VERSION!r}; "
-                           "write it with doa simulate)")
-    for key in _JSON_KEYS:
-        if key in meta:
-            meta[key] = json.loads(meta[key])
+        kind = meta.get("kind") if str(meta.get("kind")).isidentifier() else "unreadable"
+        raise ResultsError(f"{path}: not a doa simulation file (metadata 'doa.kind' is {kind!r}; expected "
+                           f"{KIND!r}, schema {SCHEMA_VERSION!r}; write it with doa simulate)")
+    if "digest" in meta and meta["digest"] != _meta_digest(meta, attrs):  # earlier files have no digest
+        raise CorruptResults(f"{path}: corrupted simulation file (its metadata digest does not match)")
+    try:
+        for key in _JSON_KEYS:
+            if key in meta:
+                meta[key] = json.loads(meta[key])
+    except ValueError:
+        raise CorruptResults(f"{path}: corrupted simulation file (metadata 'doa.{key}' is not "
+                             "JSON)") from None
     return meta
 
 
 def read_simulation(path: str | Path) -> pd.DataFrame:
     """Read a simulation file: the 1-based columns of the file, ``df.attrs`` the parsed metadata."""
     meta = read_simulation_metadata(path)
-    df = pq.read_table(path).to_pandas()
+    table = read_table_checked(path, meta)
+    names = meta.get("state_names"), meta.get("output_names"), meta.get("actuator_names")
+    try:
+        n, k, m = (len(v) for v in names)
+        d = sum(1 for c in table.column_names if c.startswith("vd_"))
+        want = simulation_schema(n, k, d, m, reference="w_1" in table.column_names)
+    except TypeError:
+        raise CorruptResults(f"{path}: corrupted simulation file (names missing from its metadata)") from None
+    if not table.schema.remove_metadata().equals(want):
+        raise CorruptResults(f"{path}: corrupted simulation file (columns differ from the simulation schema)")
+    df = table.to_pandas()
     df.attrs = {**meta, "path": str(path)}
     return df
 
@@ -244,11 +281,24 @@ def floats(text: str, what: str) -> np.ndarray:
 
 def simulate_to_file(plant: str, fault: str | None, controller: str, x0: str | None, y0: str | None,
                      steps: int, target: str | None, out: Path,
-                     figure: bool = True) -> tuple[str, list[Path]]:
+                     figure: bool = True, force: bool = False) -> tuple[str, list[Path]]:
     """``doa simulate``: run one closed loop, write its file (and figure); return a summary and the paths.
 
     ``x0`` (n comma-separated values) or ``y0`` (k values, ``x0 = C⁺ y0``; default 0.1 on each output).
+    The output is claimed first (:func:`doa.core.outputs.claim`: lock, no device or FIFO, a file that is not
+    a simulation file only with ``force``); more than :data:`~doa.core.outputs.MAX_STEPS` steps need
+    ``force`` too (the record is held in memory).
     """
+    from doa.core.outputs import MAX_STEPS, claim
+
+    if steps > MAX_STEPS and not force:
+        raise DoaError(f"--steps: got {steps}, above the limit of {MAX_STEPS} samples (the record is held in "
+                       "memory, ~0.3 kB per sample); pass --force to run it")
+    with claim(out, KIND, force) as path:
+        return _simulate_to_file(plant, fault, controller, x0, y0, steps, target, path, figure)
+
+
+def _simulate_to_file(plant, fault, controller, x0, y0, steps, target, out: Path, figure: bool):
     from doa.plant.model import load_plant
     from doa.simulation.runs import SimulationSpec, cost_js, simulate
 

@@ -14,7 +14,8 @@ from typing import Callable
 import pandas as pd
 
 from doa.core.errors import JobError
-from doa.core.jobfiles import JOB_KINDS
+from doa.core.jobfiles import JOB_KINDS, job_path
+from doa.core.outputs import claim
 from doa.simulation.scenario_figures import scenario_figures
 from doa.simulation.scenarios import parse_scenario, run_scenario, scenario_tables, write_scenario
 
@@ -40,17 +41,21 @@ def run_scenario_job(table: dict, path: Path, jobs=None, out: str | None = None,
     :func:`run_scenario`); the caller shows the returned tables.  The figures go to the job's ``figures``
     folder when it names one.
     """
+    force = bool(unsupported.pop("force", False))
     if unsupported:
         flags = ", ".join("--" + k for k in sorted(unsupported))
         raise JobError(f"{path}: {flags} does not apply to scenario jobs (they run in one process)")
     sc = parse_scenario(table, Path(path))
     if out is not None:
         sc = replace(sc, out=str(out))
-    df = run_scenario(sc, on_event)
-    written = write_scenario(df, sc)
-    figures: tuple[Path, ...] = ()
+    folder = None
     if table.get("figures"):
-        figures = tuple(scenario_figures(df, sc, table["figures"]))
+        folder = job_path(Path(path), table["figures"], "scenario.figures", output=True)
+    with claim(sc.out, "scenario", force) as target:  # lock, replace rules and signals, before any run
+        sc = replace(sc, out=str(target))
+        df = run_scenario(sc, on_event)
+        written = write_scenario(df, sc)
+        figures = tuple(scenario_figures(df, sc, folder)) if folder else ()
     return ScenarioOutcome(written, df, scenario_tables(df, sc), figures)
 
 

@@ -40,9 +40,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from doa.core.errors import ScenarioError
-from doa.core.jobfiles import read_job
+from doa.core.jobfiles import job_path, read_job
 from doa.plant.model import Plant, load_plant
-from doa.results.schema import write_atomic
+from doa.results.schema import read_table_checked, rows_digest, write_atomic
 from doa.simulation.runs import Event, SimulationSpec, cost_js, simulate
 
 STABLE_TOL = 0.05  # stable: final-10% error <= 5% of the segment's peak error
@@ -153,7 +153,10 @@ def parse_scenario(table: dict, p: Path) -> Scenario:
         raise ScenarioError(f"{p}: unknown field(s) {unknown} in [scenario]; "
                             f"valid: {', '.join(sorted(SCENARIO_KEYS))}")
     name = _need(p, table, "name", str, "a name")
-    plant = load_plant(_need(p, table, "plant", str, "a plant name"))
+    plant_ref = _need(p, table, "plant", str, "a plant name")
+    if plant_ref.endswith(".toml"):  # a plant file: resolved against the job file
+        plant_ref = job_path(p, plant_ref, "scenario.plant")
+    plant = load_plant(plant_ref)
     if "x0_deg" in table:
         x0 = np.deg2rad(np.asarray(_need(p, table, "x0_deg", list, "a list of numbers"), dtype=float))
     else:
@@ -219,7 +222,9 @@ def parse_scenario(table: dict, p: Path) -> Scenario:
     if region is not None and region.get("method") not in keys:
         raise ScenarioError(f"{p}: field 'scenario.region.method': got {region.get('method')!r}, "
                             f"expected one of {keys}")
-    out = str(table.get("out", f"results/{name}.parquet"))
+    out = f"results/{name}.parquet"  # the default: under the working folder, as an estimate's
+    if "out" in table:
+        out = job_path(p, _need(p, table, "out", str, "a path"), "scenario.out", output=True)
     return Scenario(name, plant, x0, float(dur), tuple(methods), tuple(events), tuple(segments), ref,
                     bool(table.get("enforce_rates", True)), region, out, raw=json.loads(json.dumps(table)))
 
@@ -266,10 +271,17 @@ def run_scenario(sc: Scenario, on_event: Callable[[str, dict], None] | None = No
 
 
 def write_scenario(df: pd.DataFrame, sc: Scenario) -> Path:
-    """Write the records to ``sc.out`` atomically (Parquet, configuration as metadata ``doa.scenario``)."""
+    """Write the records to ``sc.out`` atomically (Parquet, configuration as metadata ``doa.scenario``).
+
+    Metadata ``doa.kind = scenario`` and ``doa.rows_digest`` (:func:`doa.results.schema.rows_digest`) let the
+    output discipline recognise the file and :func:`read_records` find a changed row.  The caller claims
+    the output (:func:`doa.core.outputs.claim`).
+    """
     table = pa.Table.from_pandas(df, preserve_index=False)
-    table = table.replace_schema_metadata({b"doa.scenario": json.dumps(sc.raw).encode(),
-                                           b"doa.plant_hash": sc.plant.content_hash.encode()})
+    table = table.replace_schema_metadata({b"doa.kind": b"scenario",
+                                           b"doa.scenario": json.dumps(sc.raw).encode(),
+                                           b"doa.plant_hash": sc.plant.content_hash.encode(),
+                                           b"doa.rows_digest": rows_digest(table).encode()})
     return write_atomic(table, sc.out)
 
 
@@ -278,11 +290,19 @@ def read_records(path: str | Path) -> pd.DataFrame:
     path = Path(path)
     if not path.is_file():
         raise ScenarioError(f"{path}: scenario results not found")
-    meta = pq.read_schema(path).metadata or {}
+    try:
+        meta = pq.read_schema(path).metadata or {}
+    except (pa.ArrowException, OSError, ValueError, IndexError) as exc:
+        raise ScenarioError(f"{path}: not a Parquet file ({type(exc).__name__})") from None
     if b"doa.scenario" not in meta:
         raise ScenarioError(f"{path}: not a scenario results file (no 'doa.scenario' metadata)")
-    df = pq.read_table(path).to_pandas()
-    df.attrs["scenario"] = json.loads(meta[b"doa.scenario"])
+    digest = meta.get(b"doa.rows_digest")
+    want = {"rows_digest": digest.decode("ascii", "replace")} if digest else {}
+    df = read_table_checked(path, want).to_pandas()
+    try:
+        df.attrs["scenario"] = json.loads(meta[b"doa.scenario"])
+    except (ValueError, UnicodeDecodeError):
+        raise ScenarioError(f"{path}: corrupted scenario results file (metadata 'doa.scenario')") from None
     return df
 
 

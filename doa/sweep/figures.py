@@ -34,6 +34,29 @@ PANELS = [
 ]
 
 
+MARKERS = ("o", "s", "^", "D", "v", "P", "X")
+STYLES = ("-", "--", "-.", ":")
+
+
+def _label(key: tuple, names: list[str]) -> str:
+    """``FCA-MPC, fault stuck, believed none``: each part of a line's key named."""
+    parts = [LABELS.get(key[0], key[0]), f"fault {key[1]}"]
+    parts += [f"{name} {value}" for name, value in zip(names, key[2:], strict=False)]
+    return ", ".join(parts)
+
+
+def _plain_log_ticks(ax) -> None:
+    """Label a log axis with plain numbers (``60``, not ``6×10¹``); minor ticks at 2 and 5 only."""
+    from matplotlib.ticker import FuncFormatter
+
+    def minor(v, _):
+        lead = f"{v:.0e}"[0]
+        return f"{v:g}" if lead in "25" else ""
+
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.yaxis.set_minor_formatter(FuncFormatter(minor))
+
+
 def _x(values: pd.Series) -> tuple[np.ndarray, list | None]:
     """Numeric positions of the swept values, and tick labels when they are not numbers."""
     num = pd.to_numeric(values, errors="coerce")
@@ -53,13 +76,16 @@ def plot_sweep(table: pd.DataFrame, param: str, title: str = ""):
     fig, axes = plt.subplots(nrow, ncol, figsize=(5 * ncol, 3.6 * nrow), squeeze=False)
     ok = table[table.get("rays", 0) > 0] if "rays" in table else table
     for ax, (col, band, name, log) in zip(axes.flat, panels, strict=False):  # spare axes: off below
-        for key, line in ok.groupby(["controller", "fault", *others], sort=False, dropna=False):
+        for i, (key, line) in enumerate(ok.groupby(["controller", "fault", *others], sort=False,
+                                                   dropna=False)):
             if line[col].isna().all():
                 continue
             line = line.sort_values(param, key=lambda s: pd.to_numeric(s, errors="coerce").fillna(0))
             x, ticks = _x(line[param])
-            label = " / ".join([LABELS.get(key[0], key[0]), *map(str, key[1:])])
-            (h,) = ax.plot(x, line[col].to_numpy(float), "-o", ms=3, label=label)
+            # identical curves stay visible: each line its own marker and dash, later lines drawn thinner
+            (h,) = ax.plot(x, line[col].to_numpy(float), ls=STYLES[i % len(STYLES)],
+                           marker=MARKERS[i % len(MARKERS)], ms=6 - min(i, 3), lw=1.8 - 0.3 * min(i, 3),
+                           mfc="none", label=_label(key, others))
             if band and band[0] in line:
                 ax.fill_between(x, line[band[0]].to_numpy(float), line[band[1]].to_numpy(float),
                                 color=h.get_color(), alpha=0.2, lw=0)
@@ -69,7 +95,9 @@ def plot_sweep(table: pd.DataFrame, param: str, title: str = ""):
             ax.axhline(1.0, color="k", lw=0.8, ls=":")
         if log:
             ax.set_yscale("log")
+            _plain_log_ticks(ax)
         ax.set_title(name, fontsize=10)
+        ax.set_ylabel(col, fontsize=8)
         ax.set_xlabel(param)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)

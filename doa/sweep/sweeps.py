@@ -167,9 +167,16 @@ def run_sweep(sweep: Sweep, on_run: Callable[[int, int, Run, dict], None] | None
         The rows of every run with one column per swept parameter; ``df.attrs`` holds the metadata plus
         ``computed`` (rays searched in this call) and ``infeasible`` (list of dicts).
     """
+    from doa.core.outputs import claim
+
+    base = sweep.base
+    with claim(Path(base.out) if base.out else base.default_out(), "sweep", base.force) as out:
+        return _run_sweep(sweep, out, on_run, progress)
+
+
+def _run_sweep(sweep: Sweep, out: Path, on_run, progress) -> pd.DataFrame:
     base = sweep.base
     runs = plan(sweep)
-    out = Path(base.out) if base.out else base.default_out()
     frames, infeasible, done_hashes, computed = [], [], {}, 0
     for k, run in enumerate(runs):
         point = sweep.points[run.point]

@@ -130,7 +130,7 @@ def test_scenario_figure_states_units_events_and_verdict(tmp_path):
     from doa.simulation.scenario_figures import plot_method, verdict, workspace_exit
     from doa.simulation.scenarios import read_scenario, run_scenario
 
-    text = (REPO / "jobs" / "example1-admire.toml").read_text()
+    text = (REPO / "jobs" / "example1-admire.toml").read_text().replace('"../results/', '"results/')
     from ..conftest import EXAMPLE1_IN_3S
 
     for a, b in (("duration_s = 75.0", "duration_s = 3.0"), *EXAMPLE1_IN_3S):

@@ -127,6 +127,7 @@ def _shorten(src, dst, duration, subs=()):
         src.read_text()
         .replace("duration_s = 75.0", f"duration_s = {duration}")
         .replace("duration_s = 60.0", f"duration_s = {duration}")
+        .replace('"../results/', '"results/')
     )
     for a, b in subs:
         text = text.replace(a, b)

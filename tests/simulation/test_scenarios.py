@@ -130,6 +130,7 @@ def test_bad_scenario_is_one_named_error(edit, message):
 def test_doa_run_scenario_job(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     text = (REPO / "jobs" / "example1-admire.toml").read_text().replace("duration_s = 75.0", "duration_s = 2.0")
+    text = text.replace('"../results/', '"results/')  # beside the copy (outputs stay under its folder)
     text = "\n".join(ln for ln in text.splitlines() if "t_s = " not in ln or "t_s = 25.0" in ln)
     text = text.replace("{ t_s = 25.0, kind = \"fault\", fault = \"tighter\" },",
                         "{ t_s = 1.0, kind = \"fault\", fault = \"tighter\" },")
@@ -145,7 +146,7 @@ def test_doa_run_scenario_job(tmp_path, monkeypatch):
     assert len(df) == 3 * 40 and df.attrs["scenario"]["plant"] == "admire"
 
 
-def test_scenario_job_reports_through_its_callback_and_prints_nothing(tmp_path, capsys):
+def test_scenario_job_reports_through_its_callback_and_prints_nothing(tmp_path, capsys, monkeypatch):
     import os
     import stat
 
@@ -154,6 +155,7 @@ def test_scenario_job_reports_through_its_callback_and_prints_nothing(tmp_path, 
     t = _short_admire()
     t["duration_s"], t["events"], t["segment"] = 1.0, [], [dict(t["segment"][0], from_s=0.0, to_s=1.0)]
     t["out"], t["figures"] = str(tmp_path / "ex1.parquet"), str(tmp_path / "figs")
+    monkeypatch.chdir(tmp_path)  # a job's outputs stay under its folder or the working folder
     events = []
     res = run_scenario_job(t, REPO / "jobs" / "example1-admire.toml", on_event=lambda k, ev: events.append((k, ev)))
     assert capsys.readouterr() == ("", "")  # the library never prints

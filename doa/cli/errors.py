@@ -1,0 +1,101 @@
+"""One-line errors and readable help for the command line (used by :mod:`doa.cli.app`).
+
+Bad input prints one line ``doa: error: ...`` on stderr and exits with code 2 (``--debug`` shows the
+traceback instead); SIGTERM and SIGINT exit with ``128 + signal`` after one line; resource exhaustion
+(memory, input nested too deeply, a library that cannot load under a memory limit) is one line and exit 2.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import sys
+from typing import Callable
+
+import typer
+
+from doa.core.errors import DoaError
+
+_state = {"debug": False}
+
+
+def _readable_metavars() -> None:
+    """Show option types in ``--help`` as click does (``TEXT``, ``INTEGER``, ``PATH``; flags none).
+
+    This typer prints Python annotations instead (``<bool>`` for a flag, ``<list[str]>`` for a repeatable
+    option); an option with its own ``metavar`` keeps it.
+    """
+    base = getattr(typer.core, "_TyperParameter", None)
+    if base is None or not hasattr(base, "display_type") or getattr(base, "_doa_readable", False):
+        return
+    original = base.display_type
+    names = {"str": "TEXT", "int": "INTEGER", "float": "FLOAT", "Path": "PATH", "bool": ""}
+
+    def display_type(self, ctx):
+        if getattr(self, "is_flag", False):
+            return ""
+        label = original(self, ctx)
+        if not (isinstance(label, str) and label.startswith("<") and label.endswith(">")):
+            return label
+        inner = label[1:-1].removeprefix("list[").removesuffix("]")
+        return names.get(inner, inner.upper())
+
+    base.display_type = display_type
+    base._doa_readable = True
+
+
+def _fail(msg: str) -> None:
+    typer.echo(f"doa: error: {msg}", err=True)
+    raise typer.Exit(2)
+
+
+def handles_errors(fn: Callable) -> Callable:
+    """Bad input (DoaError, unreadable files) is one line on stderr and exit 2; SIGTERM/SIGINT 143/130.
+
+    Resource exhaustion (memory, a file nested too deep to read, a library that cannot load for lack of
+    memory) is one line and exit 2 as well; ``--debug`` shows the traceback of any of them.
+    """
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        from doa.core.signals import Interrupted, Stop
+
+        try:
+            return fn(*args, **kwargs)
+        except typer.Exit:
+            raise
+        except Interrupted as exc:
+            typer.echo(f"doa: {exc}", err=True)
+            raise typer.Exit(exc.exit_code) from None
+        except KeyboardInterrupt:
+            typer.echo("doa: interrupted", err=True)
+            raise typer.Exit(130) from None
+        except Stop as exc:
+            typer.echo(f"doa: interrupted (signal {exc.signum}); nothing was written", err=True)
+            raise typer.Exit(128 + exc.signum) from None
+        except BrokenPipeError:  # the reader of our output went away (| head): stop quietly, as cat does
+            sys.stdout = open(os.devnull, "w")  # no second error when Python flushes stdout at exit
+            raise typer.Exit(141) from None
+        except (DoaError, OSError, MemoryError, RecursionError, ImportError) as exc:
+            if _state["debug"]:
+                raise
+            _fail(error_line(exc))
+
+    return wrapper
+
+
+def error_line(exc: BaseException) -> str:
+    """Return the one-line message of an error ``handles_errors`` reports."""
+    if isinstance(exc, DoaError):
+        return " ".join(str(exc).split())  # one line, whatever the message holds
+    if isinstance(exc, MemoryError):
+        return ("out of memory (a limit such as ulimit -v, or the machine's memory); free memory or lower "
+                "the work")
+    if isinstance(exc, RecursionError):
+        return ("input nested too deeply to read (a plant or job file with arrays or tables nested hundreds "
+                "deep)")
+    if isinstance(exc, ImportError):
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:160]
+        return f"a library failed to load ({first}); under a memory limit (ulimit -v) raise it"
+    where = getattr(exc, "filename", None)
+    return f"{where}: {exc.strerror or exc}" if where else str(exc.strerror or exc)
