@@ -194,15 +194,15 @@ def plain_loop(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = "g
     out = []
     for c in ("fca", "standard"):
         loop = ClosedLoop(plant, fault, c)
-        ctl, A, ABv, lo, hi = loop.ctl, plant.A, loop.ABv, loop.lo, loop.hi
+        ctl, ps = loop.ctl, loop.plant_step
 
-        def converges(x0, ctl=ctl, A=A, ABv=ABv, lo=lo, hi=hi):
+        def converges(x0, ctl=ctl, ps=ps):
             x = x0.copy()
             for _ in range(steps):
                 z, st = ctl.qp.solve_piqp(x)
                 if st != "solved":
                     return False
-                x = A @ x + ABv @ np.clip(ctl.E @ z + ctl.e0, lo, hi)
+                x = ps.next(x, ps.clip(ctl.E @ z + ctl.e0))
                 if not np.linalg.norm(x) < 1e12:
                     return False
             return np.linalg.norm(x) <= 1e-6 * np.linalg.norm(x0)

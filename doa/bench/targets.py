@@ -93,7 +93,7 @@ def _numba_kernel():
 
 def _plain_converges(loop: ClosedLoop, x0: np.ndarray, steps: int) -> bool:
     """Run the plain simulation: piqp every step, ``steps`` samples; leaving the NCR the only early exit."""
-    ctl, A, ABv, lo, hi, ncr = loop.ctl, loop.plant.A, loop.ABv, loop.lo, loop.hi, loop.ncr
+    ctl, ps, ncr = loop.ctl, loop.plant_step, loop.ncr
     x = x0.copy()
     for _ in range(steps):
         if ncr.left(x):
@@ -101,7 +101,7 @@ def _plain_converges(loop: ClosedLoop, x0: np.ndarray, steps: int) -> bool:
         z, st = ctl.qp.solve_piqp(x)
         if st != "solved":
             return False
-        x = A @ x + ABv @ np.clip(ctl.E @ z + ctl.e0, lo, hi)
+        x = ps.next(x, ps.clip(ctl.E @ z + ctl.e0))
     return bool(np.linalg.norm(x) <= 1e-6 * np.linalg.norm(x0))
 
 

@@ -183,6 +183,7 @@ def build_allocator(B: np.ndarray, fault: ActuatorCondition, W: np.ndarray | Non
         Raise :class:`FaultError` when ``v = 0`` is outside the feasible region (the origin is then not
         an admissible equilibrium).
     """
+    v_st = fault.v_st(B)  # what the actuators add beyond the healthy commands (eq. 21), from the condition
     B = fault.B_eff(B)
     d, m = B.shape
     W = np.eye(m) if W is None else W
@@ -195,8 +196,6 @@ def build_allocator(B: np.ndarray, fault: ActuatorCondition, W: np.ndarray | Non
             lo[i] = hi[i] = p
     healthy = fault.healthy
     u_st = fault.u_stuck
-    s = fault.stuck_mask
-    v_st = B[:, s] @ u_st[s]  # B is already effective: B_eff[:, stuck] u_stuck (eq. 21)
     Bsa = B[:, healthy]
     Fsa = pseudo_inverse(Bsa, W[np.ix_(healthy, healthy)])
     F = np.zeros((m, d))

@@ -22,9 +22,10 @@ from doa.controllers.allocation import Allocator, build_allocator
 from doa.controllers.allocators import QPAllocator, make_allocator
 from doa.controllers.base import condensed_cost
 from doa.controllers.mpc import check_mpc_params
-from doa.controllers.protocols import Move, attainable_range, register
+from doa.controllers.protocols import Move, register
 from doa.core.errors import DoaError
 from doa.plant.model import Fault, Plant
+from doa.plant.step import PlantStep
 from doa.qp.piqp_backend import dense_solver, status_of
 
 
@@ -122,15 +123,14 @@ class UnconstrainedMPC:
         if reason is not None:
             self.not_estimable_reason = reason
             return
-        lo, hi = fault.pinned()
-        B = fault.B_eff(plant.B)
-        Mv, m0, free = self.allocator.unsaturated_map(B, lo, hi)
+        step = PlantStep.of(plant, fault)  # the design model: x+ = A x + G u + a
+        lo, hi = step.lo, step.hi
+        Mv, m0, free = self.allocator.unsaturated_map(step.B, lo, hi)
         MK = Mv @ self.K  # u = MK x + m0 while no bound is active
-        self.A_cl = plant.A + plant.Bv @ (B @ MK)
-        self.a_cl = plant.Bv @ (B @ m0)
+        self.A_cl, self.a_cl = step.fused(MK, m0)
         self.u_map = (MK, m0)
         self._free = (MK[free], lo[free] - m0[free], hi[free] - m0[free])
-        self._box = (B, lo, hi)
+        self._step = step
 
     def step(self, x: np.ndarray, u_prev: np.ndarray | None = None, ref: np.ndarray | None = None) -> Move:
         """``v_d = K x (+ K_w ref)``, then allocate inside the current box with ``B(x)``."""
@@ -143,8 +143,7 @@ class UnconstrainedMPC:
 
     def v_range(self, c: np.ndarray) -> tuple[float, float]:
         """Return ``(min, max)`` of ``c'v`` over the attainable set ``{B_eff u : u in the pinned box}``."""
-        B, lo, hi = self._box
-        return attainable_range(B, lo, hi, 0.0, c)
+        return self._step.v_range(c)
 
     def free_region(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``X_free``: states where the allocation ``MK x + m0`` of ``v = K x`` meets every actuator bound."""

@@ -22,6 +22,7 @@ from doa.core.errors import DoaError, FaultError
 from doa.core.outcomes import SOLVED
 from doa.plant.actuators import ActuatorCondition as Fault
 from doa.plant.model import Plant
+from doa.plant.step import PlantStep
 from doa.qp.piqp_backend import dense_solver, status_of
 
 
@@ -90,13 +91,12 @@ class MPCController:
     estimable = True
     max_iter: int | None = None
 
-    def _finish(self, plant: Plant):
+    def _finish(self, plant: Plant, fault: Fault):
         self.plant = plant
         self.Ku = self.E @ self.qp.Kz
         self.ku = self.E @ self.qp.kz + self.e0
-        # closed loop where no constraint is active: x+ = A_cl x + a_cl
-        self.A_cl = plant.A + plant.Bv @ self.B @ self.Ku
-        self.a_cl = plant.Bv @ (self.B @ self.ku)
+        # closed loop where no constraint is active, on the design model: x+ = A_cl x + a_cl
+        self.A_cl, self.a_cl = PlantStep.of(plant, fault).fused(self.Ku, self.ku)
 
     def step(self, x: np.ndarray, u_prev: np.ndarray | None = None, ref: np.ndarray | None = None) -> Move:
         """Solve the QP at ``x`` (tracking ``ref``, stacked (N k,), if given) and return the first move."""
@@ -162,7 +162,7 @@ class FCAMPC(MPCController):
         self._proj = None  # the projection QP of a budgeted step (built on first use)
         self.E = np.hstack([self.alloc.F, np.zeros((plant.m, (self.N - 1) * d))])
         self.e0 = self.alloc.u0
-        self._finish(plant)
+        self._finish(plant, fault)
 
     def v_d_of(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Return the desired virtual control: the first predicted move."""
@@ -250,7 +250,7 @@ class StandardMPC(MPCController):
         self.E = np.zeros((m, self.N * mh))
         self.E[np.flatnonzero(h), np.arange(mh)] = 1.0
         self.e0 = u_st
-        self._finish(plant)
+        self._finish(plant, fault)
 
     def project_first(self, z: np.ndarray) -> tuple[np.ndarray, str]:
         """``z`` with its first move clipped to the box (the Euclidean projection onto a box)."""

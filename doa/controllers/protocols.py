@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, ClassVar, Iterable, NamedTuple, Protocol, runt
 import numpy as np
 
 from doa.core.errors import ControllerError, unknown_name
+from doa.plant.step import attainable_range  # noqa: F401  (re-exported: the controllers' admissible sets)
 
 if TYPE_CHECKING:
     from doa.plant.actuators import ActuatorCondition
@@ -161,18 +162,6 @@ def resolve_controllers(names: Iterable[str], field: str = "--controller") -> tu
             expanded = [name]
         out.extend(c for c in expanded if c not in out)
     return tuple(out)
-
-
-def attainable_range(B: np.ndarray, lo: np.ndarray, hi: np.ndarray, base: float, c: np.ndarray
-                     ) -> tuple[float, float]:
-    """``(min, max)`` of ``c'v`` over ``{B u + v0 : lo <= u <= hi}`` in closed form; ``base = c'v0``.
-
-    B : (d, p) effectiveness of the moving actuators; lo, hi : (p,); c : (d,)
-    """
-    a = B.T @ c
-    top = np.maximum(a * lo, a * hi).sum()
-    bot = np.minimum(a * lo, a * hi).sum()
-    return float(bot + base), float(top + base)
 
 
 # ---------------------------------------------------------------------------------- the law near the origin

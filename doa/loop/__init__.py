@@ -8,7 +8,7 @@ asks.
 from doa.core.lazy import lazy_exports
 
 _EXPORTS = {
-    "true_attainable_range": "belief",
+    "LoopCertificate": "belief",
     "ClosedLoop": "closedloop",
     "PolygonSupport": "ncr",
     "series_support": "ncr",

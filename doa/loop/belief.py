@@ -3,11 +3,12 @@
 The plant applies its TRUE condition (its effective ``B``, its pinned box, its rate limits); the controller
 is designed for the condition its fault detection BELIEVES.  What remains certain (docs/theory.md §11):
 
-* divergence: the null-controllable region of the TRUE attainable set ``{B_eff u : u in the pinned box}``
-  bounds every controller, since every applied ``u`` is clipped into that box (:func:`attainable_range`);
+* divergence: the null-controllable region of the TRUE attainable set
+  ``{B_eff u + v_a : u in the pinned box}`` bounds every controller, since every applied ``u`` is clipped
+  into that box (:meth:`doa.plant.step.PlantStep.v_range` of the true plant step);
 * convergence: only if the origin is an equilibrium of the believed controller acting on the true plant,
   and then through the terminal set of THAT loop (:func:`loop_certificate`): the believed controller's
-  unconstrained law ``u = Ku x + ku`` composed with the true plant, ``x+ = (A + B_v B_eff,t[:, V] Ku[V]) x``
+  unconstrained law ``u = Ku x + ku`` composed with the true plant step, ``x+ = (A + G_t[:, V] Ku[V]) x``
   (``V`` the actuators whose applied value follows the command; the others are constant), valid where the
   believed controller's constraints are inactive AND the true clip is inactive (extra rows
   ``lo_t <= Ku x + ku <= hi_t`` on ``V``), and with rate limits where they are inactive along the roll-out
@@ -18,18 +19,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from doa.controllers.protocols import EQUILIBRIUM_TOL, attainable_range
+from doa.controllers.protocols import EQUILIBRIUM_TOL
 from doa.core.errors import DoaError
 from doa.core.outcomes import NO_CERTIFICATE, NO_EQUILIBRIUM, SOLVED
 from doa.loop.certificates import TerminalCertificate
-from doa.plant.actuators import ActuatorCondition
-
-
-def true_attainable_range(cond: ActuatorCondition, B: np.ndarray):
-    """``v_range(c)``: ``(min, max)`` of ``c'v`` over ``{B_eff u : u in the pinned box}`` (closed form)."""
-    Be = cond.B_eff(B)
-    lo, hi = cond.pinned()
-    return lambda c: attainable_range(Be, lo, hi, 0.0, c)
+from doa.plant.step import PlantStep
 
 
 class LoopCertificate:
@@ -43,7 +37,8 @@ class LoopCertificate:
     rate_step : (m,) ``r T`` of the true condition when rate limits apply, else None
     """
 
-    def __init__(self, ctl, plant, cond: ActuatorCondition, knows: bool, rates: bool, law):
+    def __init__(self, ctl, plant, step: PlantStep, knows: bool, rates: bool, law):
+        cond = step.cond
         self.cert, self.status, self.reason = None, None, ""
         self.rate_step = cond.rate * plant.Ts if rates else None
         self.Ku, self.ku = getattr(ctl, "Ku", None), getattr(ctl, "ku", None)
@@ -60,7 +55,7 @@ class LoopCertificate:
             self.varying = moving & ~cond.stuck_mask
             rows = [(Gx, lo, hi)]
         else:
-            A_cl, rows = self._true_loop(ctl, plant, cond, Gx, lo, hi, moving)
+            A_cl, rows = self._true_loop(ctl, plant, step, Gx, lo, hi, moving)
             if A_cl is None:
                 return
         if rates:
@@ -72,10 +67,9 @@ class LoopCertificate:
         except DoaError as exc:
             self.status, self.reason = NO_CERTIFICATE, str(exc)
 
-    def _true_loop(self, ctl, plant, cond, Gx, lo, hi, moving):
-        """``(A_cl_true, rows)`` of the believed law on the true plant (None: no equilibrium)."""
-        ABv = plant.Bv @ cond.B_eff(plant.B)
-        plo, phi = cond.pinned()
+    def _true_loop(self, ctl, plant, step: PlantStep, Gx, lo, hi, moving):
+        """``(A_cl_true, rows)`` of the believed law on the true plant step (None: no equilibrium)."""
+        plo, phi = step.lo, step.hi
         if np.all(lo <= 0) and np.all(hi >= 0):  # the unconstrained plan is optimal at x = 0
             u_cmd0 = self.ku
         else:
@@ -84,15 +78,15 @@ class LoopCertificate:
                 self.status, self.reason = NO_CERTIFICATE, f"the QP at x = 0 failed ({mv.status})"
                 return None, None
             u_cmd0 = mv.u
-        f0 = ABv @ np.clip(u_cmd0, plo, phi)
+        f0 = step.input(np.clip(u_cmd0, plo, phi))
         if np.abs(f0).max() > EQUILIBRIUM_TOL:
             self.status = NO_EQUILIBRIUM
             self.reason = (f"the controller's move at x = 0, applied by the true actuators, pushes the "
                            f"state by {np.abs(f0).max():.3g}: the origin is not an equilibrium of this loop")
             return None, None
-        v = moving & ~cond.stuck_mask  # the others apply a constant (stuck position or clipped constant)
+        v = moving & ~step.cond.stuck_mask  # the others apply a constant (stuck position or clipped constant)
         self.varying = v
-        A_cl = plant.A + ABv[:, v] @ self.Ku[v]
+        A_cl = step.A + step.G[:, v] @ self.Ku[v]
         rows = [(Gx, lo, hi), (self.Ku[v], plo[v] - self.ku[v], phi[v] - self.ku[v])]
         return A_cl, rows
 

@@ -21,7 +21,7 @@ from doa.controllers.mpc import MPCController
 from doa.controllers.protocols import OFFSET_TOL, near_origin_law
 from doa.core.errors import ControllerError, DoaError, FaultError
 from doa.core.outcomes import CONVERGED, DIVERGED, SOLVED, UNDECIDED
-from doa.loop.belief import LoopCertificate, true_attainable_range
+from doa.loop.belief import LoopCertificate
 from doa.loop.certificates import (
     NullControllableRegion,
     TerminalCertificate,
@@ -32,6 +32,7 @@ from doa.loop.fastloop import FusedLoop
 from doa.loop.orbits import ORBIT_WINDOW, classify_orbit
 from doa.plant.actuators import check_detection_delay, nominal_condition
 from doa.plant.model import Plant
+from doa.plant.step import PlantStep
 
 SIM_CONVERGED = 1e-4  # a budgeted run counts as converged inside this fraction of the terminal ellipsoid
 SIM_ZERO = 1e-8  # a dynamic scheme's run counts as converged once |x|_inf <= SIM_ZERO |x0|_inf (simulation)
@@ -101,22 +102,22 @@ class ClosedLoop:
         self.reason = ""
         self.certified = getattr(self.ctl, "max_iter", None) is None  # budgeted solves: simulation only
         self.max_steps = max_steps
-        self.lo, self.hi = fault.pinned()
-        self.ABv = plant.Bv @ fault.B_eff(plant.B)
+        self.plant_step = ps = PlantStep.of(plant, fault)  # the true plant: x+ = A x + G u + a
+        self.lo, self.hi = ps.lo, ps.hi
         if self.knows and not self.rates:
             self.ncr_final = null_controllable_region(plant.A, plant.Bv, self.ctl.v_range)
             self.cert = TerminalCertificate(law.A_cl, law.Gx, law.lo, law.hi)
             self.lcert = None
         else:
-            v_range = self.ctl.v_range if self.knows else true_attainable_range(fault, plant.B)
+            v_range = self.ctl.v_range if self.knows else ps.v_range
             self.ncr_final = null_controllable_region(plant.A, plant.Bv, v_range)
-            self.lcert = LoopCertificate(self.ctl, plant, fault, self.knows, self.rates, law)
+            self.lcert = LoopCertificate(self.ctl, plant, ps, self.knows, self.rates, law)
             self.cert, self.status, self.reason = self.lcert.cert, self.lcert.status, self.lcert.reason
         # the bracket's bound and the divergence test of the first K samples: a bound for every controller
         # once another design may act (the delay) or the controller's own admissible set is not the plant's
         self.ncr: NullControllableRegion = self.ncr_final
         if self.delay > 0 and self.knows:
-            self.ncr = null_controllable_region(plant.A, plant.Bv, true_attainable_range(fault, plant.B))
+            self.ncr = null_controllable_region(plant.A, plant.Bv, ps.v_range)
         self.ctl0 = None
         if self.delay > 0:
             nominal = nominal_condition(plant)
@@ -125,7 +126,7 @@ class ClosedLoop:
         self.fused = None
         if _fusable(self.ctl) and not self.rates and self.cert is not None:
             # the MPC step as one mat-vec per active set (doa.loop.fastloop), after the delay
-            self.fused = FusedLoop(plant.A, self.ABv, self.lo, self.hi, self.ctl, self.ncr_final, self.cert)
+            self.fused = FusedLoop(ps, self.ctl, self.ncr_final, self.cert)
 
     def _simulation_only(self, plant: Plant, fault, controller: str, params, max_steps: int) -> None:
         """Set up a dynamic scheme (law depending on ``u(t-1)``: dynamic FCA, dynamic QP) for simulation only.
@@ -137,10 +138,9 @@ class ClosedLoop:
         self.simulated, self.certified = True, False
         self.status, self.reason = None, ""
         self.max_steps = max_steps
-        self.lo, self.hi = fault.pinned()
-        self.ABv = plant.Bv @ fault.B_eff(plant.B)
-        true_range = true_attainable_range(fault, plant.B)
-        self.ncr_final = self.ncr = null_controllable_region(plant.A, plant.Bv, true_range)
+        self.plant_step = ps = PlantStep.of(plant, fault)
+        self.lo, self.hi = ps.lo, ps.hi
+        self.ncr_final = self.ncr = null_controllable_region(plant.A, plant.Bv, ps.v_range)
         self.cert = self.lcert = self.fused = None
         self.ctl0 = None
         if self.delay > 0:
@@ -171,7 +171,7 @@ class ClosedLoop:
         Only divergence (from the true attainable set) can be certain here: the final loop's terminal set is
         not invariant for the design acting now.
         """
-        A, ABv, ctl, ncr, lo, hi = self.plant.A, self.ABv, self.ctl0, self.ncr, self.lo, self.hi
+        ps, ctl, ncr = self.plant_step, self.ctl0, self.ncr
         x = np.array(x0, dtype=float)
         for t in range(steps):
             if ncr.left(x):
@@ -179,7 +179,7 @@ class ClosedLoop:
             mv = ctl.step(x)
             if mv.status != SOLVED:
                 return mv.status, t + 1, x
-            x = A @ x + ABv @ np.minimum(np.maximum(mv.u, lo), hi)
+            x = ps.next(x, ps.clip(mv.u))
         return None, steps, x
 
     def run_steps(self, x0: np.ndarray, budget: int | None = None) -> tuple[str, int]:
@@ -187,7 +187,7 @@ class ClosedLoop:
 
         The detection delay, rate limits and solver budgets run here too.
         """
-        A, ABv, cert = self.plant.A, self.ABv, self.cert
+        ps, cert = self.plant_step, self.cert
         lo, hi = self.lo, self.hi
         x = np.array(x0, dtype=float)
         budget = self.max_steps if budget is None else budget
@@ -224,7 +224,7 @@ class ClosedLoop:
             if rates:
                 lo, hi = self.fault.bounds(u_prev, self.plant.Ts)
             u = np.minimum(np.maximum(mv.u, lo), hi)
-            x = A @ x + ABv @ u
+            x = ps.next(x, u)
             u_prev = u
         self.x_end, self.u_end = x, u_prev
         if ncr.left(x):
@@ -239,7 +239,7 @@ class ClosedLoop:
         terminal ellipsoid (invariant, inside ``X_free``), ``diverged`` when one left the NCR, a solver
         status, else ``undecided``; ``X`` (T, n) the states before that.
         """
-        A, ABv, ctl, cert, ncr = self.plant.A, self.ABv, self.ctl, self.cert, self.ncr_final
+        ps, ctl, cert, ncr = self.plant_step, self.ctl, self.cert, self.ncr_final
         lo, hi = self.lo, self.hi
         if self.rates and u_prev is None:
             u_prev = self.fault.origin_command()
@@ -257,7 +257,7 @@ class ClosedLoop:
             if self.rates:
                 lo, hi = self.fault.bounds(u_prev, self.plant.Ts)
             u = np.minimum(np.maximum(mv.u, lo), hi)
-            x = A @ x + ABv @ u
+            x = ps.next(x, u)
             u_prev = u
         return UNDECIDED, X
 

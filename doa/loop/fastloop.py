@@ -1,8 +1,9 @@
 """The closed loop of an MPC controller as one mat-vec per step (the estimator's hot loop).
 
 Within one active set ``A`` of the condensed QP (:mod:`doa.qp.fastqp`) everything a step of
-:meth:`doa.loop.closedloop.ClosedLoop.run` computes is affine in the state: the first move ``u = E Zx x + ...``,
-the next state ``x+ = A x + A B_v u``, the QP's feasibility margins, the null-controllable-region margins and
+:meth:`doa.loop.closedloop.ClosedLoop.run` computes is affine in the state: the first move
+``u = E Zx x + ...``, the next state ``x+ = A x + G u + a`` (the plant step,
+:class:`doa.plant.step.PlantStep`), the QP's feasibility margins, the null-controllable-region margins and
 the terminal certificate's ``X_free`` margins.  :class:`FusedLoop` stacks them, per active set, into one
 matrix acting on ``[x; 1]``; a step is one mat-vec and one ``min`` over the margins that must be positive.
 When a margin fails the step is redone the long way: the NCR and terminal tests as before, the QP's active
@@ -23,20 +24,21 @@ CLIP_TOL = 1e-12  # a command this close outside its limit is applied unclipped
 
 
 class FusedLoop:
-    """One-mat-vec steps of ``x+ = A x + A B_v clip(u(x))`` with the run's early-exit tests.
+    """One-mat-vec steps of ``x+ = A x + G clip(u(x)) + a`` with the run's early-exit tests.
 
     Parameters
     ----------
-    A : (n, n); ABv : (n, m) ``B_v B``; lo, hi : (m,) actuator limits (stuck ones pinned)
+    step : :class:`~doa.plant.step.PlantStep`, the true plant (``A``, ``G = B_v B_eff``, ``a``, pinned box)
     ctl : an MPC controller (``qp`` a :class:`~doa.controllers.base.CondensedMPC`, ``u = E z + e0``)
     ncr : :class:`~doa.loop.certificates.NullControllableRegion`
     cert : :class:`~doa.loop.certificates.TerminalCertificate`
     """
 
-    def __init__(self, A, ABv, lo, hi, ctl, ncr, cert):
-        n = A.shape[0]
+    def __init__(self, step, ctl, ncr, cert):
+        lo, hi = step.lo, step.hi
+        n = step.A.shape[0]
         self.n = n
-        self.A, self.ABv, self.lo, self.hi = A, ABv, lo, hi
+        self.step, self.lo, self.hi = step, lo, hi
         self.ctl, self.qp, self.cache = ctl, ctl.qp, ctl.qp.cache
         self.E, self.e0 = ctl.E, ctl.e0
         self.ncr, self.cert = ncr, cert
@@ -66,7 +68,7 @@ class FusedLoop:
         if e.aux is not None:
             return e.aux
         n, n1, i = self.n, self.n + 1, self.clip_idx
-        E, e0, ABv = self.E, self.e0, self.ABv
+        E, e0 = self.E, self.e0
         Ux = E @ e.Zx
         u0 = E @ e.z0 + e0
         nz = e.Zx.shape[0]
@@ -74,8 +76,7 @@ class FusedLoop:
         nq = e.Mx.shape[0] - nz
         b = q0 + nq + 2 * i.size
         F = np.empty((b, n1))  # rows [x+; 1; NCR; QP; clip], columns [x 1]
-        F[:n, :n] = self.A + ABv @ Ux
-        F[:n, n] = ABv @ u0
+        F[:n, :n], F[:n, n] = self.step.fused(Ux, u0)
         F[n:q0] = self.fixed_rows
         F[q0:q0 + nq, :n] = e.Mx[nz:]
         F[q0:q0 + nq, n] = e.m0[nz:]
@@ -147,7 +148,7 @@ class FusedLoop:
                     continue
             u = self.E @ z + self.e0
             u = np.minimum(np.maximum(u, self.lo), self.hi)
-            xa = np.append(self.A @ x + self.ABv @ u, 1.0)
+            xa = np.append(self.step.next(x, u), 1.0)
         x = xa[:n]
         self.x_end = x  # where an undecided run stopped (continued by ClosedLoop.classify)
         if self.ncr.left(x):

@@ -1,8 +1,8 @@
 """Plants: the model (A, B_v, C, B, Ts, names, faults), the actuator condition, plant files and Python systems.
 
 Modules: ``actuators``, ``faultparams``, ``files``, ``from_python``, ``keys``, ``model``, ``reader``,
-``realization``.  The names below are loaded on first use (importing the package imports none of its modules),
-so a worker pays only for what it asks.
+``realization``, ``step``.  The names below are loaded on first use (importing the package imports none of
+its modules), so a worker pays only for what it asks.
 """
 
 from doa.core.lazy import lazy_exports
@@ -30,6 +30,8 @@ _EXPORTS = {
     "read_plant": "reader",
     "transfer_matrix_ss": "realization",
     "zoh": "realization",
+    "PlantStep": "step",
+    "attainable_range": "step",
 }
 
 __getattr__, __dir__, __all__ = lazy_exports(__name__, _EXPORTS)

@@ -11,8 +11,14 @@ question the pipeline asks of "the actuators" goes through it:
 ``B_eff(B)``                  the effective ``B diag(k)``, shape (d, m)
 ``healthy``                   mask of actuators that are neither stuck nor lost (``k > 0``)
 ``u_stuck``                   the stuck positions (zeros elsewhere), shape (m,)
-``v_st(B)``                   the virtual control the stuck actuators produce, ``B_eff[:, stuck] u_stuck``
+``v_offset(B)``               the virtual control the actuators add whatever they are commanded (None: none)
+``v_st(B)``                   what the actuators produce beyond the healthy ones' commands (eq. 21):
+                              ``B_eff[:, stuck] u_stuck`` plus ``v_offset``
 ============================  ==========================================================================
+
+The true plant's step under a condition, ``x+ = A x + B_v (B_eff u + v_offset)``, is
+:class:`doa.plant.step.PlantStep`: the closed loop, the fused loop, the simulator and the certificates ask it,
+and it asks the condition.
 
 A condition is frozen and is changed only with :func:`dataclasses.replace` (:meth:`replace`,
 :meth:`with_stuck`), never rebuilt positionally, so a new field can never be dropped on the way.
@@ -136,10 +142,24 @@ class ActuatorCondition:
             return B
         return B * self.gains[None, :]
 
+    def v_offset(self, B: np.ndarray) -> np.ndarray | None:
+        """Virtual control, shape (d,), the actuators add whatever they are commanded (None: none).
+
+        No fault kind so far adds one; a bias ``b`` of the healthy actuators would be ``B_eff[:, h] b[h]``
+        (docs/architecture.md, "A fault kind").  The plant step adds it to every step, and :meth:`v_st`
+        includes it, so the allocators and the MPCs' targets compensate it.
+        """
+        return None
+
     def v_st(self, B: np.ndarray) -> np.ndarray:
-        """Virtual control produced by the stuck actuators (eq. 21), shape (d,), with effective gains."""
+        """Virtual control the actuators produce beyond the healthy ones' commands (eq. 21), shape (d,).
+
+        The stuck actuators' ``B_eff[:, stuck] u_stuck`` (effective gains), plus :meth:`v_offset` if any.
+        """
         s = self.stuck_mask
-        return self.B_eff(B)[:, s] @ self.u_stuck[s]
+        v = self.B_eff(B)[:, s] @ self.u_stuck[s]
+        off = self.v_offset(B)
+        return v if off is None else v + off
 
     def origin_command(self) -> np.ndarray:
         """Return the command inside the pinned box closest to zero (the actuators at rest), shape (m,)."""

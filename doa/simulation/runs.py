@@ -1,8 +1,9 @@
 """Closed-loop simulation with the actuators the plant really has.
 
-``x(t+1) = A x + B_v B(x) u`` where ``u`` is the controller's command clipped to the actuators' current
-limits (position limits, and with rate limits eq. 9: ``max(lo, u(t-1) - r T) <= u <= min(hi, u(t-1) + r T)``),
-stuck actuators held at their stuck position.  Fault schedules and state resets are data
+``x(t+1) = A x + B_v B(x) u`` (the step of the plant's true condition, :class:`doa.plant.step.PlantStep`)
+where ``u`` is the controller's command clipped to the actuators' current limits (position limits, and with
+rate limits eq. 9: ``max(lo, u(t-1) - r T) <= u <= min(hi, u(t-1) + r T)``), stuck actuators held at their
+stuck position.  Fault schedules and state resets are data
 (:class:`Event`); the record is a tidy DataFrame, one row per sample.
 
 The plant applies its TRUE condition (``fault``, then the events); the controller is designed for what its
@@ -25,6 +26,7 @@ from doa.core.errors import DoaError
 from doa.core.outcomes import SOLVED
 from doa.plant.actuators import check_detection_delay, nominal_condition
 from doa.plant.model import Plant
+from doa.plant.step import PlantStep
 
 EVENT_KINDS = ("fault", "stick", "reset")
 
@@ -116,19 +118,22 @@ def simulate(spec: SimulationSpec) -> pd.DataFrame:
         raise DoaError(f"x0 = {x.tolist()}: the effectiveness B(x) of plant {plant.name!r} is undefined "
                        "there (the end effector on a motor, eq. 31)")
     u_prev = fault.origin_command()
+    ps = PlantStep.of(plant, fault)  # the true plant's step, rebuilt when an event changes the condition
     N = getattr(ctl, "N", 1)
     rows = []
     status = SOLVED
     for t in range(spec.steps):
         for ev in events.get(t, ()):
             fault, x = _apply_event(ev, plant, fault, x, u_prev, spec.x0)
+            if fault is not ps.cond:
+                ps = PlantStep.of(plant, fault)
             if ev.kind in ("fault", "stick") and spec.believed is None:
                 redesign.append((t + K, fault))
         while redesign and redesign[0][0] <= t:
             cond = redesign.pop(0)[1]
             ctl = make_controller(spec.controller, plant, cond, **spec.params)
             designs.append((t, cond.name))
-        B = fault.B_eff(plant.B_at(x))
+        B = ps.effectiveness(x)
         if not np.all(np.isfinite(B)):  # e.g. the cable robot's end effector on a motor (eq. 31 undefined)
             status = "effectiveness_undefined"
             break
@@ -140,13 +145,13 @@ def simulate(spec: SimulationSpec) -> pd.DataFrame:
         solve_us = (time.perf_counter() - t0) * 1e6
         lo, hi = fault.bounds(u_prev, plant.Ts, spec.enforce_rates)
         u = np.clip(mv.u, lo, hi)
-        v = B @ u
+        v = ps.virtual(x, u, B)
         y = plant.C @ x
         rows.append((t, t * plant.Ts, *x, *y, *mv.v_d, *v, *mv.u, *u, *lo, *hi, mv.status, solve_us))
         if mv.status != SOLVED:
             status = mv.status
             break
-        x = plant.A @ x + plant.Bv @ v
+        x = ps.advance(x, v)
         u_prev = u
         if not np.all(np.isfinite(x)) or np.abs(x).max() > spec.blowup:
             status = "blew_up"

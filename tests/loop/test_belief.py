@@ -16,8 +16,9 @@ from doa.core.errors import DoaError
 from doa.estimator.batch import prepare
 from doa.estimator.bisection import CONVERGED, DIVERGED, search_ray
 from doa.estimator.rays import make_rays
-from doa.loop.belief import NO_EQUILIBRIUM, true_attainable_range
+from doa.loop.belief import NO_EQUILIBRIUM
 from doa.loop.closedloop import ClosedLoop
+from doa.plant.step import PlantStep
 from doa.simulation.runs import SimulationSpec, simulate
 
 
@@ -153,7 +154,7 @@ def test_the_divergence_bound_is_the_true_attainable_set(mimo):
     """
     rng = np.random.default_rng(0)
     for fault in mimo.faults:
-        vr = true_attainable_range(mimo.fault(fault), mimo.B)
+        vr = PlantStep.of(mimo, mimo.fault(fault)).v_range
         std = make_controller("standard", mimo, mimo.fault(fault))
         for c in rng.normal(size=(20, mimo.d)):
             assert np.allclose(vr(c), std.v_range(c), rtol=1e-12, atol=1e-12)

@@ -47,7 +47,7 @@ def test_states_inside_terminal_set_converge_without_certificate(controller, fau
         for _ in range(600):  # plain MPC steps, no certificate
             mv = loop.ctl.step(x)
             assert mv.status == "solved"
-            x = mimo.A @ x + loop.ABv @ np.clip(mv.u, loop.lo, loop.hi)
+            x = loop.plant_step.next(x, np.clip(mv.u, loop.lo, loop.hi))
         assert np.linalg.norm(x) < 1e-8
 
 
@@ -62,7 +62,7 @@ def test_states_past_the_ncr_never_converge(controller):
     z0 = np.abs(loop.ncr.W @ x)
     for _ in range(300):
         mv = loop.ctl.step(x)
-        x = mimo.A @ x + loop.ABv @ np.clip(mv.u, loop.lo, loop.hi)
+        x = loop.plant_step.next(x, np.clip(mv.u, loop.lo, loop.hi))
     assert np.all(np.abs(loop.ncr.W @ x) > 10 * z0)
     assert loop.run(r * d)[0] == DIVERGED
 
