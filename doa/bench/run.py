@@ -131,11 +131,11 @@ def step_benchmarks(n_states: int, n_rays: int, cvxpy_states: int, plants=PLANTS
             rows.append({"plant": name, "fault": fault, "controller": c, "method": "step",
                          **_summary(t_step)})
             qp = getattr(ctl := loop.ctl, "qp", None)
-            if qp is None or not hasattr(qp, "solve_piqp"):
+            if qp is None or not hasattr(qp, "solve_direct"):
                 continue
 
             def piqp_step(x, ctl=ctl, qp=qp):
-                z, _ = qp.solve_piqp(x)
+                z, _ = qp.solve_direct(x)
                 return ctl.E @ z + ctl.e0
 
             t_piqp = _time_steps(piqp_step, states)
@@ -182,7 +182,7 @@ def plain_loop(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = "g
                steps: int = 2000, tol: float = 1e-3) -> list[dict]:
     """Time the estimate the plain way, beside ours on the same rays: seconds per ray.
 
-    Plain: piqp on every step (:meth:`CondensedMPC.solve_piqp`), fixed-length simulations of ``steps``
+    Plain: piqp on every step (:meth:`CondensedMPC.solve_direct`), fixed-length simulations of ``steps``
     samples with no certificate (converged when ``|x_T| <= 1e-6 |x_0|``; a run stops early only when
     ``|x|`` passes 1e12), the same bisection from ``[0, r_ncr]`` (doubling where ``r_ncr`` is infinite).
     Ours: :func:`search_ray`.  ``n_rays`` rays spread over the grid; per-ray seconds extrapolate to the
@@ -199,7 +199,7 @@ def plain_loop(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = "g
         def converges(x0, ctl=ctl, ps=ps):
             x = x0.copy()
             for _ in range(steps):
-                z, st = ctl.qp.solve_piqp(x)
+                z, st = ctl.qp.solve_direct(x)
                 if st != "solved":
                     return False
                 x = ps.next(x, ps.clip(ctl.E @ z + ctl.e0))
@@ -244,14 +244,14 @@ def plain_loop(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = "g
 
 def run_bench(short: bool = False, memory_rays: int | None = None, walls: bool = True) -> dict:
     """All benchmarks; ``short`` is the CI mode (fewer states, the smoke job, no large estimate)."""
-    import piqp
+    from doa.qp.backend import backend_versions
 
     t0 = time.perf_counter()
     n_states, n_rays, n_cvx = (300, 2, 30) if short else (5000, 8, 300)
     memory_rays = (0 if short else 1024) if memory_rays is None else memory_rays
     res = {"mode": "short" if short else "full",
            "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
-                       "piqp": getattr(piqp, "__version__", "?"), "platform": platform.platform(),
+                       **backend_versions(), "platform": platform.platform(),
                        "load_avg": [round(v, 2) for v in os.getloadavg()]}}
     res.update(step_benchmarks(n_states, n_rays, n_cvx, PLANTS[:1] if short else PLANTS))
     res["throughput"] = throughput(rays="grid:4" if short else "grid:32")

@@ -98,7 +98,7 @@ def _plain_converges(loop: ClosedLoop, x0: np.ndarray, steps: int) -> bool:
     for _ in range(steps):
         if ncr.left(x):
             return False
-        z, st = ctl.qp.solve_piqp(x)
+        z, st = ctl.qp.solve_direct(x)
         if st != "solved":
             return False
         x = ps.next(x, ps.clip(ctl.E @ z + ctl.e0))

@@ -26,7 +26,7 @@ import scipy.linalg
 
 from doa.core.errors import AllocatorError, unknown_name
 from doa.core.outcomes import SOLVED
-from doa.qp.piqp_backend import dense_solver, status_of
+from doa.qp.backend import make_backend
 
 FIXED_TOL = 1e-12  # an actuator whose box is narrower than this is fixed at its bound
 
@@ -51,31 +51,29 @@ def _weight(W, m: int, name: str) -> np.ndarray:
 
 def _solve(P, c, lo, hi, A=None, b=None, eps=1e-11, cache: dict | None = None, polish: bool = False
            ) -> tuple[np.ndarray, str]:
-    """Box (and optionally equality) QP ``min ½u'Pu + c'u`` on piqp; ``cache`` keeps set-up solvers.
+    """Box (and optionally equality) QP ``min ½u'Pu + c'u`` on the QP backend; ``cache`` keeps set-up ones.
 
-    A cached solver of the same shape is updated (only the data that changed) instead of set up again.
-    ``polish`` (box QP with positive definite ``P`` only) refines piqp's iterate to the exact optimum.
+    A cached backend of the same shape is updated (only the data that changed) instead of set up again.
+    ``polish`` (box QP with positive definite ``P`` only) refines the interior-point iterate to the exact
+    optimum.
     """
-    P, c = np.asfortranarray(P), np.ascontiguousarray(c)
-    lo, hi = np.ascontiguousarray(lo), np.ascontiguousarray(hi)
-    A = None if A is None else np.asfortranarray(A)
-    b = None if b is None else np.ascontiguousarray(b)
     key = (P.shape[0], A is not None)
     entry = None if cache is None else cache.get(key)
     if entry is None:
-        s = dense_solver(eps, max_iter=200)
-        s.setup(P, c, A, b, None, None, None, lo, hi)
+        s = make_backend("piqp", eps, 200)
+        s.setup(P, c, box_lo=lo, box_hi=hi, A=A, b=b)
         if cache is not None:
             cache[key] = (s, P.copy(), None if A is None else A.copy())
     else:
         s, P0, A0 = entry
         newP = not np.array_equal(P, P0)
         newA = A is not None and not np.array_equal(A, A0)
-        s.update(P=P if newP else None, c=c, A=A if newA else None, b=b, x_l=lo, x_u=hi)
+        s.update(P=P if newP else None, c=c, A=A if newA else None, b=b, box_lo=lo, box_hi=hi)
         if newP or newA:
             cache[key] = (s, P.copy() if newP else P0, A.copy() if newA else A0)
-    status = status_of(s.solve())
-    x = np.clip(s.result.x.copy(), lo, hi)  # interior-point iterate onto the box (moves it by < eps)
+    r = s.solve()
+    status = r.status
+    x = np.clip(r.x, lo, hi)  # interior-point iterate onto the box (moves it by < eps)
     if status != SOLVED:
         return x, status
     return (_polish(P, c, lo, hi, x) if polish else x), SOLVED

@@ -1,9 +1,9 @@
 """The condensed MPC quadratic program shared by the MPC controllers (one builder, one solver).
 
 :func:`condensed_cost` condenses the output-regulation cost of eq. 16 over a horizon; :func:`condense`
-adds the constraints and returns a :class:`CondensedMPC` on piqp (set up by
-:func:`doa.qp.piqp_backend.dense_solver`) with its exact active-set cache (:mod:`doa.qp.fastqp`).  The controller
-protocol and registry are in :mod:`doa.controllers.protocols`.
+adds the constraints and returns a :class:`CondensedMPC` on a QP backend (:mod:`doa.qp.backend`, piqp by
+default) with its exact active-set cache (:mod:`doa.qp.fastqp`).  The controller protocol and registry are in
+:mod:`doa.controllers.protocols`.
 """
 
 from __future__ import annotations
@@ -12,13 +12,12 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-import piqp
 
 from doa.controllers.protocols import Move, controller_names, make_controller, register  # noqa: F401  (re-exported)
 from doa.core.outcomes import SOLVED
 from doa.plant.model import Plant
+from doa.qp.backend import make_backend
 from doa.qp.fastqp import ActiveSetCache
-from doa.qp.piqp_backend import dense_solver, status_of
 
 
 def prediction(A: np.ndarray, Bin: np.ndarray, C: np.ndarray, N: int, w: np.ndarray | None = None):
@@ -57,10 +56,10 @@ def prediction(A: np.ndarray, Bin: np.ndarray, C: np.ndarray, N: int, w: np.ndar
 
 @dataclass(eq=False)
 class CondensedMPC:
-    """``min_z ½ z'Pz + (Lx x + c0)'z`` subject to ``lo <= G z <= hi`` (or box bounds), on piqp.
+    """``min_z ½ z'Pz + (Lx x + c0)'z`` subject to ``lo <= G z <= hi`` (or box bounds), on a QP backend.
 
     Built once.  A step first tries the exact solution of a cached active set (:mod:`doa.qp.fastqp`); only
-    when none checks is piqp called (DenseSolver set up once, linear term updated) and its active set cached.
+    when none checks is the backend called (set up once, linear term updated) and its active set cached.
 
     Attributes
     ----------
@@ -76,18 +75,16 @@ class CondensedMPC:
     lo: np.ndarray
     hi: np.ndarray
     Lw: np.ndarray | None = None
-    eps: float = 1e-12  # piqp eps_abs (eps_rel = eps * 1e-2): first moves exact to ~1e-9
-    max_iter: int | None = None  # piqp's iteration limit (None: 500); a budget for solve_budget
+    eps: float = 1e-12  # the backend's tolerance (piqp eps_abs; eps_rel = eps * 1e-2)
+    max_iter: int | None = None  # the backend's iteration limit (None: 500); a budget for solve_budget
 
     def __post_init__(self):
-        self.solver = dense_solver(self.eps, max_iter=500 if self.max_iter is None else int(self.max_iter))
-        P = np.asfortranarray(self.P)
-        c = np.ascontiguousarray(self.c0)
+        self.solver = make_backend("piqp", self.eps, 500 if self.max_iter is None else int(self.max_iter))
         if self.G is None:
-            self.solver.setup(P, c, None, None, None, None, None, self.lo, self.hi)
+            self.solver.setup(self.P, self.c0, box_lo=self.lo, box_hi=self.hi)
         else:
-            self.solver.setup(P, c, None, None, np.asfortranarray(self.G), self.lo, self.hi, None, None)
-        # exact explicit solutions per active set (doa.qp.fastqp); piqp only where no cached set checks
+            self.solver.setup(self.P, self.c0, G=self.G, lo=self.lo, hi=self.hi)
+        # exact explicit solutions per active set (doa.qp.fastqp); the backend only where no cached set checks
         self.cache = ActiveSetCache(self.P, self.Lx, self.c0, self.G, self.lo, self.hi)
         self._ref_cache: ActiveSetCache | None = None
         self._polish: ActiveSetCache | None = None  # exact KKT polish of budgeted solves (solve_budget)
@@ -99,8 +96,8 @@ class CondensedMPC:
         """Optimal z for state ``x`` (and stacked reference ``ref``, shape (N k,)).
 
         The exact KKT solution of the active set at the optimum when one checks (primal and dual
-        feasibility, :mod:`doa.qp.fastqp`), else piqp's.  Status ``"solved"`` or
-        ``"solver_failed:<piqp status>"``.
+        feasibility, :mod:`doa.qp.fastqp`), else the backend's.  Status ``"solved"`` or
+        ``"solver_failed:<backend status>"``.
         """
         if ref is None:
             e, z, status = self.find(self.cache, x, x, None)
@@ -111,53 +108,47 @@ class CondensedMPC:
     def find(self, cache: ActiveSetCache, p: np.ndarray, x: np.ndarray, ref: np.ndarray | None):
         """``(entry, z, status)`` at parameter ``p`` of ``cache`` (``x``, or ``[x; ref]``).
 
-        ``entry`` is the cached active set of the optimum (None when piqp's solution had to be used).
+        ``entry`` is the cached active set of the optimum (None when the backend's solution had to be used).
         """
         e, v = cache.find(p)
         if e is None:
-            z, status = self.solve_piqp(x, ref)
-            if status != SOLVED:
-                return None, z, status
-            r = self.solver.result
-            if self.G is None:
-                e, v = cache.learn(p, r.z_bl, r.z_bu, r.s_bl, r.s_bu)
-            else:
-                e, v = cache.learn(p, r.z_l, r.z_u, r.s_l, r.s_u)
+            r = self._backend_solve(x, ref)
+            if r.status != SOLVED:
+                return None, r.x, r.status
+            e, v = cache.learn(p, r.box_sides if self.G is None else r.sides)
             if e is None:
-                return None, z, SOLVED
+                return None, r.x, SOLVED
         return e, v[: cache.nz], SOLVED
 
-    def solve_piqp(self, x: np.ndarray, ref: np.ndarray | None = None) -> tuple[np.ndarray, str]:
-        """Take the straightforward step: update piqp's linear term and solve (no active-set cache)."""
+    def _backend_solve(self, x: np.ndarray, ref: np.ndarray | None):
+        """Set the linear term for ``x`` (and ``ref``) and solve: a :class:`~doa.qp.result.QPResult`."""
         c = self.Lx @ x + self.c0
         if ref is not None:
             c = c + self.Lw @ ref
         self.solver.update(c=c)
-        status = status_of(self.solver.solve())
-        return self.solver.result.x.copy(), status
+        return self.solver.solve()
+
+    def solve_direct(self, x: np.ndarray, ref: np.ndarray | None = None) -> tuple[np.ndarray, str]:
+        """Take the straightforward step: update the backend's linear term and solve (no active-set cache)."""
+        r = self._backend_solve(x, ref)
+        return r.x, r.status
 
     def solve_budget(self, x: np.ndarray, ref: np.ndarray | None = None) -> tuple[np.ndarray, str]:
-        """Return piqp's iterate after at most ``max_iter`` iterations, finished or not (no cache lookup).
+        """Return the backend's iterate after at most ``max_iter`` iterations, finished or not (no cache use).
 
-        Status ``"solved"`` also when the iteration limit stopped piqp (the caller projects the iterate onto
-        its admissible set); ``"solver_failed:<piqp status>"`` for any other stop.  When piqp converged
+        Status ``"solved"`` also when the iteration limit stopped the backend (the caller projects the iterate
+        onto its admissible set); ``"solver_failed:<status>"`` for any other stop.  When the backend converged
         within the budget its answer is polished to the exact KKT point of its active set (one solve, as an
-        exact step does after piqp), so a budget large enough gives the exact controller's move.
+        exact step does after a backend solve), so a budget large enough gives the exact controller's move.
         """
-        c = self.Lx @ x + self.c0
-        if ref is not None:
-            c = c + self.Lw @ ref
-        self.solver.update(c=c)
-        st = self.solver.solve()
-        if st not in (piqp.PIQP_SOLVED, piqp.PIQP_MAX_ITER_REACHED):
-            return self.solver.result.x.copy(), status_of(st)
-        z = self.solver.result.x.copy()
-        if st == piqp.PIQP_SOLVED and ref is None:
-            if self._polish is None:  # a private set store: never looked up before piqp runs
+        r = self._backend_solve(x, ref)
+        if r.status != SOLVED and not r.limit:
+            return r.x, r.status
+        z = r.x
+        if r.status == SOLVED and ref is None:
+            if self._polish is None:  # a private set store: never looked up before the backend runs
                 self._polish = ActiveSetCache(self.P, self.Lx, self.c0, self.G, self.lo, self.hi, max_sets=64)
-            r = self.solver.result
-            e, v = (self._polish.learn(x, r.z_bl, r.z_bu, r.s_bl, r.s_bu) if self.G is None else
-                    self._polish.learn(x, r.z_l, r.z_u, r.s_l, r.s_u))
+            e, v = self._polish.learn(x, r.box_sides if self.G is None else r.sides)
             if e is not None:
                 z = v[: self._polish.nz].copy()
         return z, SOLVED
@@ -211,7 +202,7 @@ def condense(plant: Plant, Bin: np.ndarray, Q: np.ndarray, R: np.ndarray, N: int
              max_iter: int | None = None) -> CondensedMPC:
     """:func:`condensed_cost` with the constraints ``lo <= G z <= hi`` (box bounds when ``G`` is None).
 
-    ``max_iter`` is piqp's iteration limit (a solver budget, :meth:`CondensedMPC.solve_budget`).
+    ``max_iter`` is the backend's iteration limit (a solver budget, :meth:`CondensedMPC.solve_budget`).
     """
     cost = condensed_cost(plant, Bin, Q, R, N, z_star, w)
     return CondensedMPC(cost.P, cost.Lx, cost.c0, G, lo, hi, Lw=cost.Lw, max_iter=max_iter)

@@ -26,7 +26,7 @@ from doa.controllers.protocols import Move, register
 from doa.core.errors import DoaError
 from doa.plant.model import Fault, Plant
 from doa.plant.step import PlantStep
-from doa.qp.piqp_backend import dense_solver, status_of
+from doa.qp.backend import make_backend
 
 
 def _weights(plant: Plant, Q, R):
@@ -159,7 +159,7 @@ class DynamicFCAMPC:
     plant, fault : the plant and its actuator condition (rate limits required unless ``W_p`` is given)
     N : horizon; Q (k, k), R (d, d): weights (default: the plant's Q and R_v)
     W_p : (m, m) allocation weight (default ``diag(r̄)⁻¹``, eq. 24)
-    eps : piqp ``eps_abs``
+    eps : the QP backend's tolerance (piqp ``eps_abs``)
 
     Its law depends on ``u(t-1)``, so the estimator treats it by simulation only (``simulation_estimable``:
     divergence certified by the true attainable set, convergence simulated; rows ``ok_simulated``).
@@ -179,15 +179,14 @@ class DynamicFCAMPC:
         self.alloc: Allocator | None = None  # the allocator of the last step
 
     def _solve(self, c, G, lo, hi) -> tuple[np.ndarray, str]:
-        G = np.asfortranarray(G)
         if self.solver is None or self.solver_rows != G.shape[0]:
-            s = dense_solver(self.eps, max_iter=500)
-            s.setup(np.asfortranarray(self.P), c, None, None, G, lo, hi, None, None)
+            s = make_backend("piqp", self.eps, 500)
+            s.setup(self.P, c, G=G, lo=lo, hi=hi)
             self.solver, self.solver_rows = s, G.shape[0]
         else:
-            self.solver.update(c=c, G=G, h_l=lo, h_u=hi)
-        status = status_of(self.solver.solve())
-        return self.solver.result.x.copy(), status
+            self.solver.update(c=c, G=G, lo=lo, hi=hi)
+        r = self.solver.solve()
+        return r.x, r.status
 
     def step(self, x: np.ndarray, u_prev: np.ndarray | None = None, ref: np.ndarray | None = None) -> Move:
         """Rebuild the region of eq. 25 at ``(x, u_prev)``, solve eq. 26, allocate with eq. 11."""

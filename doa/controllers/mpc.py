@@ -23,7 +23,7 @@ from doa.core.outcomes import SOLVED
 from doa.plant.actuators import ActuatorCondition as Fault
 from doa.plant.model import Plant
 from doa.plant.step import PlantStep
-from doa.qp.piqp_backend import dense_solver, status_of
+from doa.qp.backend import make_backend
 
 
 def check_mpc_params(N, Q_scale, R_scale) -> None:
@@ -36,7 +36,7 @@ def check_mpc_params(N, Q_scale, R_scale) -> None:
 
 
 def check_budget(max_iter) -> None:
-    """Check a solver budget: None (exact solves) or a positive integer number of piqp iterations."""
+    """Check a solver budget: None (exact solves) or a positive integer number of QP iterations."""
     if max_iter is not None and (not isinstance(max_iter, (int, np.integer)) or isinstance(max_iter, bool)
                                  or max_iter < 1):
         raise DoaError(f"max_iter: got {max_iter!r}, expected a positive integer number of QP iterations per "
@@ -183,15 +183,15 @@ class FCAMPC(MPCController):
         if np.all(g >= lo) and np.all(g <= hi):
             return z, SOLVED
         if self._proj is None:
-            self._proj = dense_solver(1e-12)
-            self._proj.setup(np.eye(d), -v, None, None, np.asfortranarray(Fh), lo, hi, None, None)
+            self._proj = make_backend("piqp", 1e-12)
+            self._proj.setup(np.eye(d), -v, G=Fh, lo=lo, hi=hi)
         else:
             self._proj.update(c=-v)
-        status = status_of(self._proj.solve())
-        if status != SOLVED:
-            return z, f"{status}(projection)"
+        r = self._proj.solve()
+        if r.status != SOLVED:
+            return z, f"{r.status}(projection)"
         z = z.copy()
-        z[:d] = project_polytope(v, np.vstack([Fh, -Fh]), np.concatenate([hi, -lo]), self._proj.result.x)
+        z[:d] = project_polytope(v, np.vstack([Fh, -Fh]), np.concatenate([hi, -lo]), r.x)
         return z, SOLVED
 
     def v_range(self, c: np.ndarray) -> tuple[float, float]:

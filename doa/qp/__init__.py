@@ -1,7 +1,7 @@
-"""Quadratic programs: the piqp backend and the exact active-set cache of the hot loop.
+"""Quadratic programs: the backend interface, its backends (piqp) and the exact active-set cache.
 
-Modules: ``fastqp``, ``piqp_backend``.  The names below are loaded on first use (importing the package imports
-none of its modules), so a worker pays only for what it asks.
+Modules: ``backend``, ``fastqp``, ``piqp_backend``, ``result``.  The names below are loaded on first use
+(importing the package imports none of its modules), so a worker pays only for what it asks.
 """
 
 from doa.core.lazy import lazy_exports
@@ -9,8 +9,9 @@ from doa.core.lazy import lazy_exports
 _EXPORTS = {
     "ActiveSetCache": "fastqp",
     "Entry": "fastqp",
-    "dense_solver": "piqp_backend",
-    "status_of": "piqp_backend",
+    "BACKENDS": "backend",
+    "QPResult": "backend",
+    "make_backend": "backend",
 }
 
 __getattr__, __dir__, __all__ = lazy_exports(__name__, _EXPORTS)

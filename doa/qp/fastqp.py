@@ -19,10 +19,12 @@ shifted by its tolerance so that the candidate is accepted iff ``min(v[nz:]) >= 
 :meth:`ActiveSetCache.find` tries the last accepted active set, then the one that followed it last time,
 then primal-dual active-set steps from it
 (add the violated rows, drop the wrong-signed multipliers; Hintermüller-Ito-Kunisch); when no candidate
-checks, the caller solves with piqp and hands its multipliers to :meth:`ActiveSetCache.learn`.
+checks, the caller solves with a QP backend (:mod:`doa.qp.backend`) and hands the active set of its
+solution to :meth:`ActiveSetCache.learn`.
 
 Accepting a margin of ``-tol`` (1e-10) leaves ``z`` at the exact optimum of a QP whose bounds or linear
-term moved by ``tol``: far below piqp's own error at ``eps_abs = 1e-12`` (~1e-9).
+term moved by ``tol``: far below the interior-point backend's own error at ``eps_abs = 1e-12`` (1e-6 to
+1e-3 on some recorded QPs, docs/performance.md).
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ DUAL_TOL = 1e-10  # accepted wrong-signed multiplier of an active row
 MAX_SETS = 2048  # cached active sets per QP (least recently used evicted); ~17 kB each on mimo2x5
 MAX_BYTES = 32e6  # and at most this many bytes of cached entries per cache (arrays and the aux a caller adds)
 SUCCESSORS = 3  # successors remembered per active set
-PDAS_STEPS = 3  # primal-dual active-set steps tried before asking piqp
+PDAS_STEPS = 3  # primal-dual active-set steps tried before asking the QP backend
 RANK_TOL = 1e-10  # active sets whose M = G_A P⁻¹ G_A' has a Cholesky pivot below this are not used
 
 
@@ -231,16 +233,12 @@ class ActiveSetCache:
         sides[rows[neg]] = val[neg]
         return sides
 
-    def learn(self, x: np.ndarray, z_lo: np.ndarray, z_hi: np.ndarray, s_lo: np.ndarray,
-              s_hi: np.ndarray) -> tuple[Entry | None, np.ndarray | None]:
-        """Read the active set of a solver's solution (multipliers ``z_*``, slacks ``s_*``), cache it.
+    def learn(self, x: np.ndarray, sides: np.ndarray) -> tuple[Entry | None, np.ndarray | None]:
+        """Cache the active set ``sides`` (int8 (q,), -1/0/+1) of a backend's solution at ``x``.
 
         Returns the entry and ``v`` at ``x`` if that active set checks there, else ``(None, None)``.
         """
-        sides = np.zeros(self.q, dtype=np.int8)
-        sides[z_hi > s_hi] = 1
-        sides[z_lo > s_lo] = -1
-        e = self.build(sides)
+        e = self.build(np.asarray(sides, dtype=np.int8))
         if e is not None:
             v = e.Mx @ x
             v += e.m0
@@ -260,7 +258,8 @@ class ActiveSetCache:
     def stats(self) -> dict:
         """Count the cache's hits, misses, learned and rejected sets and its size.
 
-        Keys: hits of the last set, of its successors, PDAS hits, misses (piqp called), learned, rejected,
+        Keys: hits of the last set, of its successors, PDAS hits, misses (the QP backend called), learned,
+        rejected,
         sets.
         """
         return {"hits": self.n_hit, "succ": self.n_succ, "pdas": self.n_pdas, "misses": self.n_miss,

@@ -18,7 +18,7 @@ from doa.simulation.runs import SimulationSpec, simulate
 
 
 def test_the_step_is_the_plant_equation(mimo):
-    """``next``, ``fused``, ``virtual``/``advance`` and ``v_range`` against ``A x + B_v B diag(k) u`` by hand."""
+    """``next``, ``fused``, ``virtual``/``advance``, ``v_range`` against ``A x + B_v B diag(k) u`` by hand."""
     rng = np.random.default_rng(1)
     for name, cond in mimo.faults.items():
         ps = PlantStep.of(mimo, cond)
@@ -54,6 +54,7 @@ class Biased(ActuatorCondition):
     bias: np.ndarray | None = None
 
     def v_offset(self, B):
+        """Return ``B_eff[:, h] b[h]``: the bias of the healthy actuators in virtual control."""
         h = self.healthy
         return None if self.bias is None else self.B_eff(B)[:, h] @ self.bias[h]
 

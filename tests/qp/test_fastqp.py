@@ -41,7 +41,7 @@ def _trajectory_vs_piqp(ctl, plant, fault, x0, steps):
     sets, worst = [], 0.0
     for _ in range(steps):
         z, st = qp.solve(x)
-        zp, stp = qp.solve_piqp(x)
+        zp, stp = qp.solve_direct(x)
         assert st == stp == "solved"
         u, up = ctl.E @ z + ctl.e0, ctl.E @ zp + ctl.e0
         worst = max(worst, float(np.abs(u - up).max()))
@@ -87,7 +87,7 @@ def test_reference_tracking_equals_piqp(mimo):
     for _ in range(20):
         ref = np.tile(rng.uniform(-20, 20, size=2), ctl.N)
         z, _ = ctl.qp.solve(x, ref)
-        zp, _ = ctl.qp.solve_piqp(x, ref)
+        zp, _ = ctl.qp.solve_direct(x, ref)
         np.testing.assert_allclose(ctl.E @ z, ctl.E @ zp, atol=1e-8)
         x = mimo.A @ x + mimo.Bv @ mimo.B @ (ctl.E @ z + ctl.e0)
 
