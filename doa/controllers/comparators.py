@@ -22,10 +22,11 @@ from doa.controllers.allocation import Allocator, build_allocator
 from doa.controllers.allocators import QPAllocator, make_allocator
 from doa.controllers.base import condensed_cost
 from doa.controllers.mpc import check_mpc_params
-from doa.controllers.protocols import Move, attainable_range, register
+from doa.controllers.protocols import Move, register
 from doa.core.errors import DoaError
 from doa.plant.model import Fault, Plant
-from doa.qp.piqp_backend import dense_solver, status_of
+from doa.plant.step import PlantStep
+from doa.qp.backend import make_backend
 
 
 def _weights(plant: Plant, Q, R):
@@ -122,15 +123,14 @@ class UnconstrainedMPC:
         if reason is not None:
             self.not_estimable_reason = reason
             return
-        lo, hi = fault.pinned()
-        B = fault.B_eff(plant.B)
-        Mv, m0, free = self.allocator.unsaturated_map(B, lo, hi)
+        step = PlantStep.of(plant, fault)  # the design model: x+ = A x + G u + a
+        lo, hi = step.lo, step.hi
+        Mv, m0, free = self.allocator.unsaturated_map(step.B, lo, hi)
         MK = Mv @ self.K  # u = MK x + m0 while no bound is active
-        self.A_cl = plant.A + plant.Bv @ (B @ MK)
-        self.a_cl = plant.Bv @ (B @ m0)
+        self.A_cl, self.a_cl = step.fused(MK, m0)
         self.u_map = (MK, m0)
         self._free = (MK[free], lo[free] - m0[free], hi[free] - m0[free])
-        self._box = (B, lo, hi)
+        self._step = step
 
     def step(self, x: np.ndarray, u_prev: np.ndarray | None = None, ref: np.ndarray | None = None) -> Move:
         """``v_d = K x (+ K_w ref)``, then allocate inside the current box with ``B(x)``."""
@@ -143,8 +143,7 @@ class UnconstrainedMPC:
 
     def v_range(self, c: np.ndarray) -> tuple[float, float]:
         """Return ``(min, max)`` of ``c'v`` over the attainable set ``{B_eff u : u in the pinned box}``."""
-        B, lo, hi = self._box
-        return attainable_range(B, lo, hi, 0.0, c)
+        return self._step.v_range(c)
 
     def free_region(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``X_free``: states where the allocation ``MK x + m0`` of ``v = K x`` meets every actuator bound."""
@@ -160,7 +159,7 @@ class DynamicFCAMPC:
     plant, fault : the plant and its actuator condition (rate limits required unless ``W_p`` is given)
     N : horizon; Q (k, k), R (d, d): weights (default: the plant's Q and R_v)
     W_p : (m, m) allocation weight (default ``diag(r̄)⁻¹``, eq. 24)
-    eps : piqp ``eps_abs``
+    eps : the QP backend's tolerance (piqp ``eps_abs``)
 
     Its law depends on ``u(t-1)``, so the estimator treats it by simulation only (``simulation_estimable``:
     divergence certified by the true attainable set, convergence simulated; rows ``ok_simulated``).
@@ -180,15 +179,14 @@ class DynamicFCAMPC:
         self.alloc: Allocator | None = None  # the allocator of the last step
 
     def _solve(self, c, G, lo, hi) -> tuple[np.ndarray, str]:
-        G = np.asfortranarray(G)
         if self.solver is None or self.solver_rows != G.shape[0]:
-            s = dense_solver(self.eps, max_iter=500)
-            s.setup(np.asfortranarray(self.P), c, None, None, G, lo, hi, None, None)
+            s = make_backend("piqp", self.eps, 500)
+            s.setup(self.P, c, G=G, lo=lo, hi=hi)
             self.solver, self.solver_rows = s, G.shape[0]
         else:
-            self.solver.update(c=c, G=G, h_l=lo, h_u=hi)
-        status = status_of(self.solver.solve())
-        return self.solver.result.x.copy(), status
+            self.solver.update(c=c, G=G, lo=lo, hi=hi)
+        r = self.solver.solve()
+        return r.x, r.status
 
     def step(self, x: np.ndarray, u_prev: np.ndarray | None = None, ref: np.ndarray | None = None) -> Move:
         """Rebuild the region of eq. 25 at ``(x, u_prev)``, solve eq. 26, allocate with eq. 11."""

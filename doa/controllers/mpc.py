@@ -22,7 +22,8 @@ from doa.core.errors import DoaError, FaultError
 from doa.core.outcomes import SOLVED
 from doa.plant.actuators import ActuatorCondition as Fault
 from doa.plant.model import Plant
-from doa.qp.piqp_backend import dense_solver, status_of
+from doa.plant.step import PlantStep
+from doa.qp.backend import make_backend
 
 
 def check_mpc_params(N, Q_scale, R_scale) -> None:
@@ -35,7 +36,7 @@ def check_mpc_params(N, Q_scale, R_scale) -> None:
 
 
 def check_budget(max_iter) -> None:
-    """Check a solver budget: None (exact solves) or a positive integer number of piqp iterations."""
+    """Check a solver budget: None (exact solves) or a positive integer number of QP iterations."""
     if max_iter is not None and (not isinstance(max_iter, (int, np.integer)) or isinstance(max_iter, bool)
                                  or max_iter < 1):
         raise DoaError(f"max_iter: got {max_iter!r}, expected a positive integer number of QP iterations per "
@@ -90,13 +91,12 @@ class MPCController:
     estimable = True
     max_iter: int | None = None
 
-    def _finish(self, plant: Plant):
+    def _finish(self, plant: Plant, fault: Fault):
         self.plant = plant
         self.Ku = self.E @ self.qp.Kz
         self.ku = self.E @ self.qp.kz + self.e0
-        # closed loop where no constraint is active: x+ = A_cl x + a_cl
-        self.A_cl = plant.A + plant.Bv @ self.B @ self.Ku
-        self.a_cl = plant.Bv @ (self.B @ self.ku)
+        # closed loop where no constraint is active, on the design model: x+ = A_cl x + a_cl
+        self.A_cl, self.a_cl = PlantStep.of(plant, fault).fused(self.Ku, self.ku)
 
     def step(self, x: np.ndarray, u_prev: np.ndarray | None = None, ref: np.ndarray | None = None) -> Move:
         """Solve the QP at ``x`` (tracking ``ref``, stacked (N k,), if given) and return the first move."""
@@ -163,7 +163,7 @@ class FCAMPC(MPCController):
         self._proj = None  # the projection QP of a budgeted step (built on first use)
         self.E = np.hstack([self.alloc.F, np.zeros((plant.m, (self.N - 1) * d))])
         self.e0 = self.alloc.u0
-        self._finish(plant)
+        self._finish(plant, fault)
 
     def v_d_of(self, z: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Return the desired virtual control: the first predicted move."""
@@ -184,15 +184,15 @@ class FCAMPC(MPCController):
         if np.all(g >= lo) and np.all(g <= hi):
             return z, SOLVED
         if self._proj is None:
-            self._proj = dense_solver(1e-12)
-            self._proj.setup(np.eye(d), -v, None, None, np.asfortranarray(Fh), lo, hi, None, None)
+            self._proj = make_backend("piqp", 1e-12)
+            self._proj.setup(np.eye(d), -v, G=Fh, lo=lo, hi=hi)
         else:
             self._proj.update(c=-v)
-        status = status_of(self._proj.solve())
-        if status != SOLVED:
-            return z, f"{status}(projection)"
+        r = self._proj.solve()
+        if r.status != SOLVED:
+            return z, f"{r.status}(projection)"
         z = z.copy()
-        z[:d] = project_polytope(v, np.vstack([Fh, -Fh]), np.concatenate([hi, -lo]), self._proj.result.x)
+        z[:d] = project_polytope(v, np.vstack([Fh, -Fh]), np.concatenate([hi, -lo]), r.x)
         return z, SOLVED
 
     def v_range(self, c: np.ndarray) -> tuple[float, float]:
@@ -252,7 +252,7 @@ class StandardMPC(MPCController):
         self.E = np.zeros((m, self.N * mh))
         self.E[np.flatnonzero(h), np.arange(mh)] = 1.0
         self.e0 = u_st
-        self._finish(plant)
+        self._finish(plant, fault)
 
     def project_first(self, z: np.ndarray) -> tuple[np.ndarray, str]:
         """``z`` with its first move clipped to the box (the Euclidean projection onto a box)."""
