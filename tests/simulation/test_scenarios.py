@@ -161,7 +161,7 @@ def test_scenario_job_reports_through_its_callback_and_prints_nothing(tmp_path, 
     assert capsys.readouterr() == ("", "")  # the library never prints
     assert [(k, ev["key"], ev["index"], ev["total"], ev["samples"]) for k, ev in events] == [
         ("method", key, i, 3, 20) for i, key in enumerate(["standard", "fca", "qp"])]
-    assert res.path == tmp_path / "ex1.parquet" and len(read_records(res.path)) == 3 * 20 == len(res.records)
+    assert res.path.resolve() == (tmp_path / "ex1.parquet").resolve() and len(read_records(res.path)) == 3 * 20 == len(res.records)
     assert list(res.tables) == ["1"] and list(res.tables["1"].key) == ["standard", "fca", "qp"]
     assert {p.name for p in res.figures} == {"fig2-standard.png", "fig3-fca.png", "fig4-qp.png",
                                              "overlay-example1-admire.png"}
