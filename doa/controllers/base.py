@@ -59,7 +59,10 @@ class CondensedMPC:
     """``min_z ½ z'Pz + (Lx x + c0)'z`` subject to ``lo <= G z <= hi`` (or box bounds), on a QP backend.
 
     Built once.  A step first tries the exact solution of a cached active set (:mod:`doa.qp.fastqp`); only
-    when none checks is the backend called (set up once, linear term updated) and its active set cached.
+    when none checks is a backend called (set up once, linear term updated) and its active set cached:
+    first ``miss`` (DAQP, a dual active-set solver, hot-started from the cache's last accepted active set),
+    whose set is rebuilt exactly and checked; when it fails or its set does not check, ``backend`` (piqp,
+    the general one).  ``solved_by`` counts the misses each of them answered.
 
     Attributes
     ----------
@@ -77,13 +80,15 @@ class CondensedMPC:
     Lw: np.ndarray | None = None
     eps: float = 1e-12  # the backend's tolerance (piqp eps_abs; eps_rel = eps * 1e-2)
     max_iter: int | None = None  # the backend's iteration limit (None: 500); a budget for solve_budget
+    backend: str = "piqp"  # the general backend: budgeted solves, misses the hot-started one cannot answer
+    miss: str | None = "daqp"  # the hot-started backend of a cache miss (None: the general one alone)
+    pdas: bool = True  # primal-dual active-set steps from the last set before a backend is asked
 
     def __post_init__(self):
-        self.solver = make_backend("piqp", self.eps, 500 if self.max_iter is None else int(self.max_iter))
-        if self.G is None:
-            self.solver.setup(self.P, self.c0, box_lo=self.lo, box_hi=self.hi)
-        else:
-            self.solver.setup(self.P, self.c0, G=self.G, lo=self.lo, hi=self.hi)
+        self.solver = self._setup(self.backend, 500 if self.max_iter is None else int(self.max_iter))
+        # a budgeted controller takes the general backend's iterates: no hot-started exact solves there
+        self.hot = None if self.miss is None or self.max_iter is not None else self._setup(self.miss, 500)
+        self.solved_by = {self.backend: 0, **({self.miss: 0} if self.hot is not None else {})}
         # exact explicit solutions per active set (doa.qp.fastqp); the backend only where no cached set checks
         self.cache = ActiveSetCache(self.P, self.Lx, self.c0, self.G, self.lo, self.hi)
         self._ref_cache: ActiveSetCache | None = None
@@ -91,6 +96,14 @@ class CondensedMPC:
         # unconstrained minimiser z(x) = Kz x + kz
         self.Kz = -np.linalg.solve(self.P, self.Lx)
         self.kz = -np.linalg.solve(self.P, self.c0)
+
+    def _setup(self, name: str, max_iter: int):
+        s = make_backend(name, self.eps, max_iter)
+        if self.G is None:
+            s.setup(self.P, self.c0, box_lo=self.lo, box_hi=self.hi)
+        else:
+            s.setup(self.P, self.c0, G=self.G, lo=self.lo, hi=self.hi)
+        return s
 
     def solve(self, x: np.ndarray, ref: np.ndarray | None = None) -> tuple[np.ndarray, str]:
         """Optimal z for state ``x`` (and stacked reference ``ref``, shape (N k,)).
@@ -110,22 +123,38 @@ class CondensedMPC:
 
         ``entry`` is the cached active set of the optimum (None when the backend's solution had to be used).
         """
-        e, v = cache.find(p)
+        e, v = cache.find(p, self.pdas)
         if e is None:
+            box = self.G is None
+            if self.hot is not None:
+                self.hot.update(c=self._linear(x, ref))
+                last = cache.last.sides
+                if box:
+                    self.hot.hot_start(None, last)
+                else:
+                    self.hot.hot_start(last, None)
+                r = self.hot.solve()
+                if r.status == SOLVED:
+                    e, v = cache.learn(p, r.box_sides if box else r.sides)
+                    if e is not None:
+                        self.solved_by[self.miss] += 1
+                        return e, v[: cache.nz], SOLVED
             r = self._backend_solve(x, ref)
+            self.solved_by[self.backend] += 1
             if r.status != SOLVED:
                 return None, r.x, r.status
-            e, v = cache.learn(p, r.box_sides if self.G is None else r.sides)
+            e, v = cache.learn(p, r.box_sides if box else r.sides)
             if e is None:
                 return None, r.x, SOLVED
         return e, v[: cache.nz], SOLVED
 
+    def _linear(self, x: np.ndarray, ref: np.ndarray | None) -> np.ndarray:
+        c = self.Lx @ x + self.c0
+        return c if ref is None else c + self.Lw @ ref
+
     def _backend_solve(self, x: np.ndarray, ref: np.ndarray | None):
         """Set the linear term for ``x`` (and ``ref``) and solve: a :class:`~doa.qp.result.QPResult`."""
-        c = self.Lx @ x + self.c0
-        if ref is not None:
-            c = c + self.Lw @ ref
-        self.solver.update(c=c)
+        self.solver.update(c=self._linear(x, ref))
         return self.solver.solve()
 
     def solve_direct(self, x: np.ndarray, ref: np.ndarray | None = None) -> tuple[np.ndarray, str]:

@@ -18,7 +18,9 @@ with any of the three constraint blocks absent.  Its three calls:
 ``-1`` at the lower bound, ``+1`` at the upper, ``0`` inactive (the exact active-set cache,
 :mod:`doa.qp.fastqp`, rebuilds the exact optimum from them).  Backends are named in :data:`BACKENDS` and made
 by :func:`make_backend`; a backend's own names (its classes, status codes and multiplier fields) stay in its
-module: ``piqp`` (:mod:`doa.qp.piqp_backend`, interior point, the general one).
+module: ``piqp`` (:mod:`doa.qp.piqp_backend`, interior point, the general one) and ``daqp``
+(:mod:`doa.qp.daqp_backend`, dual active set, exact on its working set; it also has ``hot_start(sides,
+box_sides)``, the active set to start the next solve from).
 """
 
 from __future__ import annotations
@@ -41,6 +43,9 @@ class QPBackend(Protocol):
                b=None) -> None:
         """Change the given data (same shapes as at setup)."""
 
+    def hot_start(self, sides=None, box_sides=None) -> None:
+        """Start the next solve from this active set (a backend that cannot ignores it)."""
+
     def solve(self) -> QPResult:
         """Solve the problem as set up and updated."""
 
@@ -51,7 +56,13 @@ def _piqp(eps: float, max_iter: int):
     return PiqpBackend(eps, max_iter)
 
 
-BACKENDS = {"piqp": _piqp}
+def _daqp(eps: float, max_iter: int):
+    from doa.qp.daqp_backend import DaqpBackend
+
+    return DaqpBackend(eps, max_iter)
+
+
+BACKENDS = {"piqp": _piqp, "daqp": _daqp}
 
 
 def backend_versions() -> dict[str, str]:

@@ -183,8 +183,11 @@ class ActiveSetCache:
         v += e.m0
         return v[: self.nz] if v[self.nz:].min() >= 0.0 else None
 
-    def find(self, x: np.ndarray) -> tuple[Entry | None, np.ndarray | None]:
-        """Return the cached active set of the optimum at ``x`` and ``v = Mx x + m0``, or ``(None, None)``."""
+    def find(self, x: np.ndarray, pdas: bool = True) -> tuple[Entry | None, np.ndarray | None]:
+        """Return the cached active set of the optimum at ``x`` and ``v = Mx x + m0``, or ``(None, None)``.
+
+        The last accepted set, its successors, then (``pdas``) up to ``PDAS_STEPS`` primal-dual steps.
+        """
         e = self.last
         nz = self.nz
         v = e.Mx @ x
@@ -200,7 +203,7 @@ class ActiveSetCache:
                 self.n_succ += 1
                 self.last = f
                 return f, w
-        for _ in range(PDAS_STEPS):  # primal-dual active-set steps, each candidate checked exactly
+        for _ in range(PDAS_STEPS if pdas else 0):  # primal-dual active-set steps, each checked exactly
             e = self.build(self.step_sides(e, v))
             if e is None:
                 break

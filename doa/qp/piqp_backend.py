@@ -67,6 +67,9 @@ class PiqpBackend:
               if v is not None}
         self.solver.update(**kw)
 
+    def hot_start(self, sides=None, box_sides=None) -> None:
+        """Ignore an active set: an interior-point solve does not start from one."""
+
     def solve(self) -> QPResult:
         """Solve; the sides are read only when piqp solved (an unfinished iterate has no active set)."""
         st = self.solver.solve()
