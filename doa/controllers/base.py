@@ -18,6 +18,7 @@ from doa.core.outcomes import SOLVED
 from doa.plant.model import Plant
 from doa.qp.backend import make_backend
 from doa.qp.fastqp import ActiveSetCache
+from doa.qp.rows import merge_parallel_rows
 
 
 def prediction(A: np.ndarray, Bin: np.ndarray, C: np.ndarray, N: int, w: np.ndarray | None = None):
@@ -231,7 +232,11 @@ def condense(plant: Plant, Bin: np.ndarray, Q: np.ndarray, R: np.ndarray, N: int
              max_iter: int | None = None) -> CondensedMPC:
     """:func:`condensed_cost` with the constraints ``lo <= G z <= hi`` (box bounds when ``G`` is None).
 
+    Parallel rows of ``G`` are merged first (:func:`doa.qp.rows.merge_parallel_rows`: the same feasible set).
+
     ``max_iter`` is the backend's iteration limit (a solver budget, :meth:`CondensedMPC.solve_budget`).
     """
     cost = condensed_cost(plant, Bin, Q, R, N, z_star, w)
+    if G is not None:  # parallel rows (identical actuators) merged exactly: the same QP, usable active sets
+        G, lo, hi, _ = merge_parallel_rows(G, lo, hi)
     return CondensedMPC(cost.P, cost.Lx, cost.c0, G, lo, hi, Lw=cost.Lw, max_iter=max_iter)
