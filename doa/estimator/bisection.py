@@ -12,6 +12,21 @@ A run that ends its budget uncertified is continued and classified (:meth:`Close
 continues below them, so ``r_lo`` is always the largest radius certified to converge.  The ray is ``ok``
 when the upper end of the final bracket is a certified divergence, a bounded orbit or ``r_ncr``, and
 ``undecided`` when it is an unclassified run.
+
+**Fewer runs, the same bracket.**  The bisection's radii are fixed by its outcomes, so a run is needed only
+where the outcomes so far do not settle it.  If the converging radii along the ray form an interval
+``[0, r*)``, a radius at or below one that converged converges and one at or above one that did not, does
+not (:class:`_Known`).  So the radius an all-converging bisection ends on, ``r_ncr (1 - 2^-k)``
+(:func:`path_end`), is run first: when it converges, it is the bisection's final ``r_lo`` and no other
+bisection radius needs a run (most rays of a stuck actuator end there).  A guess of the boundary (the same
+ray at the previous sweep point) runs the two ends of the bracket it would give.  Then the bisection runs
+only the radii not implied.  The final ``r_lo`` and ``r_hi`` are always simulated.  If either contradicts
+what was implied, or the star check fails, the ray is not an interval and the plain bisection is run
+(every radius simulated, the runs so far reused), so such a ray gets the plain bisection's result too.
+The result differs from the plain bisection's only where a radius it would simulate, and this search
+does not, contradicts the runs made here (a hole, or a solver failure, the search never visits); then the
+bracket is still certified (``r_lo`` converged, ``r_hi`` did not or is ``r_ncr``).  ``n_bisect`` counts the
+radii run to bracket the boundary (probe and guess runs included, the doubling and the star check not).
 """
 
 from __future__ import annotations
@@ -41,6 +56,7 @@ STAR_CHECK = (0.25, 0.5, 0.75)  # fractions of r_lo re-simulated to catch non-st
 RETRY_BUDGET = 4  # an undecided run is retried once with this many times the budget
 MAX_HALVINGS = 60  # bisection steps from r_lo = 0 before the ray is given up as undecided
 NOT_IN_DOMAIN = (DIVERGED, BOUNDED, UNDECIDED)
+IMPLIED_OUT = "implied_out"  # not in the domain, implied by a smaller radius that was not (never stored)
 
 
 @dataclass(frozen=True)
@@ -63,17 +79,38 @@ class RayResult:
 
 
 class _Runs:
-    """The simulations of one ray search: each radius run (retried and classified when undecided), counted."""
+    """The simulations of one ray search: each radius run once (retried and classified if undecided).
+
+    Outcomes are kept per radius, so a radius asked twice is simulated once.  ``seen`` (the smallest radius of
+    each of ``undecided`` / ``bounded``) counts only the radii the search *uses* (:meth:`__call__`), not those
+    run ahead of it (:meth:`probe`), so it is the same as a plain bisection's.
+    """
 
     def __init__(self, loop: ClosedLoop, d: np.ndarray):
         self.loop, self.d = loop, d
-        self.n_sims = self.n_steps = 0
+        self.n_sims = self.n_steps = self.n_radii = 0
+        self.outcomes: dict[float, str] = {}
+        self.checked: set[float] = set()  # radii first simulated by a star check
         self.seen = {UNDECIDED: np.nan, BOUNDED: np.nan}  # smallest radius of each outcome
 
     def __call__(self, r: float) -> str:
+        out = self.probe(r)
+        if out in self.seen:
+            self.seen[out] = r if math.isnan(self.seen[out]) else min(self.seen[out], r)
+        return out
+
+    def probe(self, r: float) -> str:
+        """Return the outcome at ``r`` (simulated on the first ask), not recorded in ``seen``."""
+        out = self.outcomes.get(r)
+        if out is None:
+            out = self.outcomes[r] = self._simulate(r)
+        return out
+
+    def _simulate(self, r: float) -> str:
         loop, d = self.loop, self.d
         out, steps = loop.run(r * d)
         self.n_sims += 1
+        self.n_radii += 1
         self.n_steps += steps
         if out == UNDECIDED:  # a recurrent orbit is classified at once, anything else gets a longer run
             out, steps = loop.classify(band=False)
@@ -85,8 +122,6 @@ class _Runs:
             if out == UNDECIDED:
                 out, steps = loop.classify(band=True)
                 self.n_steps += steps
-        if out in self.seen:
-            self.seen[out] = r if math.isnan(self.seen[out]) else min(self.seen[out], r)
         return out
 
 
@@ -109,9 +144,21 @@ def _expand(sim: _Runs, r_start: float, r_cap: float) -> tuple[str, float, float
         return SOLVER_FAILED, r_lo, np.inf, "r_ncr"
 
 
+def _final_status(sim: _Runs, status: str, r_lo: float, upper: str) -> tuple[str, bool]:
+    """Return the ray's status from its final bracket (star-checked if ``ok``), false if the check failed."""
+    if status == OK and (upper == UNDECIDED or r_lo == 0):
+        return UNDECIDED, True
+    if status == OK:
+        status = _star_status(sim, r_lo)
+        return status, status == OK
+    return status, True
+
+
 def _star_status(sim: _Runs, r_lo: float) -> str:
     """Re-simulate :data:`STAR_CHECK` fractions of ``r_lo``: ``ok``, or why the ray is not an interval."""
     for frac in STAR_CHECK:
+        if frac * r_lo not in sim.outcomes:
+            sim.checked.add(frac * r_lo)
         out = sim(frac * r_lo)
         if out != CONVERGED:
             if out in (DIVERGED, BOUNDED):
@@ -120,9 +167,118 @@ def _star_status(sim: _Runs, r_lo: float) -> str:
     return OK
 
 
+class _Known:
+    """What the runs so far imply if the converging radii along the ray form an interval ``[0, r*)``.
+
+    ``lo`` is the largest radius run that converged, ``hi`` the smallest run that did not (diverged, bounded
+    or undecided); a radius ``<= lo`` is then implied to converge and one ``>= hi`` implied not to.
+    """
+
+    def __init__(self):
+        self.lo, self.hi = 0.0, math.inf
+
+    def add(self, r: float, out: str) -> None:
+        if out == CONVERGED:
+            self.lo = max(self.lo, r)
+        elif out in NOT_IN_DOMAIN:
+            self.hi = min(self.hi, r)
+
+    def outcome(self, sim: _Runs, r: float) -> str:
+        """Return the outcome at ``r``: run (or recalled) unless implied by the runs so far."""
+        if r not in sim.outcomes:
+            if r <= self.lo:
+                return CONVERGED
+            if r >= self.hi:
+                return IMPLIED_OUT
+        out = sim(r)
+        self.add(r, out)
+        return out
+
+
+def path_end(r_lo: float, r_hi: float, tol: float, r_b: float) -> tuple[float, float]:
+    """Return the final bracket of a bisection of ``[r_lo, r_hi]`` if exactly the radii ``<= r_b`` converge.
+
+    Computed with the bisection's own arithmetic, so the radii are the ones it would simulate:
+    ``path_end(0, r_ncr, tol, r_ncr)`` is ``(r_ncr (1 - 2^-k), r_ncr)`` with ``2^-k <= tol``.
+    """
+    n = 0
+    while r_hi - r_lo > tol * r_hi:
+        if r_lo == 0 and n >= MAX_HALVINGS:
+            break
+        r = 0.5 * (r_lo + r_hi)
+        n += 1
+        if r <= r_b:
+            r_lo = r
+        else:
+            r_hi = r
+    return r_lo, r_hi
+
+
+def _bisect(sim: _Runs, r_lo: float, r_hi: float, upper: str, tol: float,
+            known: _Known | None) -> tuple[str, float, float, str, bool]:
+    """Bisect ``[r_lo, r_hi]``; with ``known`` the radii it implies are not simulated.
+
+    Returns ``(status, r_lo, r_hi, upper, consistent)``.  The final ends are always simulated: ``consistent``
+    is false when one of them contradicts what was implied (the ray is then not an interval).
+    """
+    status, n = OK, 0
+    outcome = sim if known is None else (lambda r: known.outcome(sim, r))
+    # invariant: r_lo converged (or is 0), r_hi not seen to converge or is r_ncr, r_lo < r_hi
+    while r_hi - r_lo > tol * r_hi:
+        if r_lo == 0 and n >= MAX_HALVINGS:
+            break
+        r = 0.5 * (r_lo + r_hi)
+        out = outcome(r)
+        n += 1
+        if out == CONVERGED:
+            r_lo = r
+        elif out in NOT_IN_DOMAIN or out == IMPLIED_OUT:
+            r_hi, upper = r, out
+        else:
+            status = SOLVER_FAILED
+            break
+    if known is None:
+        return status, r_lo, r_hi, upper, True
+    if upper == IMPLIED_OUT:
+        upper = sim(r_hi)
+        if upper not in NOT_IN_DOMAIN:
+            return status, r_lo, r_hi, upper, False
+    if r_lo > 0 and sim(r_lo) != CONVERGED:
+        return status, r_lo, r_hi, upper, False
+    return status, r_lo, r_hi, upper, True
+
+
+def _probe(sim: _Runs, known: _Known, r_ncr: float, tol: float, r_guess: float | None) -> None:
+    """Run the ends of the bracket a bisection ends on if the boundary is at ``r_guess`` (or at r_ncr).
+
+    The bisection of ``[0, r_ncr]`` that never sees a divergence ends on ``[r_ncr (1 - 2^-k), r_ncr]``: one
+    run there settles most rays.  A guess below that (the previous sweep point's radius) runs the two ends of
+    its final bracket; when both fit, no radius of the bisection needs a simulation.
+    """
+    top, _ = path_end(0.0, r_ncr, tol, r_ncr)
+    if r_guess is not None and math.isfinite(r_guess) and 0 < r_guess < top:
+        a, c = path_end(0.0, r_ncr, tol, r_guess)
+        out = sim.probe(a) if a > 0 else CONVERGED
+        known.add(a, out)
+        if out != CONVERGED:
+            return
+        out = sim.probe(c)
+        known.add(c, out)
+        if out != CONVERGED:
+            return
+    if top > 0:
+        known.add(top, sim.probe(top))
+
+
 def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float = 1e6,
-               r_start: float = 1.0) -> RayResult:
+               r_start: float = 1.0, r_guess: float | None = None) -> RayResult:
     """Largest ``r`` with ``x0 = r d`` converging, bracketed to ``r_hi - r_lo <= tol r_hi``.
+
+    The result is the bracket a plain bisection of ``[0, r_ncr]`` ends on (module docstring), found with
+    fewer runs: the radius where a bisection that never sees a divergence ends is run first (and, with
+    ``r_guess``, the ends of the bracket the guess would give); then the bisection runs only the radii those
+    runs do not imply, assuming the converging radii form an interval.  The final ``r_lo`` and ``r_hi`` are
+    always simulated; if either contradicts the assumption, the plain bisection is run (reusing the runs).
 
     Parameters
     ----------
@@ -130,9 +286,10 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
     tol : relative bracket width
     r_cap : doubling cap when the NCR gives no bound along ``d`` (status ``capped`` when reached)
     r_start : first radius of the doubling
+    r_guess : a radius near the boundary, optional (the same ray at a neighbouring sweep point); it changes
+        only the number of runs, not the bracket
     """
     t0 = time.perf_counter()
-    n_bisect = 0
     status = OK
     r_ncr = loop.ncr.radius(d)
     no_domain = getattr(loop, "status", None)  # no terminal set for this loop (doa.loop.belief): nothing certain
@@ -141,25 +298,21 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
         return RayResult(0.0, r_hi, r_ncr, no_domain, 0, 0, 0, time.perf_counter() - t0)
     sim = _Runs(loop, d)
     r_lo, r_hi, upper = 0.0, r_ncr, "r_ncr"
+    known = _Known()
     if not np.isfinite(r_ncr):  # no anti-stable mode excited: expand by doubling
         status, r_lo, r_hi, upper = _expand(sim, r_start, r_cap)
-    # invariant: r_lo converged (or is 0), r_hi not seen to converge or is r_ncr, r_lo < r_hi
-    while status == OK and r_hi - r_lo > tol * r_hi:
-        if r_lo == 0 and n_bisect >= MAX_HALVINGS:
-            break
-        r = 0.5 * (r_lo + r_hi)
-        out = sim(r)
-        n_bisect += 1
-        if out == CONVERGED:
-            r_lo = r
-        elif out in NOT_IN_DOMAIN:
-            r_hi, upper = r, out
-        else:
-            status = SOLVER_FAILED
-    if status == OK and (upper == UNDECIDED or r_lo == 0):
-        status = UNDECIDED
-    if status == OK and r_lo > 0:
-        status = _star_status(sim, r_lo)
+    n0 = sim.n_radii  # the doubling's runs are not bisection runs
+    if np.isfinite(r_ncr):
+        _probe(sim, known, r_ncr, tol, r_guess)
+    if status == OK:
+        start = (r_lo, r_hi, upper)
+        status, r_lo, r_hi, upper, consistent = _bisect(sim, *start, tol, known)
+        status, star_ok = _final_status(sim, status, r_lo, upper) if consistent else (status, False)
+        if not star_ok:  # not an interval: the plain bisection and its star check, every radius simulated
+            sim.seen = {UNDECIDED: np.nan, BOUNDED: np.nan}
+            status, r_lo, r_hi, upper, _ = _bisect(sim, *start, tol, None)
+            status, _ = _final_status(sim, status, r_lo, upper)
+    n_bisect = sim.n_radii - n0 - len(sim.checked)
     if status == OK and not getattr(loop, "certified", True):
         status = OK_SIMULATED  # convergence seen in simulation only (a solver budget): not certified
     return RayResult(r_lo, r_hi, r_ncr, status, sim.n_sims, sim.n_steps, n_bisect, time.perf_counter() - t0,

@@ -16,7 +16,7 @@ r_ncr          float64   null-controllable-region bound along the ray (inf: mode
 status         string    ok | capped | undecided | not_star_shaped | solver_failed
 n_sims         int32     closed-loop simulations run for this ray
 n_steps        int64     MPC steps (QP solves) over those simulations
-n_bisect       int32     bisection iterations
+n_bisect       int32     radii run to bracket the boundary (the first probe and bisection; not the star check)
 wall_s         float64   wall time of the ray search, seconds
 r_undecided    float64   smallest radius whose run stayed undecided (unclassified), NaN otherwise
 r_bounded      float64   smallest radius whose run was a bounded non-converging orbit, NaN otherwise
