@@ -21,7 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
-from doa.bench.targets import format_targets, fused_step, plain_vs_process, sweep_extrapolation, targets
+from doa.bench.targets import (
+    format_targets,
+    fused_step,
+    plain_vs_process,
+    runs_per_ray,
+    sweep_extrapolation,
+    targets,
+)
 from doa.bench.walls import first_ray, wall_benchmarks
 from doa.controllers import controller_names, make_controller
 from doa.estimator.bisection import search_ray
@@ -262,6 +269,7 @@ def run_bench(short: bool = False, memory_rays: int | None = None, walls: bool =
     if walls:  # whole processes: the 42-ray comparison of the targets (smaller in short mode)
         res["plain_vs_process"] = (plain_vs_process(("stuck",), 2, 1e-2, 1, 200, 1, ("fca",)) if short
                                    else plain_vs_process())
+    res["runs_per_ray"] = runs_per_ray(rays="sphere:8" if short else "sphere:128")
     res["sweep"] = (sweep_extrapolation((0.0,), 2, 64) if short else sweep_extrapolation())
     res["targets"] = targets(res)
     res["machine"]["load_avg_end"] = [round(v, 2) for v in os.getloadavg()]

@@ -193,6 +193,53 @@ def sweep_extrapolation(positions=(-1.0, 0.0, 1.0), rays_per_run: int = 32, tota
             "cores": min(cores, 2), "extrapolated_s": round(total, 1)}
 
 
+def runs_per_ray(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = "sphere:128",
+                 tol: float = 1e-4) -> list[dict]:
+    """Count closed-loop runs per ray of :func:`search_ray` and of a plain bisection of the same rays.
+
+    The plain bisection of ``[0, r_ncr]`` simulates every radius on its way to the final bracket
+    (:func:`~doa.estimator.bisection.path_end` counts them from the bracket, exactly where the converging
+    radii form an interval) and the three star-check radii; a retried undecided run counts twice in both.
+    """
+    from doa.estimator.bisection import STAR_CHECK
+
+    plant = load_plant(plant_name)
+    D = make_rays(rays, plant.C, 0, (0, 1), None).D
+    out = []
+    for c in ("fca", "standard"):
+        loop = ClosedLoop(plant, fault, c)
+        t0 = time.perf_counter()
+        res = [search_ray(loop, d, tol=tol) for d in D]
+        wall = time.perf_counter() - t0
+        plain = []
+        for r in res:
+            if not np.isfinite(r.r_ncr) or r.status not in ("ok", "ok_simulated"):
+                continue
+            retries = r.n_sims - r.n_bisect - len(STAR_CHECK)  # undecided runs retried, the same in both
+            plain.append(_plain_radii(r.r_ncr, tol, r.r_lo) + len(STAR_CHECK) + retries)
+        at_top = sum(r.r_hi == r.r_ncr for r in res)
+        out.append({"plant": plant_name, "fault": fault, "rays": rays, "tol": tol, "controller": c,
+                    "runs_per_ray": round(float(np.mean([r.n_sims for r in res])), 2),
+                    "bisection_runs_per_ray": round(float(np.mean([r.n_bisect for r in res])), 2),
+                    "plain_runs_per_ray": round(float(np.mean(plain)), 2) if plain else None,
+                    "steps_per_ray": round(float(np.mean([r.n_steps for r in res])), 1),
+                    "rays_ending_at_r_ncr": int(at_top), "wall_s": round(wall, 2)})
+    return out
+
+
+def _plain_radii(r_ncr: float, tol: float, r_lo: float) -> int:
+    """Count the radii a plain bisection of ``[0, r_ncr]`` simulates to reach the bracket from ``r_lo``."""
+    lo, hi, n = 0.0, r_ncr, 0
+    while hi - lo > tol * hi:
+        r = 0.5 * (lo + hi)
+        n += 1
+        if r <= r_lo:
+            lo = r
+        else:
+            hi = r
+    return n
+
+
 def _fmt(v, unit: str = "") -> str:
     return "–" if v is None else f"{v}{unit}"
 
@@ -214,10 +261,17 @@ def targets(res: dict) -> list[dict]:
         rows.append({"what": "the fused step itself (mat-vec + min)", "now": now,
                      "target": "~0.1 µs compiled",
                      "met": (max(comp) <= 0.15) if comp else None})
+    for r in res.get("runs_per_ray", []):
+        rows.append({"what": f"runs per ray, {r['plant']} {r['rays']} {r['fault']} at tol {r['tol']:g} "
+                             f"({r['controller']})",
+                     "now": (f"{r['runs_per_ray']} ({r['bisection_runs_per_ray']} to bracket, the rest star "
+                             f"checks and retries; a plain bisection: {r['plain_runs_per_ray']}; "
+                             f"{r['rays_ending_at_r_ncr']} rays end at r_ncr)"),
+                     "target": "≤ 6", "met": r["runs_per_ray"] <= 6})
     for w in res.get("walls", []):
         if "speedup_2_over_1" not in w:
             continue
-        goal = 1.8 if w["what"].startswith("run") else 1.3
+        goal = wall_goal(w["what"])
         now = f"{w['speedup_2_over_1']}× ({w['jobs1']['wall_s']} s / {w['jobs2']['wall_s']} s)"
         if "amdahl_bound_2" in w:  # the estimate phase's own speed-up, and the bound the rest sets
             now += (f"; estimate phase {w['phase_speedup_2_over_1']}× ({w['jobs1']['estimate_phase_s']} s / "
@@ -226,11 +280,11 @@ def targets(res: dict) -> list[dict]:
                      "target": f"≥ {goal}×", "met": w["speedup_2_over_1"] >= goal})
     fr = res.get("first_ray")
     if fr and "error" not in fr:
-        rows.append({"what": "fresh process to the default estimate's first ray (--jobs 1)",
-                     "now": (f"{fr['to_first_ray_s']} s (interpreter {fr['interpreter_s']}, CLI "
-                             f"{fr['cli_import_s']}, estimator imports {fr['estimator_import_s']}, resolve "
-                             f"{fr['resolve_s']}; the first ray itself {fr['first_ray_s']} s)"),
-                     "target": "≤ 0.3 s", "met": fr["to_first_ray_s"] <= 0.3})
+        rows.append({"what": "fresh `doa estimate` process to the end of its first ray (--jobs 1)",
+                     "now": (f"{fr['to_first_ray_s']} s (bare interpreter {fr['interpreter_s']}; in the "
+                             f"process: CLI imported at {fr['cli_import_s']}, first ray from "
+                             f"{fr['first_ray_start_s']} to {fr['first_ray_end_s']} s)"),
+                     "target": "≤ 0.5 s", "met": fr["to_first_ray_s"] <= 0.5})
     for r in res.get("plain_vs_process", []):
         what = f"{r['rays']} rays at tol {r['tol']:g}, whole process vs plain loop ({r['controller']})"
         rows.append({"what": what,
@@ -247,6 +301,15 @@ def targets(res: dict) -> list[dict]:
         rows.append({"what": what, "now": f"{sw['extrapolated_s']} s", "target": "< 180 s",
                      "met": sw["extrapolated_s"] < 180})
     return rows
+
+
+def wall_goal(what: str) -> float:
+    """Return the ``--jobs 2`` over ``--jobs 1`` target of a whole-process row (issue 22's table)."""
+    if what.startswith("run"):
+        return 1.5  # jobs/figs10-12.toml, a mid-sized job
+    if "sphere" in what:
+        return 1.8  # search-bound work
+    return 0.95  # the default estimate: two workers never slower
 
 
 def format_targets(rows: list[dict]) -> list[str]:

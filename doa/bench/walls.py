@@ -9,6 +9,7 @@ more workers.  From the ``--jobs 1`` run, :func:`amdahl_bound` gives the best wh
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import subprocess
@@ -103,15 +104,20 @@ def wall_benchmarks(short: bool, memory_rays: int, repeats: int = 1) -> list[dic
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
         job = REPO / "jobs" / ("smoke.toml" if short else "figs10-12.toml")
-        cases = [("estimate mimo2x5 stuck grid:32", ["estimate", "--plant", "mimo2x5", "--fault", "stuck"]),
-                 (f"run jobs/{job.name}", ["run", str(job), "--quiet"])]
-        for label, args in cases:
+        cases = [("estimate mimo2x5 stuck grid:32", ["estimate", "--plant", "mimo2x5", "--fault", "stuck"],
+                  repeats),
+                 (f"run jobs/{job.name}", ["run", str(job), "--quiet"], repeats)]
+        if not short:  # search-bound work: 1024 rays of FCA-MPC (one pair: ~40 s per --jobs 1 run)
+            cases.append(("estimate mimo2x5 stuck sphere:1024 fca",
+                          ["estimate", "--plant", "mimo2x5", "--fault", "stuck", "--controller", "fca",
+                           "--rays", "sphere:1024", "--quiet"], max(1, repeats // 3)))
+        for label, args, reps in cases:
             got: dict[int, list[dict]] = {1: [], 2: []}
-            for k in range(repeats):
+            for k in range(reps):
                 for jobs in (1, 2):
                     out = str(Path(tmp) / f"{len(runs)}-{jobs}-{k}.parquet")
                     got[jobs].append(_run_cli([*args, "--jobs", str(jobs), "--out", out], tmp))
-            row = {"what": label, "repeats": repeats, "jobs1": _median_run(got[1]),
+            row = {"what": label, "repeats": reps, "jobs1": _median_run(got[1]),
                    "jobs2": _median_run(got[2])}
             j1, j2 = row["jobs1"], row["jobs2"]
             if "error" not in j1 and "error" not in j2:
@@ -131,46 +137,68 @@ def wall_benchmarks(short: bool, memory_rays: int, repeats: int = 1) -> list[dic
 
 
 _FIRST_RAY = """
-import json, sys, time
+import importlib.abc, importlib.util, json, os, sys, time
 t0 = time.perf_counter()
-from doa.cli.app import app
-t1 = time.perf_counter()
-from doa.estimator.batch import EstimateConfig, resolve
-from doa.estimator.worker import ray_row
-t2 = time.perf_counter()
-est = resolve(EstimateConfig(plant="mimo2x5", faults=("stuck",), rays="grid:32", jobs=1, out=sys.argv[1]))
-t3 = time.perf_counter()
-ray_row(est, next(est.tasks()))
-t4 = time.perf_counter()
-print(json.dumps({"cli_import_s": t1 - t0, "estimator_import_s": t2 - t1, "resolve_s": t3 - t2,
-                  "first_ray_s": t4 - t3}))
+marks = {}
+
+class Hook(importlib.abc.MetaPathFinder):  # wrap the worker's search_ray once the CLI imports it
+    def find_spec(self, name, path, target=None):
+        if name != "doa.estimator.worker":
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(name)
+        run = spec.loader.exec_module
+        def exec_module(module):
+            run(module)
+            search = module.search_ray
+            def first(*args, **kwargs):
+                marks["first_ray_start_s"] = time.perf_counter() - t0
+                search(*args, **kwargs)
+                marks["first_ray_end_s"] = time.perf_counter() - t0
+                print(json.dumps(marks), flush=True)
+                os._exit(0)
+            module.search_ray = first
+        spec.loader.exec_module = exec_module
+        return spec
+
+sys.meta_path.insert(0, Hook())
+from doa.cli.app import main
+marks["cli_import_s"] = time.perf_counter() - t0
+sys.argv = ["doa", "estimate", "--plant", "mimo2x5", "--fault", "stuck", "--jobs", "1", "--quiet",
+            "--out", sys.argv[1]]
+main()
 """
 
 
-def first_ray(repeats: int = 3) -> dict:
-    """Return the seconds from a fresh interpreter to the default estimate's first ray, by phase.
+def first_ray(repeats: int = 5) -> dict:
+    """Return the seconds from a fresh ``doa estimate`` process (the default estimate) to its first ray.
 
-    Medians of ``repeats`` runs.  Phases: the interpreter itself (``python -c pass``), importing the CLI,
-    importing the estimator (batch, worker), resolving the default configuration (plant, rays, closed
-    loops), and the first ray's search.
+    Each run is a fresh interpreter running the CLI; its ``search_ray`` is wrapped to end the process when
+    the first ray's search returns.  ``to_first_ray_s``: the whole process from its start to then
+    (interpreter start-up included), median of ``repeats``; the process's own marks (CLI imported, first ray
+    started and ended, from its first line) and the bare interpreter (``python -c pass``) beside it, and the
+    heavy modules loaded by then.
     """
-    import json
     import statistics
 
-    rows, bare = [], []
+    rows, bare, walls = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(repeats):
             t0 = time.perf_counter()
             subprocess.run([sys.executable, "-c", "pass"], check=True)
             bare.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
             proc = subprocess.run([sys.executable, "-c", _FIRST_RAY, str(Path(tmp) / f"{k}.parquet")],
-                                  capture_output=True, text=True, env={**os.environ, "PYTHONHASHSEED": "0"})
-            if proc.returncode != 0:
+                                  capture_output=True, text=True, cwd=tmp,
+                                  env={**os.environ, "PYTHONHASHSEED": "0"})
+            walls.append(time.perf_counter() - t0)
+            if proc.returncode != 0 or not proc.stdout.strip():
                 return {"error": proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "failed"}
             rows.append(json.loads(proc.stdout.strip().splitlines()[-1]))
-    out = {"interpreter_s": round(statistics.median(bare), 3)}
+    out = {"interpreter_s": round(statistics.median(bare), 3),
+           "to_first_ray_s": round(statistics.median(walls), 3), "walls_s": [round(w, 3) for w in walls]}
     for key in rows[0]:
         out[key] = round(statistics.median(r[key] for r in rows), 3)
-    out["to_first_ray_s"] = round(out["interpreter_s"] + out["cli_import_s"] + out["estimator_import_s"]
-                                  + out["resolve_s"], 3)
+    out["first_ray_s"] = round(statistics.median(r["first_ray_end_s"] - r["first_ray_start_s"]
+                                                 for r in rows), 3)
     return out

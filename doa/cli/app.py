@@ -189,7 +189,6 @@ def _json_out(data) -> None:
 
 
 def _run_estimate(cfg, figures: Optional[Path], quiet: bool, as_json: bool = False):
-    from doa.cli.plot import estimate_outputs
     from doa.estimator.batch import estimate
 
     cb, work, prog = _progress_runner(quiet)
@@ -199,6 +198,8 @@ def _run_estimate(cfg, figures: Optional[Path], quiet: bool, as_json: bool = Fal
     finally:
         if prog is not None:
             prog.stop()
+    from doa.cli.plot import estimate_outputs  # pandas and matplotlib: after the search, not before it
+
     res = estimate_outputs(df, figures, time.perf_counter() - t0)
     for note in res.notes:
         typer.echo(f"note: {note}", err=True)

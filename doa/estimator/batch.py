@@ -19,11 +19,7 @@ import json
 import os
 import time
 from dataclasses import asdict
-from typing import Callable
-
-import pandas as pd
-import pyarrow as pa
-from joblib import Parallel, delayed, parallel_config
+from typing import TYPE_CHECKING, Callable
 
 from doa._version import __version__
 from doa.core.errors import JobError, ResultsError
@@ -38,15 +34,31 @@ from doa.estimator.config import (
     resolve,
 )
 from doa.estimator.pool import local_backend, pool_started, pool_starting, prestart, wait_warm
-from doa.estimator.store import PartStore, check_output, with_belief_columns
+from doa.estimator.store import PartStore, check_output, stored_keys, with_belief_columns
 from doa.estimator.worker import ray_row
-from doa.results.schema import plant_metadata, read_results, schema
 
-__all__ = ["BELIEF_COLUMNS", "CONTROLLER_CHOICES", "EstimateConfig", "RAY_COST", "ResolvedEstimate",
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = ["BELIEF_COLUMNS",  # noqa: F822  (module __getattr__)
+           "CONTROLLER_CHOICES", "EstimateConfig", "RAY_COST", "ResolvedEstimate",
            "belief_args", "estimate", "prepare", "resolve", "with_belief_columns"]
 
-# after the schema's fixed columns: the fault the controller was designed for and the detection delay
-BELIEF_COLUMNS = {"believed": pa.string(), "detection_delay": pa.int64()}
+
+
+def __getattr__(name: str):
+    """Build ``BELIEF_COLUMNS`` on first use: the columns after the schema's fixed ones.
+
+    They are the fault the controller was designed for and the detection delay.  Built here so that
+    importing the estimator does not import pyarrow (pandas, pyarrow and joblib are imported after the
+    first ray, by the first part file or the pool).
+    """
+    if name == "BELIEF_COLUMNS":
+        import pyarrow as pa
+
+        return {"believed": pa.string(), "detection_delay": pa.int64()}
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 PART_ROWS = 64  # rows per part file (also flushed every PART_SECONDS)
 PART_SECONDS = float(os.environ.get("DOA_FLUSH_SECONDS", "2.0"))  # at most this long between part files
@@ -98,11 +110,11 @@ def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None
         note(text)
     plant = est.plant
     out = config.out_path(plant.name)
-    meta = estimate_metadata(est)
+    meta = lambda: estimate_metadata(est)  # noqa: E731  (pandas-free until the first part file is written)
     with output_lock(out):
         existed = out.exists()
         previous = check_output(out, "estimate", config.force)
-        store = PartStore(est, out, schema(plant.n, plant.k, BELIEF_COLUMNS), meta, note)
+        store = PartStore(est, out, lambda: _schema(plant), meta, note)
         store.clean_temporaries()
         computed = 0
         for attempt in range(PASSES):
@@ -116,6 +128,8 @@ def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None
         else:
             raise ResultsError(f"{out}: rows still missing after {PASSES} passes")
         store.finish(rows)
+    from doa.results.schema import read_results
+
     result = read_results(out)
     result.attrs["path"] = str(out)
     result.attrs["computed"] = computed
@@ -124,8 +138,16 @@ def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None
     return result
 
 
+def _schema(plant):
+    from doa.results.schema import schema
+
+    return schema(plant.n, plant.k, __getattr__("BELIEF_COLUMNS"))
+
+
 def estimate_metadata(est: ResolvedEstimate) -> dict[str, str]:
     """Return the key-value metadata of the results files of ``est`` (see :mod:`doa.results.schema`)."""
+    from doa.results.schema import plant_metadata
+
     return {"kind": "estimate", "version": __version__,
             "config": json.dumps(est.record, sort_keys=True, default=str), "config_hash": est.config_hash,
             "plant_hash": est.plant.content_hash, "seed": est.config.seed, **plant_metadata(est.plant)}
@@ -146,7 +168,7 @@ def _report(est: ResolvedEstimate, controllers, progress, work) -> None:
 def _search(est: ResolvedEstimate, store: PartStore, stored: pd.DataFrame,
             progress: Callable[[int, int], None] | None, work: Callable[[float, float], None] | None) -> int:
     """Search every task not in ``stored``; rows go to part files as they arrive.  Returns the count."""
-    have = set(zip(stored.fault, stored.controller, stored.ray.astype(int), strict=True))
+    have = stored_keys(stored)
     total, n_todo, total_cost = est.n_tasks, est.n_tasks - len(have), _total_cost(est)
     # consecutive rays share the worker's active-set cache: batches of up to 16, at least 4 per worker
     block = max(1, min(16, n_todo // (4 * est.jobs)))
@@ -178,6 +200,8 @@ def _search(est: ResolvedEstimate, store: PartStore, stored: pd.DataFrame,
             for task in here:  # this process searches first: all of a small estimate, or until workers start
                 take(ray_row(est, task))
             if not here.exhausted:
+                from joblib import Parallel, delayed
+
                 with _backend(est):
                     calls = (delayed(ray_row)(est, task) for task in tasks)
                     gen = Parallel(n_jobs=est.jobs, return_as="generator_unordered", batch_size=block)(calls)
@@ -201,7 +225,7 @@ class _Here:
     the search starts here; after :data:`PROBE_S` seconds the seconds per cost unit measured so far
     (:data:`~doa.estimator.config.RAY_COST`) estimate the work left, and only if it is above :data:`POOL_MIN_S` is the
     pool started, this process searching on until its workers are ready.  Otherwise every task is searched
-    here (``exhausted`` is then true).  One job, or the Dask backend: nothing here, everything to the pool.
+    here (``exhausted`` is then true), as with one job.  The Dask backend: nothing here, everything to the pool.
     """
 
     def __init__(self, est: ResolvedEstimate, tasks, todo_cost: float):
@@ -210,7 +234,11 @@ class _Here:
 
     def __iter__(self):
         est = self.est
-        if est.jobs < 2 or est.config.backend != "loky":
+        if est.config.backend != "loky":
+            return
+        if est.jobs < 2:  # one job: every task here, without joblib
+            while (task := self._take()) is not None:
+                yield task
             return
         if POOL_MIN_S > 0 and not pool_started():
             t0, cost = time.perf_counter(), 0.0
@@ -251,6 +279,8 @@ class _DaskContext:
     """Run joblib on a Dask client for the duration of a ``with`` block, then close the client."""
 
     def __init__(self, client):
+        from joblib import parallel_config
+
         self.client = client
         self.cfg = parallel_config(backend="dask")
 

@@ -14,13 +14,32 @@ import os
 import secrets
 import time
 from pathlib import Path
-from typing import Callable
-
-import pandas as pd
+from typing import TYPE_CHECKING, Callable
 
 from doa.core.errors import CorruptResults, JobError, ResultsError
 from doa.estimator.config import ResolvedEstimate
-from doa.results.schema import KEY, file_kind, read_metadata, read_verified, to_table, write_atomic
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+# pandas and pyarrow (doa.results.schema) are imported where rows are read or written: a fresh estimate
+# searches its first rays before it writes a part file, so it does not wait for them
+
+
+class NoRows:
+    """The stored rows when there are none (no file to read): no pandas needed."""
+
+    fault = controller = ray = ()
+
+    def __len__(self) -> int:
+        return 0
+
+
+def stored_keys(rows) -> set[tuple[str, str, int]]:
+    """Return the (fault, controller, ray) keys of stored rows."""
+    if not len(rows):
+        return set()
+    return set(zip(rows.fault, rows.controller, rows.ray.astype(int), strict=True))
 
 
 def with_belief_columns(rows: pd.DataFrame, config) -> pd.DataFrame:
@@ -28,6 +47,8 @@ def with_belief_columns(rows: pd.DataFrame, config) -> pd.DataFrame:
 
     Stored rows share the configuration hash, so they were computed with this configuration's belief.
     """
+    import pandas as pd
+
     if not len(rows):
         return rows
     believed = rows.fault if config.believed is None else pd.Series(config.believed, index=rows.index)
@@ -47,6 +68,8 @@ def check_output(out: Path, kind: str = "estimate", force: bool = False) -> str 
         raise JobError(f"output path {out} is a folder, expected a .parquet file path")
     stored = None
     if out.exists() or out.is_symlink():
+        from doa.results.schema import file_kind, read_metadata
+
         if not out.is_file():
             raise JobError(f"output path {out} is not a regular file; refusing to replace it")
         try:
@@ -72,14 +95,34 @@ def check_output(out: Path, kind: str = "estimate", force: bool = False) -> str 
 
 
 class PartStore:
-    """The part files and final file of one (output, configuration)."""
+    """The part files and final file of one (output, configuration).
 
-    def __init__(self, est: ResolvedEstimate, out: Path, schema, meta: dict, note: Callable[[str], None]):
-        self.est, self.out, self.schema, self.meta, self.note = est, out, schema, meta, note
+    ``schema`` and ``meta`` may be given as functions of no arguments, called when first needed (the first
+    part file written or stored file read), so that the search can start before pandas and pyarrow load.
+    """
+
+    def __init__(self, est: ResolvedEstimate, out: Path, schema, meta: dict | Callable[[], dict],
+                 note: Callable[[str], None]):
+        self.est, self.out, self.note = est, out, note
+        self._schema, self._meta = schema, meta
         self.parts = out.parent / f"{out.name}.parts" / est.config_hash
         self.prefix = f"part-{os.getpid()}-{secrets.token_hex(4)}-"
         self.seq = 0
         self.read: list[Path] = []  # part files whose rows the last load() returned
+
+    @property
+    def schema(self):
+        """The rows' Arrow schema (built on first use)."""
+        if callable(self._schema):
+            self._schema = self._schema()
+        return self._schema
+
+    @property
+    def meta(self) -> dict:
+        """The files' key-value metadata (built on first use)."""
+        if callable(self._meta):
+            self._meta = self._meta()
+        return self._meta
 
     def clean_temporaries(self) -> None:
         """Remove temporaries of killed runs (never renamed, never read)."""
@@ -88,6 +131,10 @@ class PartStore:
 
     def write_part(self, rows: list[dict]) -> None:
         """Write finished rows as one new part file."""
+        import pandas as pd
+
+        from doa.results.schema import to_table, write_atomic
+
         self.parts.mkdir(parents=True, exist_ok=True)
         table = to_table(pd.DataFrame(rows), self.schema, {**self.meta, "part": "1"})
         write_atomic(table, self.parts / f"{self.prefix}{self.seq:05d}.parquet")
@@ -101,6 +148,10 @@ class PartStore:
         self.note(f"{path}: {why}; moved aside to {target}, its rays are searched again")
 
     def _verified(self, path: Path, is_part: bool) -> pd.DataFrame | None:
+        import pandas as pd
+
+        from doa.results.schema import read_verified
+
         try:
             df, attrs = read_verified(path, complete=False)
             if attrs.get("config_hash") != self.est.config_hash:
@@ -118,9 +169,18 @@ class PartStore:
             self.read.append(path)
         return df
 
-    def load(self) -> pd.DataFrame:
-        """Return the verified stored rows of this configuration (final file if its hash matches, parts)."""
+    def load(self) -> pd.DataFrame | NoRows:
+        """Return the verified stored rows of this configuration (final file if its hash matches, parts).
+
+        :class:`NoRows` when there is no file to read.
+        """
         frames, self.read = [], []
+        if not self.out.is_file() and not self.parts.is_dir():
+            return NoRows()
+        import pandas as pd
+
+        from doa.results.schema import KEY, read_metadata
+
         if self.out.is_file():
             try:
                 same = read_metadata(self.out).get("config_hash") == self.est.config_hash
@@ -144,8 +204,10 @@ class PartStore:
 
     def finish(self, rows: pd.DataFrame) -> None:
         """Write the final file (rows checked against the task list) and remove the part files."""
+        from doa.results.schema import to_table, write_atomic
+
         est = self.est
-        keys = set(zip(rows.fault, rows.controller, rows.ray.astype(int), strict=True))
+        keys = stored_keys(rows)
         if len(rows) != est.n_tasks or len(keys) != est.n_tasks:
             raise ResultsError(f"{self.out}: refusing to write a short result: {len(keys)} of {est.n_tasks} "
                                "(fault, controller, ray) rows; rerun the same command to finish")

@@ -44,14 +44,21 @@ def test_targets_compare_each_figure_with_its_target():
                           {"controller": "standard", "us_per_step": 3.0, "rays": "grid:32"}],
            "walls": [{"what": "estimate mimo2x5 stuck grid:32", "speedup_2_over_1": 1.35,
                       "jobs1": {"wall_s": 2.7}, "jobs2": {"wall_s": 2.0}},
-                     {"what": "run jobs/figs10-12.toml", "speedup_2_over_1": 1.5,
-                      "jobs1": {"wall_s": 15.0}, "jobs2": {"wall_s": 10.0}}],
+                     {"what": "run jobs/figs10-12.toml", "speedup_2_over_1": 1.4,
+                      "jobs1": {"wall_s": 14.0}, "jobs2": {"wall_s": 10.0}},
+                     {"what": "estimate mimo2x5 stuck sphere:1024 fca", "speedup_2_over_1": 1.81,
+                      "jobs1": {"wall_s": 18.1}, "jobs2": {"wall_s": 10.0}}],
+           "runs_per_ray": [{"plant": "mimo2x5", "rays": "sphere:128", "fault": "stuck", "tol": 1e-4,
+                             "controller": "fca", "runs_per_ray": 6.5, "bisection_runs_per_ray": 3.5,
+                             "plain_runs_per_ray": 17.1, "rays_ending_at_r_ncr": 79}],
            "ratios": [{"plant": "admire", "controller": "standard", "piqp_over_step": 12.0}],
            "sweep": {"rays": "sphere:4096", "runs": 18, "cores": 2, "extrapolated_s": 200.0}}
     met = {r["what"].split(":")[0].split(" (")[0]: r["met"] for r in targets(res)}
     assert met["MPC steps inside an estimate"] is False  # standard above 1 µs
-    assert met["estimate mimo2x5 stuck grid"] is True  # 1.35 >= 1.3
-    assert met["run jobs/figs10-12.toml"] is False  # 1.5 < 1.8
+    assert met["estimate mimo2x5 stuck grid"] is True  # 1.35 >= 0.95
+    assert met["run jobs/figs10-12.toml"] is False  # 1.4 < 1.5
+    assert met["estimate mimo2x5 stuck sphere"] is True  # 1.81 >= 1.8
+    assert met["runs per ray, mimo2x5 sphere"] is False  # 6.5 > 6
     assert met["ADMIRE standard step vs the straightforward piqp step"] is True
     assert met["stuck sweep at sphere"] is False
     assert "| ✗ |" in "\n".join(format_targets(targets(res)))
@@ -88,9 +95,23 @@ def test_targets_show_the_phase_bound_and_the_first_ray():
                       "jobs1": {"wall_s": 2.9, "estimate_phase_s": 1.2},
                       "jobs2": {"wall_s": 2.6, "estimate_phase_s": 0.7}}],
            "first_ray": {"to_first_ray_s": 0.9, "interpreter_s": 0.04, "cli_import_s": 0.07,
-                         "estimator_import_s": 0.57, "resolve_s": 0.2, "first_ray_s": 0.06}}
+                         "first_ray_start_s": 0.8, "first_ray_end_s": 0.86, "first_ray_s": 0.06}}
     rows = {r["what"]: r for r in targets(res)}
     w = rows["estimate mimo2x5 stuck grid:32: --jobs 2 over --jobs 1 (whole process)"]
-    assert "estimate phase 1.8×" in w["now"] and "bound 1.26×" in w["now"] and w["met"] is False
-    fr = rows["fresh process to the default estimate's first ray (--jobs 1)"]
-    assert fr["met"] is False and fr["now"].startswith("0.9 s")
+    assert "estimate phase 1.8×" in w["now"] and "bound 1.26×" in w["now"]
+    assert w["met"] is True and w["target"] == "≥ 0.95×"  # the default estimate: never slower with two
+    fr = rows["fresh `doa estimate` process to the end of its first ray (--jobs 1)"]
+    assert fr["met"] is False and fr["now"].startswith("0.9 s") and fr["target"] == "≤ 0.5 s"
+
+
+def test_runs_per_ray_counts_the_plain_bisection_exactly():
+    """The plain count from the bracket equals a plain bisection run beside it (rays that are intervals)."""
+    from doa.bench.targets import _plain_radii
+    from doa.estimator.bisection import STAR_CHECK
+    from tests.estimator.test_bisection import _Loop, _plain  # the tests' reference bisection
+
+    for b in (0.3, 2.2, 7.9, 8.0):
+        for tol in (1e-2, 1e-4):
+            loop = _Loop(lambda r, b=b: "converged" if r < b else "diverged", 8.0)
+            lo, hi, *_ = _plain(lambda r, loop=loop: loop.run(np.array([r, 0.0]))[0], 8.0, tol)
+            assert _plain_radii(8.0, tol, lo) + len(STAR_CHECK) == len(loop.radii)
