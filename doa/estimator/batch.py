@@ -73,7 +73,8 @@ prepare = resolve  # the former name
 
 def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None = None,
              notes: Callable[[str], None] | None = None,
-             work: Callable[[float, float], None] | None = None) -> pd.DataFrame:
+             work: Callable[[float, float], None] | None = None,
+             guesses: dict | None = None) -> pd.DataFrame:
     """Run (or resume) an estimate and return its rows, also written to ``config.out``.
 
     Parameters
@@ -86,6 +87,9 @@ def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None
     work : callable ``(done, total)``, optional
         Like ``progress``, in units of CPU cost (:data:`RAY_COST` per controller's ray): a rate and an
         ETA from it account for the controllers' different costs and for the dispatch order (largest first).
+    guesses : dict, optional
+        ``(fault, controller, ray) -> (r_lo, r_ncr)`` of a similar estimate (a sweep's previous point): each
+        ray's search starts from it.  Only the counters (``n_sims``, ``n_steps``, ``n_bisect``) change.
 
     Returns
     -------
@@ -124,7 +128,7 @@ def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None
             if len(rows) == est.n_tasks:
                 break
             out.parent.mkdir(parents=True, exist_ok=True)
-            computed += _search(est, store, rows, progress, work)
+            computed += _search(est, store, rows, progress, work, guesses or {})
         else:
             raise ResultsError(f"{out}: rows still missing after {PASSES} passes")
         store.finish(rows)
@@ -166,13 +170,16 @@ def _report(est: ResolvedEstimate, controllers, progress, work) -> None:
 
 
 def _search(est: ResolvedEstimate, store: PartStore, stored: pd.DataFrame,
-            progress: Callable[[int, int], None] | None, work: Callable[[float, float], None] | None) -> int:
+            progress: Callable[[int, int], None] | None, work: Callable[[float, float], None] | None,
+            guesses: dict) -> int:
     """Search every task not in ``stored``; rows go to part files as they arrive.  Returns the count."""
     have = stored_keys(stored)
     total, n_todo, total_cost = est.n_tasks, est.n_tasks - len(have), _total_cost(est)
     # consecutive rays share the worker's active-set cache: batches of up to 16, at least 4 per worker
     block = max(1, min(16, n_todo // (4 * est.jobs)))
     tasks = est.tasks(skip=have)
+    if guesses:
+        tasks = (t._replace(guess=guesses.get((t.fault, t.controller, t.ray))) for t in tasks)
     buffer: list[dict] = []
     state = {"done": len(have), "flushed": time.monotonic(), "cost": sum(est.cost(c) for _, c, _ in have)}
 

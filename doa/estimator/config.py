@@ -120,13 +120,19 @@ def _integer(v) -> bool:
 
 
 class Task(NamedTuple):
-    """One ray search: which loop, which ray, and its direction (computed where the rays are generated)."""
+    """One ray search: which loop, which ray, and its direction (computed where the rays are generated).
+
+    ``guess``: ``(r_lo, r_ncr)`` of the same ray in a similar estimate (the previous point of a sweep), or
+    None; it changes how many radii the search simulates, not its bracket
+    (:func:`~doa.estimator.bisection.search_ray`).
+    """
 
     fault: str
     controller: str
     ray: int
     d: np.ndarray
     theta: float
+    guess: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True, eq=False)

@@ -9,6 +9,7 @@ in a small per-process cache, and exits when the process that dispatched to it d
 from __future__ import annotations
 
 import json
+import math
 import os
 from collections import OrderedDict
 
@@ -73,6 +74,23 @@ def closed_loop(plant: Plant, fault: str, controller: str, params: dict, max_ste
     return _LOOPS[key]
 
 
+def guess_radius(loop: ClosedLoop, d: np.ndarray, guess: tuple[float, float] | None) -> float | None:
+    """Scale a related search's ``(r_lo, r_ncr)`` to this loop's NCR bound along ``d`` (the same fraction).
+
+    The fraction of the NCR bound carries over better than the radius: a ray that ended at the bound of
+    the previous sweep point is guessed at this point's bound (measured on the stuck-position sweep).
+    """
+    if guess is None:
+        return None
+    r_lo, r_ncr_then = guess
+    r_ncr = loop.ncr.radius(d)
+    if not (r_lo > 0 and math.isfinite(r_lo)):
+        return None
+    if math.isfinite(r_ncr) and math.isfinite(r_ncr_then) and r_ncr_then > 0:
+        return r_lo * r_ncr / r_ncr_then
+    return r_lo
+
+
 def ray_row(est, task) -> dict:  # (doa.estimator.config.ResolvedEstimate, doa.estimator.config.Task): no import, no cycle
     """Search one ray and return its row (the unit of work a worker does)."""
     if os.getpid() != est.parent_pid:
@@ -81,7 +99,7 @@ def ray_row(est, task) -> dict:  # (doa.estimator.config.ResolvedEstimate, doa.e
     loop = closed_loop(plant, task.fault, task.controller, est.params_for(task.controller), cfg.max_steps,
                        believed=cfg.believed, detection_delay=cfg.detection_delay, rates=cfg.rates)
     d = task.d
-    res = search_ray(loop, d, tol=cfg.tol, r_cap=cfg.r_cap)
+    res = search_ray(loop, d, tol=cfg.tol, r_cap=cfg.r_cap, r_guess=guess_radius(loop, d, task.guess))
     x = res.r_lo * d
     y = plant.C @ x
     yncr = plant.C @ (res.r_ncr * d) if np.isfinite(res.r_ncr) else np.full(plant.k, np.nan)

@@ -171,6 +171,7 @@ def run_sweep(sweep: Sweep, on_run: Callable[[int, int, Run, dict], None] | None
     runs = plan(sweep)
     out = Path(base.out) if base.out else base.default_out()
     frames, infeasible, done_hashes, computed = [], [], {}, 0
+    previous: dict[str, dict] = {}  # controller -> previous point's (fault, controller, ray) -> (r_lo, r_ncr)
     for k, run in enumerate(runs):
         point = sweep.points[run.point]
         # believed and detection_delay are columns of every row already (the estimate writes them)
@@ -190,7 +191,12 @@ def run_sweep(sweep: Sweep, on_run: Callable[[int, int, Run, dict], None] | None
                 if progress:
                     progress(done, total)
 
-            df = estimate(run.config, progress=track)
+            # each ray's search starts from the same ray at the previous point (only the run counts change)
+            df = estimate(run.config, progress=track, guesses=previous.get(run.controller))
+            ok = df[df.status.isin(("ok", "ok_simulated")) & (df.r_lo > 0)]
+            keys = zip(ok.fault, ok.controller, ok.ray.astype(int), strict=True)
+            radii = zip(ok.r_lo.astype(float), ok.r_ncr.astype(float), strict=True)
+            previous[run.controller] = dict(zip(keys, radii, strict=True))
             info = {"computed": seen[0][1] - seen[0][0], "rows": len(df), "wall_s": time.perf_counter() - t0}
             computed += info["computed"]
             done_hashes[run.config.out] = df.attrs["config_hash"]

@@ -211,3 +211,23 @@ def _classified(loop, x0):
         if out == UNDECIDED:
             out, _ = loop.classify(band=True)
     return out
+
+
+def test_an_estimate_started_from_guesses_has_the_same_rows(tmp_path):
+    """Start ``estimate(guesses=...)`` from its own radii (what a sweep passes from its previous point).
+
+    The brackets and statuses are the plain estimate's; two bisection runs a ray.
+    """
+    from doa.estimator.batch import EstimateConfig, estimate
+
+    cfg = EstimateConfig(plant="mimo2x5", faults=("stuck",), rays="sphere:8", jobs=1,
+                         out=str(tmp_path / "a.parquet"))
+    a = estimate(cfg)
+    keys = zip(a.fault, a.controller, a.ray.astype(int), strict=True)
+    guesses = dict(zip(keys, zip(a.r_lo, a.r_ncr, strict=True), strict=True))
+    b = estimate(EstimateConfig(**{**cfg.__dict__, "out": str(tmp_path / "b.parquet")}), guesses=guesses)
+    cols = ["fault", "controller", "ray", "r_lo", "r_hi", "r_ncr", "status", "r_undecided", "r_bounded"]
+    assert b[cols].equals(a[cols])
+    finite = np.isfinite(a.r_ncr.to_numpy())  # (rays without an NCR bound double first: no guess used)
+    assert finite.any() and (b.n_bisect.to_numpy()[finite] <= 2).all()
+    assert b.n_sims.sum() < a.n_sims.sum()

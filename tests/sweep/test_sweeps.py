@@ -204,8 +204,10 @@ def test_sweep_job_reports_through_its_callback_and_prints_nothing(tmp_path, sca
 # ------------------------------------------------------------------ what the controller knows, budgets, gains
 
 WEAK = '[faults.weak]\ndescription = "actuator 2 at half effectiveness"\neffectiveness = [1.0, 0.5, 1.0]\n'
-ROW = ["fault", "controller", "ray", "r_lo", "r_hi", "r_ncr", "status", "n_sims", "n_steps", "n_bisect",
+# a sweep point's searches start from the previous point's radii: the same brackets, other run counters
+ROW = ["fault", "controller", "ray", "r_lo", "r_hi", "r_ncr", "status", "r_undecided", "r_bounded",
        "believed", "detection_delay"]
+COUNTERS = ["n_sims", "n_steps", "n_bisect"]
 
 
 @pytest.fixture
@@ -249,6 +251,8 @@ def test_each_sweep_point_equals_a_plain_estimate_with_its_settings(knowing):
             (df.max_iter == "exact", plain("x", faults=("weak",)))]
     for mask, ref in same:
         assert mask.sum() == 4 and _rows(df[mask]).equals(_rows(ref))
+    first = df[same[0][0]].reset_index(drop=True)  # no previous point: the plain estimate's searches
+    assert first[COUNTERS].equals(same[0][1][COUNTERS].reset_index(drop=True))
     assert (df[df.max_iter == "4"].status == "ok_simulated").all()  # budgeted: verdicts by simulation
     assert (df[df.believed == "none"].believed == "none").all() and df.detection_delay.dtype == np.int64
     # the settings matter here (else the comparison above could not fail)
