@@ -61,7 +61,8 @@ def rate_weight(plant: Plant, fault: Fault, W_p=None) -> np.ndarray:
     return np.diag(1.0 / fault.rate)
 
 
-@register("unconstrained")
+@register("unconstrained", label="unconstrained MPC + QP", color="tab:green",
+          sweep={"N": int, "Q_scale": float, "R_scale": float})
 class UnconstrainedMPC:
     """Unconstrained MPC in the virtual-control space plus an optimisation allocator.
 
@@ -151,7 +152,7 @@ class UnconstrainedMPC:
         return self._free
 
 
-@register("dynamic-fca")
+@register("dynamic-fca", label="dynamic FCA-MPC", sweep={"N": int, "W_p": "json"})
 class DynamicFCAMPC:
     """Dynamic FCA-MPC (eq. 24-26) with the feasible region rebuilt every sample.
 

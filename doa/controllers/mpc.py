@@ -116,7 +116,9 @@ class MPCController:
         return G @ self.qp.Kz, lo - off, hi - off
 
 
-@register("fca")
+# ray_cost: relative CPU of a ray (mimo2x5 stuck grid:32, one process: standard 0.67 s, fca 0.26 s)
+@register("fca", label="FCA-MPC", color="tab:blue", ray_cost=1.0,
+          sweep={"N": int, "Q_scale": float, "R_scale": float, "W_p": "json", "max_iter": str})
 class FCAMPC(MPCController):
     """FCA-MPC: constrained MPC in the virtual-control space plus the pseudo-inverse allocator.
 
@@ -199,7 +201,8 @@ class FCAMPC(MPCController):
         return -self.region.support(-c), self.region.support(c)
 
 
-@register("standard")
+@register("standard", label="standard MPC", color="tab:red", ray_cost=2.6,
+          sweep={"N": int, "Q_scale": float, "R_scale": float, "target": str, "max_iter": str})
 class StandardMPC(MPCController):
     """Standard MPC over the healthy actuators with box constraints.
 

@@ -6,15 +6,20 @@
   that law holds (``free_region``).  A class says it offers them with ``estimable = True``; an instance whose
   parameters take that away (e.g. a rate-dependent allocator) sets ``estimable = False`` and
   ``not_estimable_reason``.
-* The registry: :func:`register` (class decorator), :func:`controller_names`, :func:`estimable_controllers`,
-  :func:`controller_class`, :func:`controller_params`, :func:`make_controller`, and
-  :func:`resolve_controllers` (``--controller`` / ``controllers = [...]`` names with the aliases ``all`` and
-  ``both``).
+* The registry: :func:`register` (class decorator) records what a controller is, beside its class: its
+  label and colour in figures and tables, the relative CPU cost of one of its rays (the dispatch order and
+  the progress ETA) and the parameters a ``[sweep]`` may vary (:class:`ControllerInfo`).  The lookups:
+  :func:`controller_names`, :func:`estimable_controllers`, :func:`controller_class`, :func:`controller_info`,
+  :func:`controller_params`, :func:`make_controller`, :func:`resolve_controllers` (``--controller`` /
+  ``controllers = [...]`` names with the aliases ``all`` and ``both``), and the live read-only tables
+  :data:`LABELS`, :data:`COLORS`, :data:`RAY_COST` (name -> that field of every registered controller).
 """
 
 from __future__ import annotations
 
 import inspect
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, ClassVar, Iterable, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
@@ -80,18 +85,70 @@ def is_estimable(ctl) -> bool:
     return isinstance(ctl, Estimable) and getattr(ctl, "estimable", False) is True
 
 
+SWEEP_TYPES = (int, float, str, "json")  # a sweepable parameter's values: their results column's type
+
+
+@dataclass(frozen=True)
+class ControllerInfo:
+    """What the package knows of a registered controller besides its class (given to :func:`register`).
+
+    label : its name in figures, legends and tables; color : its matplotlib colour in figures (None: the
+    figure picks a spare one); ray_cost : the CPU cost of one of its rays relative to an FCA-MPC ray (the
+    estimator dispatches the costliest rays first and weighs the progress ETA by it); sweep : the parameters
+    a ``[sweep]`` may vary for it, each with the type of its results column (:data:`SWEEP_TYPES`: ``int``,
+    ``float``, ``str``, or ``"json"`` for a list or matrix stored as JSON text).
+    """
+
+    name: str
+    cls: type
+    label: str
+    color: str | None = None
+    ray_cost: float = 1.0
+    sweep: Mapping[str, object] = field(default_factory=dict)
+
+
 _REGISTRY: dict[str, type] = {}
+_INFO: dict[str, ControllerInfo] = {}
 
 
-def register(name: str):
-    """Class decorator registering a controller class under ``name``."""
+def register(name: str, *, label: str | None = None, color: str | None = None, ray_cost: float = 1.0,
+             sweep: Mapping[str, object] | None = None):
+    """Class decorator registering a controller class under ``name`` with what it is (:class:`ControllerInfo`).
+
+    ``label`` defaults to ``name``.  Every ``sweep`` parameter must be a constructor argument of the class
+    (checked here, at import), with one of :data:`SWEEP_TYPES`, the same for every controller that declares
+    it (the results have one column per parameter).
+    """
 
     def deco(cls):
+        sweep_ = dict(sweep or {})
+        accepted = set(inspect.signature(cls.__init__).parameters) - set(NOT_ESTIMATOR_ARGS)
+        for key, kind in sweep_.items():
+            if key not in accepted:
+                raise TypeError(f"register({name!r}): sweep parameter {key!r} is not an argument of "
+                                f"{cls.__name__}")
+            if kind not in SWEEP_TYPES:
+                raise TypeError(f"register({name!r}): sweep parameter {key!r} has type {kind!r}, expected "
+                                "int, float, str or 'json'")
+            other = next((i for i in _INFO.values() if i.name != name and i.sweep.get(key, kind) != kind),
+                         None)
+            if other is not None:
+                raise TypeError(f"register({name!r}): sweep parameter {key!r} is {kind!r} here but "
+                                f"{other.sweep[key]!r} for {other.name!r}")
+        if not (isinstance(ray_cost, (int, float)) and ray_cost > 0):
+            raise TypeError(f"register({name!r}): ray_cost {ray_cost!r}, expected a positive number")
         cls.name = name
         _REGISTRY[name] = cls
+        _INFO[name] = ControllerInfo(name, cls, label or name, color, float(ray_cost), sweep_)
         return cls
 
     return deco
+
+
+def unregister(name: str) -> None:
+    """Remove controller ``name`` from the registry (for a controller registered for a while, e.g. a test)."""
+    _REGISTRY.pop(name, None)
+    _INFO.pop(name, None)
 
 
 def controller_names() -> list[str]:
@@ -104,6 +161,57 @@ def controller_class(name: str) -> type:
     if name not in _REGISTRY:
         raise unknown_name("controller", name, _REGISTRY)
     return _REGISTRY[name]
+
+
+def controller_info(name: str) -> ControllerInfo:
+    """Return what the registry knows of controller ``name`` (an unknown name lists the valid ones)."""
+    controller_class(name)
+    return _INFO[name]
+
+
+class RegistryTable(Mapping):
+    """A live, read-only ``name -> field`` table over the registered controllers (one field of their info).
+
+    Live: a controller registered later is in it.  Controllers whose field is None are left out (e.g. a
+    controller without a colour).
+    """
+
+    def __init__(self, fieldname: str):
+        self.fieldname = fieldname
+
+    def __getitem__(self, name: str):
+        value = getattr(_INFO[name], self.fieldname)  # KeyError for a name that is not registered
+        if value is None:
+            raise KeyError(name)
+        return value
+
+    def __iter__(self) -> Iterator[str]:
+        return iter([n for n in sorted(_INFO) if getattr(_INFO[n], self.fieldname) is not None])
+
+    def __len__(self) -> int:
+        return sum(1 for _ in self)
+
+    def __repr__(self) -> str:
+        return f"RegistryTable({dict(self)!r})"
+
+
+LABELS = RegistryTable("label")  # controller -> its label in figures and tables
+COLORS = RegistryTable("color")  # controller -> its colour in figures
+RAY_COST = RegistryTable("ray_cost")  # controller -> relative CPU cost of one ray (FCA-MPC's is 1)
+
+
+def sweep_params() -> dict[str, tuple[str, ...]]:
+    """Return each sweepable controller parameter with the controllers that declare it (registration order)."""
+    out: dict[str, list[str]] = {}
+    for name in _INFO:
+        for key in _INFO[name].sweep:
+            out.setdefault(key, []).append(name)
+    return {k: tuple(v) for k, v in out.items()}
+
+
+def sweep_type(param: str):
+    """Return the column type (:data:`SWEEP_TYPES`) of a sweepable controller parameter."""
+    return next(i.sweep[param] for i in _INFO.values() if param in i.sweep)
 
 
 def estimable_controllers() -> list[str]:

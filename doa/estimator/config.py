@@ -21,14 +21,13 @@ from typing import Iterator, NamedTuple
 
 import numpy as np
 
-from doa.controllers import check_estimable
+from doa.controllers import RAY_COST, check_estimable
 from doa.core.errors import JobError
 from doa.estimator.pool import cpu_count
 from doa.plant.model import Plant, plant_label
 
 CONTROLLER_CHOICES = ("fca", "standard")
-# relative CPU cost of a ray per controller (mimo2x5 stuck grid:32, one process: standard 0.67 s, fca 0.26 s)
-RAY_COST = {"standard": 2.6, "fca": 1.0}
+# RAY_COST: the relative CPU cost of a ray per controller, as each registers it (doa.controllers.register)
 TOL_MIN = 1e-12  # below this the bracket r_hi - r_lo <= tol r_hi may never close in float64
 MAX_STEPS_MAX = 10**7  # step budget of one run (retried once with 4x)
 R_CAP_MAX = 1e15  # doubling cap of rays with no NCR bound (larger initial states lose every digit)

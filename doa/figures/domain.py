@@ -16,11 +16,14 @@ lie on the straight lines ``(C⁺'w)'y = lo, hi``).  Sphere rays show as point c
 from __future__ import annotations
 
 import math
+from collections import ChainMap
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from doa.controllers import COLORS as CONTROLLER_COLORS
+from doa.controllers import LABELS as CONTROLLER_LABELS
 from doa.core.atomic import save_figure
 from doa.results.metrics import is_grid, plane_outputs, summarize
 from doa.results.tables import write_markdown
@@ -36,13 +39,10 @@ def pyplot():
     return plt
 
 
-COLORS = {"fca": "tab:blue", "standard": "tab:red", "unconstrained": "tab:green", "fca-lq": "tab:purple"}
-LABELS = {
-    "fca": "FCA-MPC",
-    "standard": "standard MPC",
-    "unconstrained": "unconstrained MPC + QP",
-    "fca-lq": "FCA-MPC, R_v = (B R_u⁻¹ Bᵀ)⁻¹",
-}
+# a registered controller's colour and label come from the registry (doa.controllers.register); these are the
+# rows of other names: the report's matched-weight FCA-MPC
+COLORS = ChainMap({"fca-lq": "tab:purple"}, CONTROLLER_COLORS)
+LABELS = ChainMap({"fca-lq": "FCA-MPC, R_v = (B R_u⁻¹ Bᵀ)⁻¹"}, CONTROLLER_LABELS)
 DEGREE_UNITS = {"rad": "deg", "rad/s": "deg/s", "rad/s^2": "deg/s²", "rad/s²": "deg/s²"}
 FRAME_MARGIN = 1.15  # the frame is this multiple of the largest bounded boundary point, per axis
 LEGEND = {"loc": "upper left", "bbox_to_anchor": (1.02, 1.0), "fontsize": 8, "frameon": False}

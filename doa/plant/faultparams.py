@@ -33,7 +33,10 @@ import numpy as np
 from doa.core.errors import JobError
 from doa.plant.model import Fault, Plant
 
-FAULT_PARAMS = ("stuck_actuator", "stuck_position", "limit_scale", "effectiveness_actuator", "effectiveness")
+# each fault parameter and the type of its values (a sweep's results column: doa.sweep.points)
+FAULT_PARAM_TYPES = {"stuck_actuator": int, "stuck_position": float, "limit_scale": float,
+                     "effectiveness_actuator": int, "effectiveness": float}
+FAULT_PARAMS = tuple(FAULT_PARAM_TYPES)
 
 
 def check_fault_params(fault_params: dict, m: int) -> None:

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from doa.controllers import LABELS
 from doa.results.metrics import (
     LEVEL,
     N_BOOT,
@@ -52,7 +53,6 @@ KNOWLEDGE_JOBS = {"delay-sweep": "jobs/delay-sweep.toml",
                   "effectiveness-sweep-admire": "jobs/effectiveness-sweep-admire.toml",
                   "budget-sweep": "jobs/budget-sweep.toml"}
 SAME = 0.02  # relative sizes within 2 % of each other are indistinguishable (grid rays have no interval)
-LABELS = {"fca": "FCA-MPC", "standard": "standard MPC"}
 AXIS_LABELS = {"detection_delay": "detection delay K (samples)", "effectiveness": "effectiveness gain k",
                "max_iter": "QP iterations per sample (max_iter)"}
 RADIAL = ("ok", "capped", "ok_simulated")  # statuses with a radius along the ray (capped: inf)

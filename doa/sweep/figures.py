@@ -16,11 +16,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from doa.controllers import LABELS  # noqa: E402
 from doa.core.atomic import save_figure  # noqa: E402
 from doa.results.metrics import summarize, sweep_params  # noqa: E402
 from doa.results.tables import write_markdown  # noqa: E402
 
-LABELS = {"fca": "FCA-MPC", "standard": "standard MPC"}
 # (column, band columns, title, log scale); a panel is drawn when its column is in the summary
 PANELS = [
     ("vol_over_ncr", ("vol_over_ncr_lo", "vol_over_ncr_hi"), "volume / NCR volume (sphere rays)", True),

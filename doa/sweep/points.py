@@ -1,8 +1,10 @@
 """The parameters a sweep can vary, their validation and the points of a ``[sweep]`` job (:mod:`doa.sweep.sweeps`).
 
-Controller parameters (:data:`CONTROLLER_PARAMS`, with the controllers that take them), fault parameters
+Controller parameters (each controller declares its own when it registers: ``@register(..., sweep=...)``,
+listed by :func:`controller_params` with the controllers that take them), fault parameters
 (:data:`doa.plant.faultparams.FAULT_PARAMS`) and what the controller knows (:data:`BELIEF_PARAMS`, fields of
-:class:`~doa.estimator.batch.EstimateConfig`); :data:`COLUMN_TYPES` is the type of each one's results column.
+:class:`~doa.estimator.batch.EstimateConfig`); :func:`column_types` is the type of each one's results column.
+The lists are read from the registry when asked, so a controller registered later is swept like the others.
 """
 
 from __future__ import annotations
@@ -14,24 +16,41 @@ import math
 import numpy as np
 import pyarrow as pa
 
+from doa.controllers import sweep_params, sweep_type
 from doa.core.errors import JobError
 from doa.estimator.batch import BELIEF_COLUMNS
-from doa.plant.faultparams import FAULT_PARAMS, check_fault_params
+from doa.plant.faultparams import FAULT_PARAM_TYPES, FAULT_PARAMS, check_fault_params
 
-# sweepable controller parameters and the controllers that take them (the README's table); which ones a
-# controller really receives is read from its signature (doa.estimator.worker.params_for)
-BOTH = ("fca", "standard")
-CONTROLLER_PARAMS = {"N": BOTH, "Q_scale": BOTH, "R_scale": BOTH, "W_p": ("fca",), "target": ("standard",),
-                     "max_iter": BOTH}
 BELIEF_PARAMS = ("believed", "detection_delay")  # EstimateConfig fields; the rows carry them as columns
-SWEEP_PARAMS = (*CONTROLLER_PARAMS, *FAULT_PARAMS, *BELIEF_PARAMS)
 EXACT = "exact"  # the max_iter value of exact solves (no budget)
-# max_iter is a string column so that "exact" has a place among the budgets; believed and detection_delay
-# have the types of the results' belief columns (doa.estimator.batch.BELIEF_COLUMNS)
-COLUMN_TYPES = {"N": pa.int64(), "Q_scale": pa.float64(), "R_scale": pa.float64(), "W_p": pa.string(),
-                "target": pa.string(), "max_iter": pa.string(), "stuck_actuator": pa.int64(),
-                "stuck_position": pa.float64(), "limit_scale": pa.float64(),
-                "effectiveness_actuator": pa.int64(), "effectiveness": pa.float64(), **BELIEF_COLUMNS}
+# a column per declared type: max_iter is a str parameter so that "exact" has a place among the budgets,
+# W_p a "json" one (a list or matrix); believed and detection_delay have the types of the results' belief
+# columns (doa.estimator.batch.BELIEF_COLUMNS)
+ARROW_TYPES = {int: pa.int64(), float: pa.float64(), str: pa.string(), "json": pa.string()}
+
+
+def controller_params() -> dict[str, tuple[str, ...]]:
+    """Return each sweepable controller parameter with the controllers that declare it (the README's table)."""
+    return sweep_params()
+
+
+def sweep_param_names() -> tuple[str, ...]:
+    """Return every parameter a sweep can vary: the controllers', the faults', the beliefs'."""
+    return (*sweep_params(), *FAULT_PARAMS, *BELIEF_PARAMS)
+
+
+def column_types() -> dict[str, pa.DataType]:
+    """Return the results column type of every sweep parameter."""
+    return {**{k: ARROW_TYPES[sweep_type(k)] for k in sweep_params()},
+            **{k: ARROW_TYPES[t] for k, t in FAULT_PARAM_TYPES.items()}, **BELIEF_COLUMNS}
+
+
+def column_value(name: str, value):
+    """Return a swept value as its results column holds it (JSON text for a ``"json"`` parameter)."""
+    if value is None or name not in sweep_params():
+        return value
+    kind = sweep_type(name)
+    return json.dumps(value) if kind == "json" else str(value) if kind is str else value
 
 
 def _positive(v) -> bool:
@@ -44,8 +63,9 @@ def _count(v, least: int) -> bool:
 
 def check_value(name: str, value, m: int, fault_names: tuple[str, ...] | None = None) -> None:
     """Validate one swept value (``m`` actuators, the plant's faults) with the bad value in the message."""
-    if name not in SWEEP_PARAMS:
-        raise JobError(f"unknown sweep parameter {name!r}; valid: {', '.join(SWEEP_PARAMS)}")
+    names = sweep_param_names()
+    if name not in names:
+        raise JobError(f"unknown sweep parameter {name!r}; valid: {', '.join(names)}")
     if name == "N" and not _count(value, 1):
         raise JobError(f"sweep parameter N: got {value!r}, expected a positive integer horizon")
     if name == "max_iter" and not (_count(value, 1) or value == EXACT):
@@ -73,6 +93,18 @@ def check_value(name: str, value, m: int, fault_names: tuple[str, ...] | None = 
                            f"or a symmetric positive definite {m}x{m} matrix")
     if name in FAULT_PARAMS:
         check_fault_params({name: value}, m)
+    elif name not in BELIEF_PARAMS and name not in CHECKED:  # declared by a controller: its type only
+        kind = sweep_type(name)
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        ok = {int: number and isinstance(value, int), float: number and math.isfinite(value),
+              str: isinstance(value, str)}.get(kind, True)
+        if not ok:
+            raise JobError(f"sweep parameter {name}: got {value!r}, expected {_WHAT[kind]} (the controller's "
+                           "constructor checks the value further when the sweep is planned)")
+
+
+CHECKED = ("N", "max_iter", "Q_scale", "R_scale", "target", "W_p")  # parameters with their own check above
+_WHAT = {int: "an integer", float: "a finite number", str: "a string"}
 
 
 def expand(grid: dict | None, points: list | None, m: int,
@@ -81,14 +113,14 @@ def expand(grid: dict | None, points: list | None, m: int,
 
     ``m`` is the plant's number of actuators and ``fault_names`` its faults (for ``believed``).
     """
-    valid = ", ".join(SWEEP_PARAMS)
+    valid = ", ".join(sweep_param_names())
     if grid is not None and points is not None:
         raise JobError("a sweep takes either [sweep.grid] (Cartesian product) or points = [...], not both")
     if grid is not None:
         if not isinstance(grid, dict) or not grid:
             raise JobError(f"empty sweep: [sweep.grid] names no parameter; valid: {valid}")
         for name, values in grid.items():
-            if name not in SWEEP_PARAMS:
+            if name not in sweep_param_names():
                 raise JobError(f"unknown sweep parameter {name!r}; valid: {valid}")
             if not isinstance(values, list) or not values:
                 raise JobError(f"empty sweep: parameter {name!r} needs a non-empty list of values, "

@@ -13,7 +13,8 @@ explicit list::
     N = [3, 5, 8, 10, 15, 20]
     # or, instead of [sweep.grid]:  points = [{N = 3, Q_scale = 2.0}, {N = 10}]
 
-Parameters (:data:`SWEEP_PARAMS`): controller parameters ``N``, ``Q_scale``, ``R_scale``, ``max_iter``
+Parameters (:func:`~doa.sweep.points.sweep_param_names`): controller parameters, as each controller registers
+them (:func:`doa.controllers.register`): ``N``, ``Q_scale``, ``R_scale``, ``max_iter``
 (both controllers; ``max_iter`` a solver budget in piqp iterations per sample, or ``"exact"`` for exact
 solves), ``W_p`` (FCA-MPC's allocator weight: m positive diagonal entries, or an m×m matrix) and
 ``target`` (standard MPC's steady-state target, ``steady`` or ``zero``); fault parameters of
@@ -47,6 +48,7 @@ import numpy as np
 import pandas as pd
 
 from doa._version import __version__
+from doa.controllers import controller_info
 from doa.core.errors import FaultError, JobError
 from doa.core.jobfiles import JOB_KINDS, check_sweep_size
 from doa.estimator.batch import BELIEF_COLUMNS, EstimateConfig, belief_args, estimate
@@ -58,12 +60,13 @@ from doa.plant.model import load_plant
 from doa.results.schema import read_results, schema, to_table, write_atomic
 from doa.sweep.points import (  # noqa: F401  (re-exported: the sweep parameters live there)
     BELIEF_PARAMS,
-    COLUMN_TYPES,
-    CONTROLLER_PARAMS,
     EXACT,
-    SWEEP_PARAMS,
     check_value,
+    column_types,
+    column_value,
+    controller_params,
     expand,
+    sweep_param_names,
 )
 
 
@@ -91,7 +94,8 @@ class Run:
 
 def _controller_params(point: dict, base: dict, controller: str) -> dict:
     """Select what ``controller`` accepts of the base parameters and the point (the point wins)."""
-    merged = {**base, **{k: v for k, v in point.items() if k in CONTROLLER_PARAMS}}
+    declared = controller_info(controller).sweep  # what the controller registered as sweepable
+    merged = {**base, **{k: v for k, v in point.items() if k in declared}}
     if merged.get("max_iter") == EXACT:
         del merged["max_iter"]  # exact solves: the parameter left out, as in a plain estimate
     out = params_for(controller, merged)  # from the controller's signature, as a plain estimate does
@@ -140,16 +144,6 @@ def plan(sweep: Sweep) -> list[Run]:
 # -------------------------------------------------------------------------------------------- run
 
 
-def _column_value(name: str, value):
-    if value is None:
-        return None
-    if name == "W_p":
-        return json.dumps(value)
-    if name == "max_iter":
-        return str(value)  # a budget or "exact"
-    return value
-
-
 def run_sweep(sweep: Sweep, on_run: Callable[[int, int, Run, dict], None] | None = None,
               progress: Callable[[int, int], None] | None = None) -> pd.DataFrame:
     """Run (or resume) every point of ``sweep`` and return the merged rows, also written to its ``out``.
@@ -174,7 +168,7 @@ def run_sweep(sweep: Sweep, on_run: Callable[[int, int, Run, dict], None] | None
     for k, run in enumerate(runs):
         point = sweep.points[run.point]
         # believed and detection_delay are columns of every row already (the estimate writes them)
-        cols = {name: _column_value(name, point.get(name)) for name in sweep.names
+        cols = {name: column_value(name, point.get(name)) for name in sweep.names
                 if name not in BELIEF_PARAMS}
         for fault, reason in run.infeasible:
             known = {"believed": run.config.believed or fault, "detection_delay": run.config.detection_delay}
@@ -199,7 +193,7 @@ def run_sweep(sweep: Sweep, on_run: Callable[[int, int, Run, dict], None] | None
         if on_run:
             on_run(k, len(runs), run, info)
     plant = load_plant(base.plant)
-    extra = {**BELIEF_COLUMNS, **{name: COLUMN_TYPES[name] for name in sweep.names}}
+    extra = {**BELIEF_COLUMNS, **{name: column_types()[name] for name in sweep.names}}
     sch = schema(plant.n, plant.k, extra)
     rows = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=sch.names)
     record = {"kind": "sweep", "plant": plant.name, "plant_hash": plant.content_hash,
@@ -303,5 +297,5 @@ def sweep_job(table: dict, path: Path, jobs: int | None = None,
 JOB_KINDS["sweep"] = sweep_job
 
 
-__all__ = ["Sweep", "Run", "SweepOutcome", "SWEEP_PARAMS", "expand", "plan", "run_sweep", "read_sweep",
+__all__ = ["Sweep", "Run", "SweepOutcome", "expand", "plan", "run_sweep", "read_sweep",
            "sweep_from_table", "sweep_job"]

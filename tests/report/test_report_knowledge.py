@@ -8,7 +8,7 @@ import pytest
 from doa.estimator.batch import BELIEF_COLUMNS
 from doa.report.knowledge import knowledge_section, relative_size
 from doa.results.schema import schema, to_table, write_atomic
-from doa.sweep.sweeps import COLUMN_TYPES, read_sweep
+from doa.sweep.sweeps import column_types, read_sweep
 
 
 def write_sweep(path, param, values, radius, rays="grid:8", n=2, extra=None):
@@ -48,7 +48,7 @@ def write_sweep(path, param, values, radius, rays="grid:8", n=2, extra=None):
 
     df = pd.DataFrame(rows)
     names = [param, *(["believed"] if extra else [])]
-    sch = schema(D.shape[1], k, {**BELIEF_COLUMNS, **{c: COLUMN_TYPES[c] for c in names}})
+    sch = schema(D.shape[1], k, {**BELIEF_COLUMNS, **{c: column_types()[c] for c in names}})
     meta = {"config": json.dumps({"rays": rays, "outputs": [0, 1], "tol": 1e-3}), "sweep_params":
             json.dumps(names), "infeasible": "[]", "version": "test"}
     write_atomic(to_table(df, sch, meta), path)

@@ -10,7 +10,7 @@ from doa.cli.app import app
 from doa.core.errors import JobError
 from doa.plant.faultparams import apply_fault_params, derive_fault
 from doa.plant.model import load_plant
-from doa.sweep.sweeps import SWEEP_PARAMS, expand, read_sweep, run_sweep, sweep_from_table
+from doa.sweep.sweeps import expand, read_sweep, run_sweep, sweep_from_table, sweep_param_names
 
 
 def test_cartesian_product_in_the_order_written():
@@ -23,8 +23,8 @@ def test_cartesian_product_in_the_order_written():
 
 
 @pytest.mark.parametrize("grid, points, match", [
-    ({"horizon": [3]}, None, r"unknown sweep parameter 'horizon'; valid: N, Q_scale, R_scale, W_p, target, "
-                             r"max_iter, stuck_actuator, stuck_position, limit_scale, effectiveness_actuator, "
+    ({"horizon": [3]}, None, r"unknown sweep parameter 'horizon'; valid: N, Q_scale, R_scale, W_p, max_iter, "
+                             r"target, stuck_actuator, stuck_position, limit_scale, effectiveness_actuator, "
                              r"effectiveness, believed, detection_delay$"),
     ({}, None, "empty sweep.*valid: N, Q_scale"),
     ({"N": []}, None, "empty sweep: parameter 'N'"),
@@ -161,9 +161,9 @@ def test_cli_run_summarize_and_plot_a_sweep(tmp_path, scalar_plant_file):
 
 
 def test_every_sweep_parameter_has_a_column_type():
-    from doa.sweep.sweeps import COLUMN_TYPES
+    from doa.sweep.sweeps import column_types
 
-    assert set(COLUMN_TYPES) == set(SWEEP_PARAMS)
+    assert set(column_types()) == set(sweep_param_names())
 
 
 def test_plain_estimate_is_summarized_too(tmp_path, scalar_plant_file):
