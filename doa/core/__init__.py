@@ -1,6 +1,7 @@
-"""Foundations every stage stands on: errors, outcome strings, atomic writes, locks, signals, job files.
+"""Foundations every stage stands on: errors, outcome strings, atomic writes, locks, signals, job files and
+the field reader of every table a user writes.
 
-Modules: ``atomic``, ``errors``, ``jobfiles``, ``lazy``, ``locking``, ``outcomes``, ``signals``.  The names
+Modules: ``atomic``, ``errors``, ``fields``, ``jobfiles``, ``lazy``, ``locking``, ``outcomes``, ``signals``.  The names
 below are loaded on first use (importing the package imports none of its modules), so a worker pays only for
 what it asks.
 """
@@ -23,6 +24,8 @@ _EXPORTS = {
     "ResultsError": "errors",
     "ScenarioError": "errors",
     "unknown_name": "errors",
+    "FieldReader": "fields",
+    "check_keys": "fields",
     "JOB_KINDS": "jobfiles",
     "check_sweep_size": "jobfiles",
     "job_path": "jobfiles",

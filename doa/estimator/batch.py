@@ -59,14 +59,14 @@ PASSES = 3  # searches of the missing rays (a part file found corrupt at the mer
 prepare = resolve  # the former name
 
 
-def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None = None,
+def estimate(config: EstimateConfig | ResolvedEstimate, progress: Callable[[int, int], None] | None = None,
              notes: Callable[[str], None] | None = None,
              work: Callable[[float, float], None] | None = None) -> pd.DataFrame:
     """Run (or resume) an estimate and return its rows, also written to ``config.out``.
 
     Parameters
     ----------
-    config : EstimateConfig
+    config : EstimateConfig, or a ResolvedEstimate (resolved once already: a sweep's run)
     progress : callable ``(done, total)``, optional
         Called as ray searches finish (one per fault, controller and ray; stored ones count as done).
     notes : callable ``(text)``, optional
@@ -92,7 +92,8 @@ def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None
     >>> from doa import EstimateConfig, estimate
     >>> df = estimate(EstimateConfig(plant="mimo2x5", faults=("stuck",), rays="grid:8"))  # doctest: +SKIP
     """
-    est = resolve(config)
+    est = config if isinstance(config, ResolvedEstimate) else resolve(config)
+    config = est.config
     note = notes or (lambda text: None)
     for text in est.notes:
         note(text)

@@ -15,7 +15,7 @@ import hashlib
 import json
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Iterator, NamedTuple
 
@@ -138,9 +138,13 @@ class ResolvedEstimate:
     faults: tuple[str, ...]
     record: dict  # what the configuration hash covers (stored as doa.estimator.config)
     config_hash: str
-    jobs: int  # config.jobs, clamped to the CPUs for the local backend
     notes: tuple[str, ...] = ()
     parent_pid: int = field(default_factory=os.getpid)  # the process that dispatches (and writes)
+
+    @property
+    def jobs(self) -> int:
+        """The workers to use: ``config.jobs``, clamped to the CPUs for the local backend by :func:`resolve`."""
+        return self.config.jobs
 
     @property
     def controllers(self) -> tuple[str, ...]:
@@ -201,8 +205,7 @@ def resolve(config: EstimateConfig, plant: Plant | None = None) -> ResolvedEstim
 
     Bad input raises a :class:`~doa.core.errors.DoaError` naming the field; nothing is simulated here.
     """
-    from doa.estimator.rays import ray_source
-    from doa.estimator.worker import check_params, closed_loop, params_for, reserve_loops
+    from doa.estimator.worker import reserve_loops
     from doa.plant.faultparams import apply_fault_params
     from doa.plant.model import resolve_plant
 
@@ -212,10 +215,26 @@ def resolve(config: EstimateConfig, plant: Plant | None = None) -> ResolvedEstim
     faults = config.faults or tuple(plant.faults)
     for f in (*faults, *([config.believed] if config.believed else [])):
         plant.fault(f)
-    rays = ray_source(config.rays, plant.C, config.seed, tuple(config.outputs), config.directions,
-                      config.force)
-    check_params(config.controllers, config.params, plant)
     reserve_loops(len(faults) * len(config.controllers))
+    return resolve_checked(config, plant)
+
+
+def resolve_checked(config: EstimateConfig, plant: Plant, rays=None) -> ResolvedEstimate:
+    """Resolve a configuration already validated, on its plant with ``config.fault_params`` already applied.
+
+    What a sweep does for each of its runs (:func:`doa.sweep.sweeps.plan`): the base configuration is validated
+    once, the plant loaded once and derived once per point, the faults checked once, and ``rays`` (a
+    :class:`~doa.estimator.rays.RaySource`, default: made from the configuration) shared by every run.
+    The closed loops are built here, once, into this process's cache.
+    """
+    from doa.estimator.rays import ray_source
+    from doa.estimator.worker import check_params, closed_loop, params_for
+
+    faults = config.faults or tuple(plant.faults)
+    if rays is None:
+        rays = ray_source(config.rays, plant.C, config.seed, tuple(config.outputs), config.directions,
+                          config.force)
+    check_params(config.controllers, config.params, plant)
     for f in faults:  # a fault that cannot be realised fails here; the loops stay in this process's cache
         for c in config.controllers:
             closed_loop(plant, f, c, params_for(c, config.params), config.max_steps, **belief_args(config))
@@ -229,9 +248,9 @@ def resolve(config: EstimateConfig, plant: Plant | None = None) -> ResolvedEstim
         **belief_args(config, only_set=True),  # in the hash only when set: older hashes stay valid
     }
     digest = hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()[:16]
-    jobs, notes = config.jobs, []
-    if config.backend == "loky" and jobs > cpu_count():
-        jobs = cpu_count()
-        notes.append(f"--jobs {config.jobs} is above the {jobs} CPUs available: using {jobs} workers")
-    return ResolvedEstimate(config, plant, rays, tuple(faults), record, digest, jobs, tuple(notes))
-
+    notes = []
+    if config.backend == "loky" and config.jobs > cpu_count():
+        notes.append(f"--jobs {config.jobs} is above the {cpu_count()} CPUs available: using {cpu_count()} "
+                     "workers")
+        config = replace(config, jobs=cpu_count())  # one value from here on: est.jobs is config.jobs
+    return ResolvedEstimate(config, plant, rays, tuple(faults), record, digest, tuple(notes))

@@ -34,6 +34,7 @@ from pathlib import Path
 
 from doa.controllers import resolve_controllers
 from doa.core.errors import JobError
+from doa.core.fields import FieldReader
 from doa.core.jobfiles import job_path
 from doa.estimator.batch import CONTROLLER_CHOICES, EstimateConfig
 
@@ -42,61 +43,53 @@ ESTIMATE_KEYS = {"plant", "faults", "controllers", "rays", "outputs", "direction
                  "believed", "detection_delay", "rates"}
 
 
-def _typed(p: Path, table: dict, key: str, kind, what: str, default):
-    if key not in table:
-        return default
-    v = table[key]
-    if not isinstance(v, kind) or isinstance(v, bool) and kind is not bool:
-        raise JobError(f"{p}: field 'estimate.{key}': got {v!r}, expected {what}")
-    return v
-
-
 def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, str | None]:
     """Build the :class:`EstimateConfig` of an ``[estimate]`` table (plus its figures folder).
 
     ``overrides`` come from the command line (``jobs``, ``out``, ``backend``, ``scheduler``, ``force``):
-    ``None`` values are ignored; paths among them are taken as given.
+    ``None`` values are ignored; paths among them are taken as given.  Types are checked here, values once,
+    by :func:`doa.estimator.config.resolve` (:meth:`EstimateConfig.validate`).
     """
-    unknown = sorted(set(table) - ESTIMATE_KEYS)
-    if unknown:
-        raise JobError(f"{p}: unknown field(s) {unknown} in [estimate]; "
-                       f"valid: {', '.join(sorted(ESTIMATE_KEYS))}")
-    if "plant" not in table:
-        raise JobError(f"{p}: missing required field 'estimate.plant'")
-    outputs = _typed(p, table, "outputs", list, "two output indices", [0, 1])
+    rd = FieldReader(p, JobError)
+    rd.known(table, ESTIMATE_KEYS, "[estimate]")
+    rd.get(table, "plant", "estimate.")  # required
+
+    def field(key, kind, what, default):
+        return rd.typed(table, key, "estimate.", kind, what, default)
+
+    outputs = field("outputs", list, "two output indices", [0, 1])
     if len(outputs) != 2 or not all(isinstance(i, int) for i in outputs):
         raise JobError(f"{p}: field 'estimate.outputs': got {outputs!r}, expected two output indices")
     kw = dict(
-        plant=_typed(p, table, "plant", str, "a plant name", None),
-        faults=tuple(_typed(p, table, "faults", list, "a list of fault names", [])),
+        plant=field("plant", str, "a plant name", None),
+        faults=tuple(field("faults", list, "a list of fault names", [])),
         controllers=resolve_controllers(
-            _typed(p, table, "controllers", list, "a list of controller names", list(CONTROLLER_CHOICES)),
+            field("controllers", list, "a list of controller names", list(CONTROLLER_CHOICES)),
             f"{p}: field 'estimate.controllers'"),
-        rays=_typed(p, table, "rays", str, "a ray spec grid:K or sphere:K", "grid:32"),
+        rays=field("rays", str, "a ray spec grid:K or sphere:K", "grid:32"),
         outputs=tuple(outputs),
-        directions=_typed(p, table, "directions", str, "a path", None),
-        tol=_typed(p, table, "tol", (int, float), "a relative tolerance in (0, 1)", 1e-3),
-        seed=_typed(p, table, "seed", int, "an integer seed", 0),
-        max_steps=_typed(p, table, "max_steps", int, "a positive integer", 2000),
-        r_cap=_typed(p, table, "r_cap", (int, float), "a positive radius", 1e6),
-        params=_typed(p, table, "params", dict, "a table of controller parameters", {}),
-        jobs=_typed(p, table, "jobs", int, "a positive integer", 2),
-        out=_typed(p, table, "out", str, "a path", None),
-        backend=_typed(p, table, "backend", str, "loky or dask", "loky"),
-        scheduler=_typed(p, table, "scheduler", str, "a scheduler address", None),
-        believed=_typed(p, table, "believed", str, "a fault name of the plant", None),
-        detection_delay=_typed(p, table, "detection_delay", int, "a non-negative number of samples", 0),
-        rates=_typed(p, table, "rates", bool, "true or false", False),
+        directions=field("directions", str, "a path", None),
+        tol=field("tol", (int, float), "a relative tolerance in (0, 1)", 1e-3),
+        seed=field("seed", int, "an integer seed", 0),
+        max_steps=field("max_steps", int, "a positive integer", 2000),
+        r_cap=field("r_cap", (int, float), "a positive radius", 1e6),
+        params=field("params", dict, "a table of controller parameters", {}),
+        jobs=field("jobs", int, "a positive integer", 2),
+        out=field("out", str, "a path", None),
+        backend=field("backend", str, "loky or dask", "loky"),
+        scheduler=field("scheduler", str, "a scheduler address", None),
+        believed=field("believed", str, "a fault name of the plant", None),
+        detection_delay=field("detection_delay", int, "a non-negative number of samples", 0),
+        rates=field("rates", bool, "true or false", False),
     )
     given = {k: v for k, v in overrides.items() if v is not None}
     kw.update(given)
-    EstimateConfig(**kw).validate()
     for key in ("directions", "out"):  # resolved against the job file unless given on the command line
         if kw[key] is not None and key not in given:
             kw[key] = job_path(p, kw[key], f"estimate.{key}")
     if isinstance(kw["plant"], str) and kw["plant"].endswith(".toml") and "plant" not in given:
         kw["plant"] = job_path(p, kw["plant"], "estimate.plant")
-    figures = _typed(p, table, "figures", str, "a folder path", None)
+    figures = field("figures", str, "a folder path", None)
     if figures is not None:
         if "out" in given:  # beside the results file named on the command line
             figures = str(Path(given["out"]).parent)

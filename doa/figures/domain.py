@@ -256,22 +256,25 @@ def figure_stem(results: str | Path) -> str:
     return f"doa-{Path(results).stem}"
 
 
-def write_figures(df: pd.DataFrame, out_dir: str | Path, stem: str | None = None) -> list[Path]:
+def write_figures(df: pd.DataFrame, out_dir: str | Path, stem: str | None = None, plant=None) -> list[Path]:
     """One PNG and one SVG per fault plus ``<stem>-summary.md`` in ``out_dir``; returns the paths.
 
     ``stem`` defaults to :func:`figure_stem` of the results file (``df.attrs['path']``), else to
-    ``doa-<plant>``.  Every file goes through the atomic writer.
+    ``doa-<plant>``; ``plant`` (names and units of the axes) to the plant loaded once by the results' name.
+    Every file goes through the atomic writer.
     """
     from doa.results.projection import projection_areas, slice_areas
 
     out_dir = Path(out_dir)
-    plant = str(df.plant.iloc[0]) if len(df) else "empty"
-    stem = stem or (figure_stem(df.attrs["path"]) if df.attrs.get("path") else f"doa-{plant}")
+    name = str(df.plant.iloc[0]) if len(df) else "empty"
+    stem = stem or (figure_stem(df.attrs["path"]) if df.attrs.get("path") else f"doa-{name}")
+    plant = plant_for(df, plant)
     paths = []
     for fault in df.fault.unique():
         sub = df[df.fault == fault]
         tab = slice_areas(sub) if is_grid(sub) else projection_areas(sub)
-        fig = plot_doa(df, fault, areas={r.controller: r._asdict() for r in tab.itertuples(index=False)})
+        areas = {r.controller: r._asdict() for r in tab.itertuples(index=False)}
+        fig = plot_doa(df, fault, plant=plant, areas=areas)
         for ext in ("png", "svg"):
             paths.append(save_figure(fig, out_dir / f"{stem}-{fault}.{ext}", dpi=130, bbox_inches="tight"))
         pyplot().close(fig)

@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from doa.core.errors import DoaError, FaultError
-from doa.estimator.batch import EstimateConfig, estimate
-from doa.loop.closedloop import ClosedLoop
-from doa.margin.probes import CertifiedProbe, bisect_row, factor2, refusal
+from doa.estimator.batch import EstimateConfig, ResolvedEstimate, estimate
+from doa.estimator.config import resolve_checked
+from doa.estimator.worker import closed_loop
+from doa.margin.probes import NO_BELIEF, CertifiedProbe, bisect_row, factor2, refusal
 from doa.margin.spec import Condition, MarginJob, Scan
 from doa.margin.table import row_template
 from doa.plant.faultparams import apply_fault_params
@@ -30,11 +31,20 @@ def slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9.]+", "-", text).strip("-") or "x"
 
 
-def controller_status(job: MarginJob, cond: Condition, controller: str) -> tuple[str, str | None]:
-    """``("ok", None)`` when the estimator can take this controller under ``cond``, else the reason."""
-    plant = apply_fault_params(job.plant, cond.fault_params, (cond.fault,))
+def condition_plant(job: MarginJob, cond: Condition):
+    """Return the job's plant under ``cond`` (its fault parameters applied to its fault)."""
+    return apply_fault_params(job.plant, cond.fault_params, (cond.fault,))
+
+
+def controller_status(job: MarginJob, cond: Condition, controller: str, plant=None) -> tuple[str, str | None]:
+    """``("ok", None)`` when the estimator can take this controller under ``cond``, else the reason.
+
+    ``plant`` is the job's plant under ``cond`` (default: derived here); the loop built to find out stays in
+    this process's loop cache, where the estimate and the probes of the condition find it.
+    """
+    plant = condition_plant(job, cond) if plant is None else plant
     try:
-        ClosedLoop(plant, cond.fault, controller, {}, job.max_steps)
+        closed_loop(plant, cond.fault, controller, {}, job.max_steps, **NO_BELIEF)
     except FaultError as exc:
         return "infeasible", str(exc)
     except DoaError as exc:  # no fixed admissible set / linear law, or no terminal set at this condition
@@ -54,7 +64,8 @@ def x0_rows(job: MarginJob, scan: Scan, cond: Condition, out: Path) -> list[dict
     d0 = job.x0 / norm
     csv = runs / "x0-direction.csv"
     np.savetxt(csv, d0[None], delimiter=",", fmt="%.17g")
-    status = {c: controller_status(job, cond, c) for c in scan.controllers}
+    plant = condition_plant(job, cond)  # derived once for the condition: the estimates and the probes use it
+    status = {c: controller_status(job, cond, c, plant) for c in scan.controllers}
     ok = tuple(c for c in scan.controllers if status[c][0] == "ok")
     stem = f"{slug(scan.name)}-{slug(cond.label)}"
     base = dict(plant=job.raw["plant"], faults=(cond.fault,), controllers=ok, tol=scan.tol,
@@ -63,8 +74,8 @@ def x0_rows(job: MarginJob, scan: Scan, cond: Condition, out: Path) -> list[dict
     est = None
     if ok:
         t0 = time.perf_counter()
-        est = estimate(EstimateConfig(**base, rays="file", directions=str(csv), jobs=1,
-                                      out=str(runs / f"{stem}-x0.parquet")))
+        est = estimate(_resolved(EstimateConfig(**base, rays="file", directions=str(csv), jobs=1,
+                                                out=str(runs / f"{stem}-x0.parquet")), plant))
         share = (time.perf_counter() - t0) / len(ok)
     for c in scan.controllers:
         if status[c][0] != "ok":
@@ -79,7 +90,7 @@ def x0_rows(job: MarginJob, scan: Scan, cond: Condition, out: Path) -> list[dict
         t0 = time.perf_counter()
         r = est[est.controller == c].iloc[0]
         lo, hi = _scaled(r.r_lo, norm), _scaled(r.r_hi, norm)
-        probe = CertifiedProbe(job, scan, cond, c)
+        probe = CertifiedProbe(job, scan, cond, c, plant)
         row = row_template(scan, job.plant.name, cond.label, c, c, "largest")
         row.update(threshold=lo, lo=lo, hi=hi, status=str(r.status), direction="x0", d=d0.tolist(),
                    decided_by="certified")
@@ -89,18 +100,26 @@ def x0_rows(job: MarginJob, scan: Scan, cond: Condition, out: Path) -> list[dict
                    wall_s=share + time.perf_counter() - t0)
         rows.append(row)
     if ok and scan.rays:
-        rows += _ray_rows(job, scan, cond, base, runs / f"{stem}-{slug(scan.rays)}.parquet", norm)
+        rows += _ray_rows(job, scan, cond, base, plant, runs / f"{stem}-{slug(scan.rays)}.parquet", norm)
     return rows
 
 
-def _ray_rows(job: MarginJob, scan: Scan, cond: Condition, base: dict, path: Path, norm: float) -> list[dict]:
+def _resolved(cfg: EstimateConfig, plant) -> ResolvedEstimate:
+    """Resolve an estimate of a condition on the condition's plant (validated once, loops from the cache)."""
+    cfg.validate()
+    return resolve_checked(cfg, plant)
+
+
+def _ray_rows(job: MarginJob, scan: Scan, cond: Condition, base: dict, plant, path: Path,
+              norm: float) -> list[dict]:
     """Rows along the scan's extra rays; ``fragile`` from the certified bracket (no verdict runs)."""
-    df = estimate(EstimateConfig(**base, rays=scan.rays, seed=scan.seed, outputs=scan.outputs, jobs=job.jobs,
-                                 out=str(path)))
+    df = estimate(_resolved(EstimateConfig(**base, rays=scan.rays, seed=scan.seed, outputs=scan.outputs,
+                                           jobs=job.jobs, out=str(path)), plant))
     if scan.doa_figures:
         from doa.figures.domain import write_figures
 
-        write_figures(df, Path(job.figures) if job.figures else path.parent.parent, stem=f"doa-{path.stem}")
+        write_figures(df, Path(job.figures) if job.figures else path.parent.parent, stem=f"doa-{path.stem}",
+                      plant=job.plant)
     n = job.plant.n
     p = scan.point
     rows = []

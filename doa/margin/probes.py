@@ -34,6 +34,7 @@ import numpy as np
 
 from doa.core.errors import DoaError, FaultError
 from doa.estimator.bisection import RETRY_BUDGET
+from doa.estimator.worker import closed_loop
 from doa.loop.closedloop import CONVERGED, UNDECIDED, ClosedLoop, estimable_controllers
 from doa.margin.spec import Condition, MarginJob, Scan
 from doa.margin.table import row_template
@@ -41,6 +42,7 @@ from doa.plant.faultparams import apply_fault_params
 
 HOLD_RANK = {"stable": 0, "bounded": 1}  # anything else (unstable, not reached, failed, infeasible) ranks 2
 DEFAULT_FALLBACK_RANGE = 16.0  # a simulated x0 scale without a range searches [p/16, 16 p]
+NO_BELIEF = {"believed": None, "detection_delay": 0, "rates": False}  # a fixed fault, known at once
 
 
 @dataclass(frozen=True)
@@ -135,16 +137,19 @@ def fixed_fault_class(plant, fault: str, controller: str, x0: np.ndarray, durati
 class CertifiedProbe:
     """Certified runs from x0 under a fixed condition, one scalar varied (x0 scale or a fault parameter)."""
 
-    def __init__(self, job: MarginJob, scan: Scan, cond: Condition, controller: str):
+    def __init__(self, job: MarginJob, scan: Scan, cond: Condition, controller: str, plant=None):
         self.job, self.scan, self.cond, self.controller = job, scan, cond, controller
         self.deciders: set[str] = set()
         self.cache: dict[float, str] = {}
         self._loops: dict = {}
+        self._plant = plant  # the job's plant under cond, when the caller has derived it (x0 scans)
 
     def _plant_and_x0(self, value: float):
         fp = dict(self.cond.fault_params)
         if self.scan.scalar == "x0_scale":
             x0 = value * self.job.x0
+            if self._plant is not None:
+                return self._plant, x0
         else:
             fp[self.scan.scalar] = self.scan.native(value)
             x0 = self.scan.x0_scale * self.job.x0
@@ -153,8 +158,9 @@ class CertifiedProbe:
     def _loop(self, plant):
         key = plant.content_hash
         if key not in self._loops:
-            try:
-                self._loops[key] = ClosedLoop(plant, self.cond.fault, self.controller, {}, self.job.max_steps)
+            try:  # through this process's loop cache: an x0 scan's loop is the estimate's
+                self._loops[key] = closed_loop(plant, self.cond.fault, self.controller, {}, self.job.max_steps,
+                                               **NO_BELIEF)
             except FaultError:
                 self._loops[key] = "infeasible"
             except DoaError as exc:

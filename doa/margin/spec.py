@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from doa.core.errors import MarginError
+from doa.core.fields import REQUIRED, FieldReader
 from doa.plant.faultparams import FAULT_PARAMS
 from doa.plant.model import Plant, load_plant
 
@@ -124,18 +125,10 @@ class MarginJob:
 
 
 def _get(p: Path, table: dict, key: str, kind, what: str, default, prefix: str):
-    if key not in table:
-        if default is _REQUIRED:
-            raise MarginError(f"{p}: missing required field '{prefix}{key}'")
-        return default
-    v = table[key]
-    kinds = kind if isinstance(kind, tuple) else (kind,)
-    if not isinstance(v, kinds) or (isinstance(v, bool) and bool not in kinds):
-        raise MarginError(f"{p}: field '{prefix}{key}': got {v!r}, expected {what}")
-    return v
+    return FieldReader(p, MarginError).typed(table, key, prefix, kind, what, default)
 
 
-_REQUIRED = object()
+_REQUIRED = REQUIRED
 _NUM = (int, float)
 
 
@@ -154,10 +147,7 @@ def _x0(p: Path, table: dict, plant: Plant) -> np.ndarray:
 def _condition(p: Path, c: dict, plant: Plant, pre: str) -> Condition:
     if not isinstance(c, dict):
         raise MarginError(f"{p}: field '{pre}': got {c!r}, expected a table like {{fault = \"none\"}}")
-    unknown = sorted(set(c) - CONDITION_KEYS)
-    if unknown:
-        raise MarginError(f"{p}: unknown field(s) {unknown} in {pre}; valid: "
-                          f"{', '.join(sorted(CONDITION_KEYS))}")
+    FieldReader(p, MarginError).known(c, CONDITION_KEYS, pre)
     fault = _get(p, c, "fault", str, "a fault name", _REQUIRED, pre + ".")
     plant.fault(fault)
     fp = {k: c[k] for k in FAULT_PARAMS if k in c}
@@ -190,10 +180,7 @@ def parse_scan(p: Path, s: dict, i: int, job: dict, plant: Plant | None) -> Scan
     pre = f"margin.scan[{i}]."
     if not isinstance(s, dict):
         raise MarginError(f"{p}: field 'margin.scan[{i}]': got {s!r}, expected a table")
-    unknown = sorted(set(s) - SCAN_KEYS)
-    if unknown:
-        raise MarginError(f"{p}: unknown field(s) {unknown} in {pre[:-1]}; valid: "
-                          f"{', '.join(sorted(SCAN_KEYS))}")
+    FieldReader(p, MarginError).known(s, SCAN_KEYS, pre[:-1])
     name = _get(p, s, "name", str, "a name", _REQUIRED, pre)
     scalar = _get(p, s, "scalar", str, "a scalar name", _REQUIRED, pre)
     if scalar not in SCALARS:
@@ -326,10 +313,7 @@ def parse_margin_job(table: dict, p: Path) -> MarginJob:
     """Validate a ``[margin]`` table."""
     import json
 
-    unknown = sorted(set(table) - JOB_KEYS)
-    if unknown:
-        raise MarginError(f"{p}: unknown field(s) {unknown} in [margin]; valid: "
-                          f"{', '.join(sorted(JOB_KEYS))}")
+    FieldReader(p, MarginError).known(table, JOB_KEYS, "[margin]")
     name = _get(p, table, "name", str, "a name", _REQUIRED, "margin.")
     plant = x0 = None
     if "plant" in table:

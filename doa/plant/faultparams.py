@@ -104,9 +104,15 @@ def _with_gain(fault: Fault, actuator: int | None, k: float) -> np.ndarray:
 
 def apply_fault_params(plant: Plant, fault_params: dict | None, faults: tuple[str, ...] = ()) -> Plant:
     """Return ``plant`` with the named ``faults`` (default: all) derived by ``fault_params`` (or itself)."""
+    if fault_params:
+        check_fault_params(fault_params, plant.m)
+    return derive_plant(plant, fault_params, faults)
+
+
+def derive_plant(plant: Plant, fault_params: dict | None, faults: tuple[str, ...] = ()) -> Plant:
+    """:func:`apply_fault_params` for parameters already checked (:func:`check_fault_params`: a sweep's points)."""
     if not fault_params:
         return plant
-    check_fault_params(fault_params, plant.m)
     names = faults or tuple(plant.faults)
     for name in names:
         plant.fault(name)

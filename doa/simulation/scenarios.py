@@ -40,6 +40,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from doa.core.errors import ScenarioError
+from doa.core.fields import FieldReader
 from doa.core.jobfiles import read_job
 from doa.plant.model import Plant, load_plant
 from doa.results.schema import write_atomic
@@ -134,12 +135,7 @@ def reference_signal(spec: dict, plant: Plant, steps: int) -> np.ndarray:
 
 
 def _need(p: Path, table: dict, key: str, kind, what: str, prefix: str = "scenario."):
-    if key not in table:
-        raise ScenarioError(f"{p}: missing required field '{prefix}{key}'")
-    v = table[key]
-    if not isinstance(v, kind) or (isinstance(v, bool) and kind is not bool):
-        raise ScenarioError(f"{p}: field '{prefix}{key}': got {v!r}, expected {what}")
-    return v
+    return FieldReader(p, ScenarioError).typed(table, key, prefix, kind, what)
 
 
 SCENARIO_KEYS = {"name", "plant", "x0", "x0_deg", "duration_s", "enforce_rates", "out", "events", "reference",
@@ -148,10 +144,7 @@ SCENARIO_KEYS = {"name", "plant", "x0", "x0_deg", "duration_s", "enforce_rates",
 
 def parse_scenario(table: dict, p: Path) -> Scenario:
     """Validate a ``[scenario]`` table (every error names the file, the field and the value)."""
-    unknown = sorted(set(table) - SCENARIO_KEYS)
-    if unknown:
-        raise ScenarioError(f"{p}: unknown field(s) {unknown} in [scenario]; "
-                            f"valid: {', '.join(sorted(SCENARIO_KEYS))}")
+    FieldReader(p, ScenarioError).known(table, SCENARIO_KEYS, "[scenario]")
     name = _need(p, table, "name", str, "a name")
     plant = load_plant(_need(p, table, "plant", str, "a plant name"))
     if "x0_deg" in table:

@@ -137,10 +137,11 @@ def expand(grid: dict | None, points: list | None, m: int,
         raise JobError(f"empty sweep: give [sweep.grid] or points = [...]; valid parameters: {valid}")
     for p in pts:
         for name, value in p.items():
-            check_value(name, value, m, fault_names)
+            if name not in FAULT_PARAMS:
+                check_value(name, value, m, fault_names)
         fp = {k: v for k, v in p.items() if k in FAULT_PARAMS}
         if fp:
-            check_fault_params(fp, m)  # the combination (effectiveness_actuator needs effectiveness)
+            check_fault_params(fp, m)  # once per point: each value and the combination
     keys = [json.dumps(p, sort_keys=True) for p in pts]
     if len(set(keys)) != len(keys):
         dup = next(k for k in keys if keys.count(k) > 1)

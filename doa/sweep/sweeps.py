@@ -40,7 +40,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -50,13 +50,14 @@ import pandas as pd
 from doa._version import __version__
 from doa.controllers import controller_info
 from doa.core.errors import FaultError, JobError
+from doa.core.fields import FieldReader
 from doa.core.jobfiles import JOB_KINDS, check_sweep_size
-from doa.estimator.batch import BELIEF_COLUMNS, EstimateConfig, belief_args, estimate
+from doa.estimator.batch import BELIEF_COLUMNS, EstimateConfig, ResolvedEstimate, belief_args, estimate
+from doa.estimator.config import resolve_checked
 from doa.estimator.jobs import ESTIMATE_KEYS, estimate_config
-from doa.estimator.worker import params_for
-from doa.loop.closedloop import ClosedLoop
-from doa.plant.faultparams import FAULT_PARAMS, apply_fault_params
-from doa.plant.model import load_plant
+from doa.estimator.worker import closed_loop, params_for, reserve_loops
+from doa.plant.faultparams import FAULT_PARAMS, derive_plant
+from doa.plant.model import Plant, resolve_plant
 from doa.results.schema import read_results, schema, to_table, write_atomic
 from doa.sweep.points import (  # noqa: F401  (re-exported: the sweep parameters live there)
     BELIEF_PARAMS,
@@ -72,21 +73,37 @@ from doa.sweep.points import (  # noqa: F401  (re-exported: the sweep parameters
 
 @dataclass(frozen=True)
 class Sweep:
-    """A base estimate and the points of the sweep (dicts of parameter values, in the order given)."""
+    """A base estimate and the points of the sweep (dicts of parameter values, in the order given).
+
+    The base configuration is validated here, once (every run's configuration is derived from it).
+    ``plant`` is the base plant when the caller has it loaded already (else it is loaded once, by name).
+    """
 
     base: EstimateConfig
     names: tuple[str, ...]
     points: tuple[dict, ...]
+    plant: Plant | None = field(default=None, compare=False)
+
+    def __post_init__(self):
+        self.base.validate()
+
+    def load_plant(self) -> Plant:
+        """Return the base plant: the one given, else loaded (name, file or Plant) — call it once."""
+        return self.plant if self.plant is not None else resolve_plant(self.base.plant)
 
 
 @dataclass(frozen=True)
 class Run:
-    """One (point, controller) estimate; ``faults`` are the feasible ones, ``infeasible`` the others."""
+    """One (point, controller) estimate; ``faults`` are the feasible ones, ``infeasible`` the others.
+
+    ``resolved`` is the run resolved once, at planning (None when no fault is feasible: nothing to run).
+    """
 
     point: int
     controller: str
     config: EstimateConfig
     infeasible: tuple[tuple[str, str], ...]  # (fault, reason)
+    resolved: ResolvedEstimate | None = field(default=None, compare=False)
 
 
 # ------------------------------------------------------------------------------------------ points
@@ -104,21 +121,29 @@ def _controller_params(point: dict, base: dict, controller: str) -> dict:
     return out
 
 
-def plan(sweep: Sweep) -> list[Run]:
-    """Every (point, controller) estimate of ``sweep``, with its infeasible faults found up front.
+def plan(sweep: Sweep, plant: Plant | None = None) -> list[Run]:
+    """Every (point, controller) estimate of ``sweep``, resolved once, with its infeasible faults found up front.
 
-    Bad parameter values raise here, before anything is simulated.
+    Bad parameter values raise here, before anything is simulated.  Resolved once: the base plant loaded once
+    (or ``plant``, loaded by the caller), each point's faults derived and checked once, the rays made once,
+    each (point, controller, fault) closed loop built once, into this process's loop cache, which holds every
+    loop of a sweep of up to :data:`doa.estimator.worker.MAX_LOOPS_DISPATCHER` loops (a larger sweep builds a
+    run's evicted loops again when it runs: at ~0.2 MB each, they are not all kept).
     """
+    from doa.estimator.rays import ray_source
+
     base = sweep.base
-    plant0 = load_plant(base.plant)
+    plant0 = plant if plant is not None else sweep.load_plant()
     faults = base.faults or tuple(plant0.faults)
-    for f in faults:
+    for f in (*faults, *([base.believed] if base.believed else [])):
         plant0.fault(f)
+    rays = ray_source(base.rays, plant0.C, base.seed, tuple(base.outputs), base.directions, base.force)
+    reserve_loops(len(sweep.points) * len(base.controllers) * len(faults))
     out = Path(base.out) if base.out else base.default_out()
     runs = []
     for i, point in enumerate(sweep.points):
         fp = {k: v for k, v in point.items() if k in FAULT_PARAMS}
-        plant = apply_fault_params(plant0, fp, faults)
+        plant = derive_plant(plant0, fp, faults)  # the values were checked by expand (doa.sweep.points)
         belief = {k: v for k, v in point.items() if k in BELIEF_PARAMS}
         for c in base.controllers:
             params = _controller_params(point, base.params, c)
@@ -126,7 +151,7 @@ def plan(sweep: Sweep) -> list[Run]:
             feasible, bad = [], []
             for f in faults:
                 try:
-                    ClosedLoop(plant, f, c, params, base.max_steps, **belief_args(cfg))
+                    closed_loop(plant, f, c, params, base.max_steps, **belief_args(cfg))
                     feasible.append(f)
                 except FaultError as exc:
                     bad.append((f, str(exc)))
@@ -137,7 +162,8 @@ def plan(sweep: Sweep) -> list[Run]:
             digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
             cfg = replace(cfg, faults=tuple(feasible),
                           out=str(out.parent / f"{out.name}.runs" / f"{c}-{digest}.parquet"))
-            runs.append(Run(i, c, cfg, tuple(bad)))
+            resolved = resolve_checked(cfg, plant, rays) if feasible else None
+            runs.append(Run(i, c, resolved.config if resolved else cfg, tuple(bad), resolved))
     return runs
 
 
@@ -162,7 +188,8 @@ def run_sweep(sweep: Sweep, on_run: Callable[[int, int, Run, dict], None] | None
         ``computed`` (rays searched in this call) and ``infeasible`` (list of dicts).
     """
     base = sweep.base
-    runs = plan(sweep)
+    plant = sweep.load_plant()
+    runs = plan(sweep, plant)
     out = Path(base.out) if base.out else base.default_out()
     frames, infeasible, done_hashes, computed = [], [], {}, 0
     for k, run in enumerate(runs):
@@ -175,7 +202,7 @@ def run_sweep(sweep: Sweep, on_run: Callable[[int, int, Run, dict], None] | None
             infeasible.append({**cols, **{k: known[k] for k in sweep.names if k in BELIEF_PARAMS},
                                "fault": fault, "controller": run.controller, "reason": reason})
         info = {"computed": 0, "rows": 0, "wall_s": 0.0}
-        if run.config.faults:
+        if run.resolved is not None:
             seen = []
             t0 = time.perf_counter()
 
@@ -184,7 +211,7 @@ def run_sweep(sweep: Sweep, on_run: Callable[[int, int, Run, dict], None] | None
                 if progress:
                     progress(done, total)
 
-            df = estimate(run.config, progress=track)
+            df = estimate(run.resolved, progress=track)
             info = {"computed": seen[0][1] - seen[0][0], "rows": len(df), "wall_s": time.perf_counter() - t0}
             computed += info["computed"]
             done_hashes[run.config.out] = df.attrs["config_hash"]
@@ -192,7 +219,6 @@ def run_sweep(sweep: Sweep, on_run: Callable[[int, int, Run, dict], None] | None
             frames.append(df.assign(**cols))
         if on_run:
             on_run(k, len(runs), run, info)
-    plant = load_plant(base.plant)
     extra = {**BELIEF_COLUMNS, **{name: column_types()[name] for name in sweep.names}}
     sch = schema(plant.n, plant.k, extra)
     rows = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=sch.names)
@@ -231,21 +257,18 @@ def read_sweep(path: str | Path) -> pd.DataFrame:
 def sweep_from_table(table: dict, p: Path, **overrides) -> tuple[Sweep, str | None]:
     """Build a :class:`Sweep` from a ``[sweep]`` table (errors name the file and field)."""
     rest = {k: v for k, v in table.items() if k not in ("grid", "points")}
-    unknown = sorted(set(rest) - ESTIMATE_KEYS)
-    if unknown:
-        raise JobError(f"{p}: unknown field(s) {unknown} in [sweep]; valid: "
-                       f"{', '.join(sorted(ESTIMATE_KEYS | {'grid', 'points'}))}")
+    FieldReader(p, JobError).known(table, ESTIMATE_KEYS | {"grid", "points"}, "[sweep]")
     try:
         base, figures = estimate_config(rest, p, **overrides)
     except JobError as exc:  # same keys as [estimate]: name the table this job uses
         raise JobError(str(exc).replace("[estimate]", "[sweep]").replace("'estimate.", "'sweep.")) from None
-    plant = load_plant(base.plant)
+    plant = resolve_plant(base.plant)
     try:
         check_sweep_size(table.get("grid"), table.get("points"), base.force)
         names, points = expand(table.get("grid"), table.get("points"), plant.m, tuple(plant.faults))
     except JobError as exc:
         raise JobError(f"{p}: {exc}") from None
-    return Sweep(base, names, points), figures
+    return Sweep(base, names, points, plant), figures
 
 
 @dataclass(frozen=True)
