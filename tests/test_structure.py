@@ -164,7 +164,6 @@ def test_the_layer_check_can_fail(tmp_path, monkeypatch):
     assert _layer_violations(_modules()) == ["doa.core.a -> doa.plant.b", "doa.sweep.c -> doa.margin.d"]
 
 
-@pytest.mark.xfail(strict=True, reason="issue 19 item 6: tests for the remaining modules are being written")
 def test_every_module_is_imported_by_a_test():
     """Each module of the package appears in some test's imports (directly, by its dotted name)."""
     tests = Path(__file__).resolve().parent
