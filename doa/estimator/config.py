@@ -32,6 +32,7 @@ TOL_MIN = 1e-12  # below this the bracket r_hi - r_lo <= tol r_hi may never clos
 MAX_STEPS_MAX = 10**7  # step budget of one run (retried once with 4x)
 R_CAP_MAX = 1e15  # doubling cap of rays with no NCR bound (larger initial states lose every digit)
 SEED_MAX = 2**63 - 1
+PATH_FIELDS = ("plant", "directions", "out")  # EstimateConfig fields that validate() does not read
 
 
 @dataclass(frozen=True)
@@ -65,7 +66,27 @@ class EstimateConfig:
     force: bool = False
 
     def validate(self) -> None:
-        """Check the options once, up front, with the bad value in the message."""
+        """Check the options once, up front, with the bad value in the message (again: a no-op)."""
+        if self.__dict__.get("_validated"):
+            return
+        self.check()
+        object.__setattr__(self, "_validated", True)  # not a field: a replaced copy is checked again
+
+    def with_paths(self, **paths) -> EstimateConfig:
+        """Return a copy with the path fields (:data:`PATH_FIELDS`) changed, validated if this one was.
+
+        :meth:`validate` never reads the paths, so its verdict carries over (a job file's paths are
+        resolved after its values are checked).
+        """
+        if set(paths) - set(PATH_FIELDS):
+            raise ValueError(f"with_paths: {sorted(set(paths) - set(PATH_FIELDS))} are not path fields")
+        new = replace(self, **paths)
+        if self.__dict__.get("_validated"):
+            object.__setattr__(new, "_validated", True)
+        return new
+
+    def check(self) -> None:
+        """The checks of :meth:`validate` (every call runs them)."""
         if not (_number(self.tol) and TOL_MIN <= self.tol < 1):
             raise JobError(f"tol: got {self.tol!r}, expected a relative tolerance in [{TOL_MIN:g}, 1)")
         if not _integer(self.max_steps) or not 1 <= self.max_steps <= MAX_STEPS_MAX:

@@ -47,8 +47,9 @@ def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, 
     """Build the :class:`EstimateConfig` of an ``[estimate]`` table (plus its figures folder).
 
     ``overrides`` come from the command line (``jobs``, ``out``, ``backend``, ``scheduler``, ``force``):
-    ``None`` values are ignored; paths among them are taken as given.  Types are checked here, values once,
-    by :func:`doa.estimator.config.resolve` (:meth:`EstimateConfig.validate`).
+    ``None`` values are ignored; paths among them are taken as given.  The values are validated here, once
+    (:meth:`EstimateConfig.validate`; the configuration returned carries it, so :func:`~doa.estimator.config.resolve`
+    does not check them again).
     """
     rd = FieldReader(p, JobError)
     rd.known(table, ESTIMATE_KEYS, "[estimate]")
@@ -84,6 +85,8 @@ def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, 
     )
     given = {k: v for k, v in overrides.items() if v is not None}
     kw.update(given)
+    checked = EstimateConfig(**kw)
+    checked.validate()  # values first (a bad option is named before a path is looked at); once: kept below
     for key in ("directions", "out"):  # resolved against the job file unless given on the command line
         if kw[key] is not None and key not in given:
             kw[key] = job_path(p, kw[key], f"estimate.{key}")
@@ -95,5 +98,5 @@ def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, 
             figures = str(Path(given["out"]).parent)
         else:
             figures = job_path(p, figures, "estimate.figures")
-    cfg = EstimateConfig(**kw)
+    cfg = checked.with_paths(**{k: kw[k] for k in ("plant", "directions", "out")})
     return cfg, figures

@@ -19,11 +19,11 @@ X0_DEG = [5.0, 5.0, 20.0, 10.0, 5.0]  # the report's Example 1 start (jobs/examp
 
 def test_a_margin_job_loads_validates_and_builds_each_thing_once(tmp_path, monkeypatch):
     calls: Counter = Counter()
-    real_load, real_validate = model.load_plant, EstimateConfig.validate
+    real_load, real_validate = model.load_plant, EstimateConfig.check
     counted_load = lambda *a, **k: (calls.update(["load"]), real_load(*a, **k))[1]  # noqa: E731
     monkeypatch.setattr(model, "load_plant", counted_load)
     monkeypatch.setattr(spec, "load_plant", counted_load)
-    monkeypatch.setattr(EstimateConfig, "validate",
+    monkeypatch.setattr(EstimateConfig, "check",
                         lambda self: (calls.update(["validate"]), real_validate(self))[1])
     built: Counter = Counter()
 

@@ -36,8 +36,8 @@ def test_a_sweep_loads_checks_and_builds_each_thing_once(tmp_path, scalar_plant_
     _count(monkeypatch, model, "load_plant", calls)
     _count(monkeypatch, points, "check_fault_params", calls)
     _count(monkeypatch, faultparams, "check_fault_params", calls)
-    real_validate = EstimateConfig.validate
-    monkeypatch.setattr(EstimateConfig, "validate",
+    real_validate = EstimateConfig.check
+    monkeypatch.setattr(EstimateConfig, "check",
                         lambda self: (calls.update(["validate"]), real_validate(self))[1])
     built: Counter = Counter()
 
