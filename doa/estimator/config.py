@@ -15,6 +15,7 @@ import hashlib
 import json
 import math
 import os
+import weakref
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Iterator, NamedTuple
@@ -33,6 +34,7 @@ MAX_STEPS_MAX = 10**7  # step budget of one run (retried once with 4x)
 R_CAP_MAX = 1e15  # doubling cap of rays with no NCR bound (larger initial states lose every digit)
 SEED_MAX = 2**63 - 1
 PATH_FIELDS = ("plant", "directions", "out")  # EstimateConfig fields that validate() does not read
+_VALIDATED: weakref.WeakValueDictionary = weakref.WeakValueDictionary()  # id -> a configuration checked
 
 
 @dataclass(frozen=True)
@@ -67,10 +69,10 @@ class EstimateConfig:
 
     def validate(self) -> None:
         """Check the options once, up front, with the bad value in the message (again: a no-op)."""
-        if self.__dict__.get("_validated"):
+        if _VALIDATED.get(id(self)) is self:
             return
         self.check()
-        object.__setattr__(self, "_validated", True)  # not a field: a replaced copy is checked again
+        _VALIDATED[id(self)] = self  # not a field (a replaced copy is checked again), not in __dict__
 
     def with_paths(self, **paths) -> EstimateConfig:
         """Return a copy with the path fields (:data:`PATH_FIELDS`) changed, validated if this one was.
@@ -81,8 +83,8 @@ class EstimateConfig:
         if set(paths) - set(PATH_FIELDS):
             raise ValueError(f"with_paths: {sorted(set(paths) - set(PATH_FIELDS))} are not path fields")
         new = replace(self, **paths)
-        if self.__dict__.get("_validated"):
-            object.__setattr__(new, "_validated", True)
+        if _VALIDATED.get(id(self)) is self:
+            _VALIDATED[id(new)] = new
         return new
 
     def check(self) -> None:
