@@ -4,6 +4,7 @@ terminal output only in the CLI layer, every module imported by a test."""
 from __future__ import annotations
 
 import ast
+import re
 import sys
 from pathlib import Path
 
@@ -164,17 +165,29 @@ def test_the_layer_check_can_fail(tmp_path, monkeypatch):
     assert _layer_violations(_modules()) == ["doa.core.a -> doa.plant.b", "doa.sweep.c -> doa.margin.d"]
 
 
-@pytest.mark.xfail(strict=True, reason="issue 19 item 6: tests for the remaining modules are being written")
+def _test_imports(tests: Path) -> set[str]:
+    """Dotted names the tests import: ``import X``, ``from X import Y`` (X and X.Y), anywhere in a test
+    (functions too), plus modules run in a subprocess (``-m X`` or ``import X`` inside a string)."""
+    names: set[str] = set()
+    for path in tests.rglob("*.py"):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                names.update(a.name for a in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                names.add(node.module)
+                names.update(f"{node.module}.{a.name}" for a in node.names)
+            elif isinstance(node, ast.Constant) and isinstance(node.value, str):
+                names.update(re.findall(r"(?:-m|import)\s+(doa(?:\.\w+)*)", node.value))
+    return names
+
+
+@pytest.mark.xfail(strict=True, reason="issue 19 item 6 open: cli.errors, cli.text, loop.fastloop, plant.from_python, "
+                   "qp.result, results.verify, simulation.figures, sweep.figures are exercised only through other modules")
 def test_every_module_is_imported_by_a_test():
-    """Each module of the package appears in some test's imports (directly, by its dotted name)."""
-    tests = Path(__file__).resolve().parent
-    text = "\n".join(p.read_text() for p in tests.rglob("*.py"))
-    missing = []
-    for name in sorted(_modules()):
-        if name in ("doa", "doa.__main__"):
-            continue
-        pkg, _, leaf = name.rpartition(".")
-        if name not in text and f"from {pkg} import {leaf}" not in text and not (
-                f"from {pkg} import" in text and f" {leaf}" in text.split(f"from {pkg} import", 1)[1][:200]):
-            missing.append(name)
+    """Each module of the package is imported by some test (by its dotted name, or run with ``-m``)."""
+    imported = _test_imports(Path(__file__).resolve().parent)
+    imported |= {m.rpartition(".")[0] for m in imported}  # a package is imported with any of its modules
+    missing = [n for n in sorted(_modules()) if n not in ("doa", "doa.__main__", "doa._version")
+               and n not in imported and not (n.endswith(".__main__") and n.rpartition(".")[0] in imported)]
     assert not missing, f"modules no test imports: {missing}"

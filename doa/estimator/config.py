@@ -15,24 +15,26 @@ import hashlib
 import json
 import math
 import os
-from dataclasses import dataclass, field
+import weakref
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Iterator, NamedTuple
 
 import numpy as np
 
-from doa.controllers import check_estimable
+from doa.controllers import RAY_COST, check_estimable
 from doa.core.errors import JobError
 from doa.estimator.pool import cpu_count
 from doa.plant.model import Plant, plant_label
 
 CONTROLLER_CHOICES = ("fca", "standard")
-# relative CPU cost of a ray per controller (mimo2x5 stuck grid:32, one process: standard 0.67 s, fca 0.26 s)
-RAY_COST = {"standard": 2.6, "fca": 1.0}
+# RAY_COST: the relative CPU cost of a ray per controller, as each registers it (doa.controllers.register)
 TOL_MIN = 1e-12  # below this the bracket r_hi - r_lo <= tol r_hi may never close in float64
 MAX_STEPS_MAX = 10**7  # step budget of one run (retried once with 4x)
 R_CAP_MAX = 1e15  # doubling cap of rays with no NCR bound (larger initial states lose every digit)
 SEED_MAX = 2**63 - 1
+PATH_FIELDS = ("plant", "directions", "out")  # EstimateConfig fields that validate() does not read
+_VALIDATED: weakref.WeakValueDictionary = weakref.WeakValueDictionary()  # id -> a configuration checked
 
 
 @dataclass(frozen=True)
@@ -72,7 +74,27 @@ class EstimateConfig:
                 object.__setattr__(self, name, v.item())
 
     def validate(self) -> None:
-        """Check the options once, up front, with the bad value in the message."""
+        """Check the options once, up front, with the bad value in the message (again: a no-op)."""
+        if _VALIDATED.get(id(self)) is self:
+            return
+        self.check()
+        _VALIDATED[id(self)] = self  # not a field (a replaced copy is checked again), not in __dict__
+
+    def with_paths(self, **paths) -> EstimateConfig:
+        """Return a copy with the path fields (:data:`PATH_FIELDS`) changed, validated if this one was.
+
+        :meth:`validate` never reads the paths, so its verdict carries over (a job file's paths are
+        resolved after its values are checked).
+        """
+        if set(paths) - set(PATH_FIELDS):
+            raise ValueError(f"with_paths: {sorted(set(paths) - set(PATH_FIELDS))} are not path fields")
+        new = replace(self, **paths)
+        if _VALIDATED.get(id(self)) is self:
+            _VALIDATED[id(new)] = new
+        return new
+
+    def check(self) -> None:
+        """The checks of :meth:`validate` (every call runs them)."""
         if not (_number(self.tol) and TOL_MIN <= self.tol < 1):
             raise JobError(f"tol: got {self.tol!r}, expected a relative tolerance in [{TOL_MIN:g}, 1)")
         if not _integer(self.max_steps) or not 1 <= self.max_steps <= MAX_STEPS_MAX:
@@ -157,9 +179,13 @@ class ResolvedEstimate:
     faults: tuple[str, ...]
     record: dict  # what the configuration hash covers (stored as doa.estimator.config)
     config_hash: str
-    jobs: int  # config.jobs, clamped to the CPUs for the local backend
     notes: tuple[str, ...] = ()
     parent_pid: int = field(default_factory=os.getpid)  # the process that dispatches (and writes)
+
+    @property
+    def jobs(self) -> int:
+        """The workers to use: ``config.jobs``, clamped to the CPUs for the local backend by :func:`resolve`."""
+        return self.config.jobs
 
     @property
     def controllers(self) -> tuple[str, ...]:
@@ -253,8 +279,7 @@ def resolve(config: EstimateConfig, plant: Plant | None = None) -> ResolvedEstim
 
     Bad input raises a :class:`~doa.core.errors.DoaError` naming the field; nothing is simulated here.
     """
-    from doa.estimator.rays import ray_source
-    from doa.estimator.worker import check_params, closed_loop, params_for, reserve_loops
+    from doa.estimator.worker import reserve_loops
     from doa.plant.faultparams import apply_fault_params
     from doa.plant.model import resolve_plant
 
@@ -264,10 +289,26 @@ def resolve(config: EstimateConfig, plant: Plant | None = None) -> ResolvedEstim
     faults = config.faults or tuple(plant.faults)
     for f in (*faults, *([config.believed] if config.believed else [])):
         plant.fault(f)
-    rays = ray_source(config.rays, plant.C, config.seed, tuple(config.outputs), config.directions,
-                      config.force)
-    check_params(config.controllers, config.params, plant)
     reserve_loops(len(faults) * len(config.controllers))
+    return resolve_checked(config, plant)
+
+
+def resolve_checked(config: EstimateConfig, plant: Plant, rays=None) -> ResolvedEstimate:
+    """Resolve a configuration already validated, on its plant with ``config.fault_params`` already applied.
+
+    What a sweep does for each of its runs (:func:`doa.sweep.sweeps.plan`): the base configuration is validated
+    once, the plant loaded once and derived once per point, the faults checked once, and ``rays`` (a
+    :class:`~doa.estimator.rays.RaySource`, default: made from the configuration) shared by every run.
+    The closed loops are built here, once, into this process's cache.
+    """
+    from doa.estimator.rays import ray_source
+    from doa.estimator.worker import check_params, closed_loop, params_for
+
+    faults = config.faults or tuple(plant.faults)
+    if rays is None:
+        rays = ray_source(config.rays, plant.C, config.seed, tuple(config.outputs), config.directions,
+                          config.force)
+    check_params(config.controllers, config.params, plant)
     for f in faults:  # a fault that cannot be realised fails here; the loops stay in this process's cache
         for c in config.controllers:
             closed_loop(plant, f, c, params_for(c, config.params), config.max_steps, **belief_args(config))
@@ -281,9 +322,9 @@ def resolve(config: EstimateConfig, plant: Plant | None = None) -> ResolvedEstim
         **belief_args(config, only_set=True),  # in the hash only when set: older hashes stay valid
     }
     digest = hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()[:16]
-    jobs, notes = config.jobs, []
-    if config.backend == "loky" and jobs > cpu_count():
-        jobs = cpu_count()
-        notes.append(f"--jobs {config.jobs} is above the {jobs} CPUs available: using {jobs} workers")
-    return ResolvedEstimate(config, plant, rays, tuple(faults), record, digest, jobs, tuple(notes))
-
+    notes = []
+    if config.backend == "loky" and config.jobs > cpu_count():
+        notes.append(f"--jobs {config.jobs} is above the {cpu_count()} CPUs available: using {cpu_count()} "
+                     "workers")
+        config = replace(config, jobs=cpu_count())  # one value from here on: est.jobs is config.jobs
+    return ResolvedEstimate(config, plant, rays, tuple(faults), record, digest, tuple(notes))

@@ -16,11 +16,14 @@ lie on the straight lines ``(C⁺'w)'y = lo, hi``).  Sphere rays show as point c
 from __future__ import annotations
 
 import math
+from collections import ChainMap
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from doa.controllers import COLORS as CONTROLLER_COLORS
+from doa.controllers import LABELS as CONTROLLER_LABELS
 from doa.core.atomic import save_figure
 from doa.results.metrics import is_grid, plane_outputs, summarize
 from doa.results.tables import write_markdown
@@ -36,13 +39,10 @@ def pyplot():
     return plt
 
 
-COLORS = {"fca": "tab:blue", "standard": "tab:red", "unconstrained": "tab:green", "fca-lq": "tab:purple"}
-LABELS = {
-    "fca": "FCA-MPC",
-    "standard": "standard MPC",
-    "unconstrained": "unconstrained MPC + QP",
-    "fca-lq": "FCA-MPC, R_v = (B R_u⁻¹ Bᵀ)⁻¹",
-}
+# a registered controller's colour and label come from the registry (doa.controllers.register); these are the
+# rows of other names: the report's matched-weight FCA-MPC
+COLORS = ChainMap({"fca-lq": "tab:purple"}, CONTROLLER_COLORS)
+LABELS = ChainMap({"fca-lq": "FCA-MPC, R_v = (B R_u⁻¹ Bᵀ)⁻¹"}, CONTROLLER_LABELS)
 DEGREE_UNITS = {"rad": "deg", "rad/s": "deg/s", "rad/s^2": "deg/s²", "rad/s²": "deg/s²"}
 FRAME_MARGIN = 1.15  # the frame is this multiple of the largest bounded boundary point, per axis
 LEGEND = {"loc": "upper left", "bbox_to_anchor": (1.02, 1.0), "fontsize": 8, "frameon": False}
@@ -256,22 +256,25 @@ def figure_stem(results: str | Path) -> str:
     return f"doa-{Path(results).stem}"
 
 
-def write_figures(df: pd.DataFrame, out_dir: str | Path, stem: str | None = None) -> list[Path]:
+def write_figures(df: pd.DataFrame, out_dir: str | Path, stem: str | None = None, plant=None) -> list[Path]:
     """One PNG and one SVG per fault plus ``<stem>-summary.md`` in ``out_dir``; returns the paths.
 
     ``stem`` defaults to :func:`figure_stem` of the results file (``df.attrs['path']``), else to
-    ``doa-<plant>``.  Every file goes through the atomic writer.
+    ``doa-<plant>``; ``plant`` (names and units of the axes) to the plant loaded once by the results' name.
+    Every file goes through the atomic writer.
     """
     from doa.results.projection import projection_areas, slice_areas
 
     out_dir = Path(out_dir)
-    plant = str(df.plant.iloc[0]) if len(df) else "empty"
-    stem = stem or (figure_stem(df.attrs["path"]) if df.attrs.get("path") else f"doa-{plant}")
+    name = str(df.plant.iloc[0]) if len(df) else "empty"
+    stem = stem or (figure_stem(df.attrs["path"]) if df.attrs.get("path") else f"doa-{name}")
+    plant = plant_for(df, plant)
     paths = []
     for fault in df.fault.unique():
         sub = df[df.fault == fault]
         tab = slice_areas(sub) if is_grid(sub) else projection_areas(sub)
-        fig = plot_doa(df, fault, areas={r.controller: r._asdict() for r in tab.itertuples(index=False)})
+        areas = {r.controller: r._asdict() for r in tab.itertuples(index=False)}
+        fig = plot_doa(df, fault, plant=plant, areas=areas)
         for ext in ("png", "svg"):
             paths.append(save_figure(fig, out_dir / f"{stem}-{fault}.{ext}", dpi=130, bbox_inches="tight"))
         pyplot().close(fig)

@@ -33,7 +33,10 @@ import numpy as np
 from doa.core.errors import JobError
 from doa.plant.model import Fault, Plant
 
-FAULT_PARAMS = ("stuck_actuator", "stuck_position", "limit_scale", "effectiveness_actuator", "effectiveness")
+# each fault parameter and the type of its values (a sweep's results column: doa.sweep.points)
+FAULT_PARAM_TYPES = {"stuck_actuator": int, "stuck_position": float, "limit_scale": float,
+                     "effectiveness_actuator": int, "effectiveness": float}
+FAULT_PARAMS = tuple(FAULT_PARAM_TYPES)
 
 
 def check_fault_params(fault_params: dict, m: int) -> None:
@@ -101,9 +104,15 @@ def _with_gain(fault: Fault, actuator: int | None, k: float) -> np.ndarray:
 
 def apply_fault_params(plant: Plant, fault_params: dict | None, faults: tuple[str, ...] = ()) -> Plant:
     """Return ``plant`` with the named ``faults`` (default: all) derived by ``fault_params`` (or itself)."""
+    if fault_params:
+        check_fault_params(fault_params, plant.m)
+    return derive_plant(plant, fault_params, faults)
+
+
+def derive_plant(plant: Plant, fault_params: dict | None, faults: tuple[str, ...] = ()) -> Plant:
+    """:func:`apply_fault_params` for parameters already checked (:func:`check_fault_params`: a sweep's points)."""
     if not fault_params:
         return plant
-    check_fault_params(fault_params, plant.m)
     names = faults or tuple(plant.faults)
     for name in names:
         plant.fault(name)
