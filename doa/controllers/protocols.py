@@ -177,14 +177,46 @@ def attainable_range(B: np.ndarray, lo: np.ndarray, hi: np.ndarray, base: float,
 
 # ---------------------------------------------------------------------------------- the law near the origin
 
-EQUILIBRIUM_TOL = 1e-10  # |a_cl| up to this is rounding: the origin is the equilibrium, nothing is tightened
-OFFSET_TOL = 1e-6  # largest |x_eq| (inf-norm, state units) of an affine law estimated as convergence to x_eq
+# Both tolerances are relative to the plant's scale (unit-free): an offset is measured by relative_offset, in
+# fractions of the free region's extent along each of its constraints; a push at the origin by relative_push.
+EQUILIBRIUM_TOL = 1e-10  # relative offset up to this is rounding: the origin is the equilibrium
+OFFSET_TOL = 1e-6  # largest relative offset of an affine law's equilibrium estimated as convergence to x_eq
+
+
+def relative_offset(x: np.ndarray, Gx: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+    """``max_i |g_i'x| / min(hi_i, -lo_i)``: how far ``x`` reaches into the free region ``lo <= Gx x <= hi``.
+
+    Unit-free (a change of state units rescales ``Gx`` by the inverse), so a verdict that compares it with a
+    tolerance does not depend on the units a plant is written in.  ``inf`` for a nonzero ``x`` when the
+    region has no rows (nothing to measure it against), 0 for ``x = 0``.
+    """
+    x = np.asarray(x, dtype=float)
+    if not np.any(x):
+        return 0.0
+    if Gx.shape[0] == 0:
+        return np.inf
+    half = np.minimum(np.asarray(hi, float), -np.asarray(lo, float))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return float(np.max(np.abs(Gx @ x) / half))
+
+
+def relative_push(f: np.ndarray, ABv: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+    """``max_i |f_i| / sum_j |ABv_ij| max(|lo_j|, |hi_j|)``: a push ``f`` as a fraction of the largest one.
+
+    Unit-free like :func:`relative_offset`; a state no actuator moves counts any push in it as ``inf``.
+    """
+    f = np.abs(np.asarray(f, dtype=float))
+    scale = np.abs(ABv) @ np.maximum(np.abs(lo), np.abs(hi))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.where(f > 0, f / scale, 0.0)
+    return float(rel.max(initial=0.0))
 
 
 class NearOriginLaw(NamedTuple):
     """``x+ = A_cl x + a_cl`` on ``lo <= Gx x <= hi``, as the terminal certificate uses it.
 
-    ``x_eq`` (n,) is the law's equilibrium (zeros when ``|a_cl| <= EQUILIBRIUM_TOL``); ``Gx``, ``lo``, ``hi``
+    ``x_eq`` (n,) is the law's equilibrium (zeros when its :func:`relative_offset` is at most
+    ``EQUILIBRIUM_TOL``); ``Gx``, ``lo``, ``hi``
     are :meth:`Estimable.free_region` tightened so that the linear roll-out of ``x+ = A_cl x`` inside them
     certifies that the affine loop stays in the free region and converges to ``x_eq``.
     """
@@ -211,11 +243,13 @@ def near_origin_law(ctl: Estimable) -> NearOriginLaw:
     A = ctl.A_cl
     n = A.shape[0]
     a = np.asarray(ctl.a_cl, dtype=float)
-    if np.abs(a).max(initial=0.0) <= EQUILIBRIUM_TOL or np.abs(np.linalg.eigvals(A)).max() >= 1.0:
+    if not np.any(a) or np.abs(np.linalg.eigvals(A)).max() >= 1.0:
+        return NearOriginLaw(A, np.zeros(n), Gx, lo, hi)
+    x_eq = np.linalg.solve(np.eye(n) - A, a)
+    if relative_offset(x_eq, Gx, lo, hi) <= EQUILIBRIUM_TOL:  # rounding: the origin is the equilibrium
         return NearOriginLaw(A, np.zeros(n), Gx, lo, hi)
     from scipy.linalg import solve_discrete_lyapunov
 
-    x_eq = np.linalg.solve(np.eye(n) - A, a)
     P = solve_discrete_lyapunov(A.T, np.eye(n))
     g_norm = np.sqrt(np.einsum("ij,ij->i", Gx, np.linalg.solve(P, Gx.T).T))  # ||g_i||_{P⁻¹}
     delta = np.abs(Gx @ x_eq) + g_norm * np.sqrt(x_eq @ P @ x_eq)

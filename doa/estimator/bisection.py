@@ -7,11 +7,18 @@ until ``r_hi - r_lo <= tol r_hi``, then checks a few radii below ``r_lo``.
 
 A run that ends its budget uncertified is continued and classified (:meth:`ClosedLoop.classify`,
 :mod:`doa.loop.orbits`): a recurrent orbit is ``bounded`` at once; otherwise it is retried with
-``RETRY_BUDGET`` times the budget and classified again, now also accepting a trendless (bounded) orbit.
+``RETRY_BUDGET`` times the budget and classified again, now also accepting a trendless orbit (``bounded_band``).
 ``bounded`` and ``undecided`` runs are not in the domain as far as the search can tell: the bisection
-continues below them, so ``r_lo`` is always the largest radius certified to converge.  The ray is ``ok``
-when the upper end of the final bracket is a certified divergence, a bounded orbit or ``r_ncr``, and
-``undecided`` when it is an unclassified run.
+continues below them, so ``r_lo`` is always the largest radius certified to converge.
+
+Every ray records what decided each end of its bracket (``decided_by``, ``"<lower>/<upper>"``,
+:func:`doa.core.outcomes.decided_by`): the lower end ``terminal_set`` (a certified convergence),
+``simulated`` (convergence seen in simulation only) or ``none`` (``r_lo = 0``); the upper end ``ncr_bound``
+(``r_hi = r_ncr``), ``ncr_exit`` (a run left the NCR), ``cycle_test`` / ``band_test`` (the orbit
+heuristics), ``budget`` (an unclassified run), ``cap`` or ``solver``.  The ray is ``ok`` only when both ends
+are certified (``terminal_set`` / ``ncr_bound`` or ``ncr_exit``), ``orbit_heuristic`` when the upper end is
+an orbit test, ``undecided`` when it is an unclassified run (or nothing converged), ``ok_simulated`` when the
+lower end is a simulation.
 """
 
 from __future__ import annotations
@@ -24,6 +31,18 @@ import numpy as np
 
 from doa.core.outcomes import (  # noqa: F401  (RAY_STATUSES re-exported)
     BOUNDED,
+    BOUNDED_BAND,
+    BY_BAND,
+    BY_BUDGET,
+    BY_CAP,
+    BY_CYCLE,
+    BY_NCR_BOUND,
+    BY_NCR_EXIT,
+    BY_NO_EQUILIBRIUM,
+    BY_NONE,
+    BY_SIMULATED,
+    BY_SOLVER,
+    BY_TERMINAL,
     CAPPED,
     CONVERGED,
     DIVERGED,
@@ -31,6 +50,7 @@ from doa.core.outcomes import (  # noqa: F401  (RAY_STATUSES re-exported)
     NOT_STAR,
     OK,
     OK_SIMULATED,
+    ORBIT_HEURISTIC,
     RAY_STATUSES,
     SOLVER_FAILED,
     UNDECIDED,
@@ -40,7 +60,9 @@ from doa.loop.closedloop import ClosedLoop
 STAR_CHECK = (0.25, 0.5, 0.75)  # fractions of r_lo re-simulated to catch non-star-shaped rays
 RETRY_BUDGET = 4  # an undecided run is retried once with this many times the budget
 MAX_HALVINGS = 60  # bisection steps from r_lo = 0 before the ray is given up as undecided
-NOT_IN_DOMAIN = (DIVERGED, BOUNDED, UNDECIDED)
+NOT_IN_DOMAIN = (DIVERGED, BOUNDED, BOUNDED_BAND, UNDECIDED)
+UPPER_OF = {DIVERGED: BY_NCR_EXIT, BOUNDED: BY_CYCLE, BOUNDED_BAND: BY_BAND, UNDECIDED: BY_BUDGET}
+HEURISTIC_UPPER = (BY_CYCLE, BY_BAND)
 
 
 @dataclass(frozen=True)
@@ -48,6 +70,8 @@ class RayResult:
     """Outcome of one ray search (like scipy's RootResults: bracket, status, counters).
 
     ``r_undecided`` / ``r_bounded``: the smallest radius whose run stayed undecided / was a bounded orbit.
+    ``lower_by`` / ``upper_by``: what decided ``r_lo`` / ``r_hi`` (:data:`doa.core.outcomes.LOWER_BY`,
+    :data:`~doa.core.outcomes.UPPER_BY`); ``decided_by`` joins them as the results column stores it.
     """
 
     r_lo: float
@@ -60,6 +84,13 @@ class RayResult:
     wall_s: float
     r_undecided: float = np.nan
     r_bounded: float = np.nan
+    lower_by: str = BY_NONE
+    upper_by: str = BY_NCR_BOUND
+
+    @property
+    def decided_by(self) -> str:
+        """``"<lower_by>/<upper_by>"``, the results column."""
+        return f"{self.lower_by}/{self.upper_by}"
 
 
 class _Runs:
@@ -85,15 +116,17 @@ class _Runs:
             if out == UNDECIDED:
                 out, steps = loop.classify(band=True)
                 self.n_steps += steps
-        if out in self.seen:
-            self.seen[out] = r if math.isnan(self.seen[out]) else min(self.seen[out], r)
+        seen = BOUNDED if out == BOUNDED_BAND else out
+        if seen in self.seen:
+            self.seen[seen] = r if math.isnan(self.seen[seen]) else min(self.seen[seen], r)
         return out
 
 
 def _expand(sim: _Runs, r_start: float, r_cap: float) -> tuple[str, float, float, str]:
     """Double the radius from ``r_start`` until a run does not converge (no NCR bound along the ray).
 
-    Returns ``(status, r_lo, r_hi, upper)``: ``capped`` once ``r_cap`` converges.
+    Returns ``(status, r_lo, r_hi, upper)`` with ``upper`` what decided ``r_hi``: ``capped`` once ``r_cap``
+    converges.
     """
     r, r_lo = r_start, 0.0
     while True:
@@ -101,12 +134,12 @@ def _expand(sim: _Runs, r_start: float, r_cap: float) -> tuple[str, float, float
         if out == CONVERGED:
             r_lo = r
             if r >= r_cap:
-                return CAPPED, r_lo, np.inf, "r_ncr"
+                return CAPPED, r_lo, np.inf, BY_CAP
             r *= 2
             continue
         if out in NOT_IN_DOMAIN:
-            return OK, r_lo, r, out
-        return SOLVER_FAILED, r_lo, np.inf, "r_ncr"
+            return OK, r_lo, r, UPPER_OF[out]
+        return SOLVER_FAILED, r_lo, np.inf, BY_SOLVER
 
 
 def _star_status(sim: _Runs, r_lo: float) -> str:
@@ -114,7 +147,7 @@ def _star_status(sim: _Runs, r_lo: float) -> str:
     for frac in STAR_CHECK:
         out = sim(frac * r_lo)
         if out != CONVERGED:
-            if out in (DIVERGED, BOUNDED):
+            if out in (DIVERGED, BOUNDED, BOUNDED_BAND):
                 return NOT_STAR
             return UNDECIDED if out == UNDECIDED else SOLVER_FAILED
     return OK
@@ -137,10 +170,11 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
     r_ncr = loop.ncr.radius(d)
     no_domain = getattr(loop, "status", None)  # no terminal set for this loop (doa.loop.belief): nothing certain
     if no_domain is not None:
-        r_hi = 0.0 if no_domain == NO_EQUILIBRIUM else r_ncr  # no_equilibrium: the domain is empty
-        return RayResult(0.0, r_hi, r_ncr, no_domain, 0, 0, 0, time.perf_counter() - t0)
+        empty = no_domain == NO_EQUILIBRIUM  # no_equilibrium: the domain is empty
+        return RayResult(0.0, 0.0 if empty else r_ncr, r_ncr, no_domain, 0, 0, 0, time.perf_counter() - t0,
+                         lower_by=BY_NONE, upper_by=BY_NO_EQUILIBRIUM if empty else BY_NCR_BOUND)
     sim = _Runs(loop, d)
-    r_lo, r_hi, upper = 0.0, r_ncr, "r_ncr"
+    r_lo, r_hi, upper = 0.0, r_ncr, BY_NCR_BOUND
     if not np.isfinite(r_ncr):  # no anti-stable mode excited: expand by doubling
         status, r_lo, r_hi, upper = _expand(sim, r_start, r_cap)
     # invariant: r_lo converged (or is 0), r_hi not seen to converge or is r_ncr, r_lo < r_hi
@@ -153,14 +187,18 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
         if out == CONVERGED:
             r_lo = r
         elif out in NOT_IN_DOMAIN:
-            r_hi, upper = r, out
+            r_hi, upper = r, UPPER_OF[out]
         else:
-            status = SOLVER_FAILED
-    if status == OK and (upper == UNDECIDED or r_lo == 0):
+            status, upper = SOLVER_FAILED, BY_SOLVER
+    certified = getattr(loop, "certified", True)
+    lower = BY_NONE if r_lo == 0 else (BY_TERMINAL if certified else BY_SIMULATED)
+    if status == OK and (upper == BY_BUDGET or r_lo == 0):
         status = UNDECIDED
     if status == OK and r_lo > 0:
         status = _star_status(sim, r_lo)
-    if status == OK and not getattr(loop, "certified", True):
+    if status == OK and not certified:
         status = OK_SIMULATED  # convergence seen in simulation only (a solver budget): not certified
+    elif status == OK and upper in HEURISTIC_UPPER:
+        status = ORBIT_HEURISTIC  # r_hi judged by a tolerance test on a finite window, not certified
     return RayResult(r_lo, r_hi, r_ncr, status, sim.n_sims, sim.n_steps, n_bisect, time.perf_counter() - t0,
-                     sim.seen[UNDECIDED], sim.seen[BOUNDED])
+                     sim.seen[UNDECIDED], sim.seen[BOUNDED], lower, upper)

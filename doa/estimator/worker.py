@@ -88,7 +88,8 @@ def ray_row(est, task) -> dict:  # (doa.estimator.config.ResolvedEstimate, doa.e
     row = {"plant": plant.name, "fault": task.fault, "controller": task.controller, "ray": task.ray,
            "theta": task.theta, "r_lo": res.r_lo, "r_hi": res.r_hi, "r_ncr": res.r_ncr, "status": res.status,
            "n_sims": res.n_sims, "n_steps": res.n_steps, "n_bisect": res.n_bisect, "wall_s": res.wall_s,
-           "r_undecided": res.r_undecided, "r_bounded": res.r_bounded, "believed": cfg.believed or task.fault,
+           "r_undecided": res.r_undecided, "r_bounded": res.r_bounded, "decided_by": res.decided_by,
+           "believed": cfg.believed or task.fault,
            "detection_delay": cfg.detection_delay}
     row.update({f"d_{i}": v for i, v in enumerate(d)})
     row.update({f"x_{i}": v for i, v in enumerate(x)})

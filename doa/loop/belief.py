@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from doa.controllers.protocols import EQUILIBRIUM_TOL, attainable_range
+from doa.controllers.protocols import EQUILIBRIUM_TOL, attainable_range, relative_push
 from doa.core.errors import DoaError
 from doa.core.outcomes import NO_CERTIFICATE, NO_EQUILIBRIUM, SOLVED
 from doa.loop.certificates import TerminalCertificate
@@ -85,7 +85,7 @@ class LoopCertificate:
                 return None, None
             u_cmd0 = mv.u
         f0 = ABv @ np.clip(u_cmd0, plo, phi)
-        if np.abs(f0).max() > EQUILIBRIUM_TOL:
+        if relative_push(f0, ABv, plo, phi) > EQUILIBRIUM_TOL:  # relative to the actuators' authority
             self.status = NO_EQUILIBRIUM
             self.reason = (f"the controller's move at x = 0, applied by the true actuators, pushes the "
                            f"state by {np.abs(f0).max():.3g}: the origin is not an equilibrium of this loop")

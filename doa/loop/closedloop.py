@@ -18,7 +18,7 @@ import numpy as np
 from doa.controllers import estimable_controllers, is_estimable, make_controller
 from doa.controllers.base import CondensedMPC
 from doa.controllers.mpc import MPCController
-from doa.controllers.protocols import OFFSET_TOL, near_origin_law
+from doa.controllers.protocols import OFFSET_TOL, near_origin_law, relative_offset
 from doa.core.errors import ControllerError, DoaError, FaultError
 from doa.core.outcomes import CONVERGED, DIVERGED, SOLVED, UNDECIDED
 from doa.loop.belief import LoopCertificate, true_attainable_range
@@ -90,9 +90,10 @@ class ClosedLoop:
             raise ControllerError(f"controller {controller!r} cannot be used by the estimator: {reason}; "
                                   f"estimable controllers: {', '.join(estimable_controllers())}")
         law = near_origin_law(self.ctl)  # x+ = A_cl x + a_cl near the origin, settling at law.x_eq
-        if self.knows and np.abs(law.x_eq).max() > OFFSET_TOL:
-            # the loop settles at an offset: nothing reaches the origin (an offset below OFFSET_TOL, e.g. the
-            # 1/gamma residual of the qp allocator, counts as convergence to x_eq, certified by law's region)
+        if self.knows and relative_offset(law.x_eq, *self.ctl.free_region()) > OFFSET_TOL:
+            # the loop settles at an offset: nothing reaches the origin (an offset below OFFSET_TOL of the
+            # free region's extent, e.g. the 1/gamma residual of the qp allocator, counts as convergence to x_eq,
+            # certified by law's region; relative, so the verdict does not depend on the plant's units)
             raise FaultError(f"controller {controller!r} under fault {fault_name!r} does not have the origin "
                              f"as an equilibrium (its law near the origin settles at an offset of "
                              f"{np.abs(law.x_eq).max():.3g}; e.g. the naive u'Ru target with a stuck "

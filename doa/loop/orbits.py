@@ -13,15 +13,20 @@ terminal Lyapunov level ``V(x) = x'Px / γ > 1`` of :class:`~doa.loop.certificat
   set): a bounded orbit such as a slow drift or a quasi-periodic oscillation.  Not a proof (it might still
   converge later), which is why it is only applied after the retry with the longer budget.
 
-Either is the outcome ``bounded``: the initial state is treated as not in the domain of attraction (the
-search continues below it); anything else stays ``undecided``.
+The outcomes are ``bounded`` (recurrence) and ``bounded_band`` (band).  Neither is a certificate: both are
+tolerance tests on a finite window, and a loop with a closed-loop eigenvalue within about ``BAND_TOL / T``
+(band) or ``RECURRENCE_TOL`` (recurrence) of 1 passes them while it still converges, only slowly (the
+slow-mode plant of docs/theory.md §7: ``A = diag(1.2, 0.999999)``).  The search treats such a run as not in
+the domain (it continues below it, so ``r_lo`` stays certified) and labels the ray's upper end with the test
+that judged it (``decided_by`` ``cycle_test`` / ``band_test``); a ray whose upper end is one of them is
+``orbit_heuristic``, never ``ok``.  Anything else stays ``undecided``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from doa.core.outcomes import BOUNDED, UNDECIDED
+from doa.core.outcomes import BOUNDED, BOUNDED_BAND, UNDECIDED
 
 ORBIT_WINDOW = 512  # steps of the classifying continuation
 RECURRENCE_TOL = 1e-9  # relative distance for a state to count as revisited
@@ -42,12 +47,15 @@ def period(X: np.ndarray, tol: float = RECURRENCE_TOL) -> int:
 
 
 def classify_orbit(X: np.ndarray, V: np.ndarray, band: bool = True) -> str:
-    """Classify uncertified states ``X`` (T, n) with Lyapunov levels ``V`` (T,): bounded or undecided."""
+    """Classify uncertified states ``X`` (T, n) with Lyapunov levels ``V`` (T,).
+
+    ``bounded`` (recurrent), ``bounded_band`` (trendless, with ``band``) or ``undecided``: heuristics.
+    """
     if period(X):
         return BOUNDED
     if band:
         h = len(V) // 2
         v1, v2 = V[:h], V[h:]
         if v2.max() <= v1.max() * (1 + BAND_TOL) and v2.min() >= v1.min() * (1 - BAND_TOL):
-            return BOUNDED
+            return BOUNDED_BAND
     return UNDECIDED

@@ -193,13 +193,15 @@ def _kind(part: pd.DataFrame) -> str:
 
 
 # the columns of the summary after the group keys, in order (the README's metrics table documents each)
-METRIC_COLUMNS = ["rays", "ok", "capped", "other", "log10_volume", "vol_over_ncr", "vol_over_ncr_lo",
+METRIC_COLUMNS = ["rays", "ok", "capped", "heuristic", "undecided", "other", "log10_volume", "vol_over_ncr",
+                  "vol_over_ncr_lo",
                   "vol_over_ncr_hi", "n_inf_vol", "area", "area_lower_bound", "area_common", "area_over_ncr",
                   "mean_r_over_ncr", "min_r_over_ncr", "n_inf_ncr", "fca_over_standard",
                   "fca_over_standard_lo", "fca_over_standard_hi", "n_inf_pair", "area_fca_over_standard",
                   "frac_fca_gt_standard", "frac_lo", "frac_hi", "frac_certified", "n_sims", "n_steps", "note"]
 # printed after a run: the point estimates without their intervals, counts of left-out rays and costs
-BRIEF_COLUMNS = ["rays", "ok", "capped", "other", "log10_volume", "vol_over_ncr", "area", "area_common",
+BRIEF_COLUMNS = ["rays", "ok", "capped", "heuristic", "undecided", "other", "log10_volume", "vol_over_ncr",
+                 "area", "area_common",
                  "area_over_ncr", "fca_over_standard", "area_fca_over_standard", "mean_r_over_ncr",
                  "min_r_over_ncr", "frac_fca_gt_standard", "frac_certified", "note"]
 
@@ -224,6 +226,7 @@ def _controller_metrics(part: pd.DataFrame, kind: str, n: int, outputs: tuple[in
     q = (part.r_lo[finite] / part.r_ncr[finite]).to_numpy()
     counts = part.status.value_counts()
     rec = {"rays": len(part), "ok": int(counts.get("ok", 0)), "capped": int(counts.get("capped", 0)),
+           "heuristic": int(counts.get("orbit_heuristic", 0)), "undecided": int(counts.get("undecided", 0)),
            "other": ",".join(f"{s}:{c}" for s, c in counts.items() if s not in ("ok", "capped")),
            "mean_r_over_ncr": float(q.mean()) if q.size else np.nan,
            "min_r_over_ncr": float(q.min()) if q.size else np.nan, "n_inf_ncr": int((~finite).sum()),

@@ -13,13 +13,15 @@ theta          float64   angle in the output plane (grid rays), NaN otherwise
 r_lo           float64   largest radius seen to converge (0 if none)
 r_hi           float64   smallest radius seen not to converge (diverged, bounded, undecided), or r_ncr, or inf
 r_ncr          float64   null-controllable-region bound along the ray (inf: mode not excited)
-status         string    ok | capped | undecided | not_star_shaped | solver_failed
+status         string    ok | capped | undecided | not_star_shaped | solver_failed | orbit_heuristic |
+                         ok_simulated | no_equilibrium | no_certificate (see doa.core.outcomes)
 n_sims         int32     closed-loop simulations run for this ray
 n_steps        int64     MPC steps (QP solves) over those simulations
 n_bisect       int32     bisection iterations
 wall_s         float64   wall time of the ray search, seconds
 r_undecided    float64   smallest radius whose run stayed undecided (unclassified), NaN otherwise
 r_bounded      float64   smallest radius whose run was a bounded non-converging orbit, NaN otherwise
+decided_by     string    what decided each end of the bracket, ``<lower>/<upper>`` (docs/theory.md §7)
 d_0..d_{n-1}   float64   unit direction
 x_0..x_{n-1}   float64   boundary point r_lo d
 y_0..y_{k-1}   float64   its output projection C x
@@ -63,6 +65,7 @@ _FIXED = [
     ("theta", pa.float64()), ("r_lo", pa.float64()), ("r_hi", pa.float64()), ("r_ncr", pa.float64()),
     ("status", pa.string()), ("n_sims", pa.int32()), ("n_steps", pa.int64()), ("n_bisect", pa.int32()),
     ("wall_s", pa.float64()), ("r_undecided", pa.float64()), ("r_bounded", pa.float64()),
+    ("decided_by", pa.string()),
 ]
 assert tuple(n for n, _ in _FIXED) == FIXED
 FIELD_META = {"theta": {"unit": "rad", "description": "angle in the output plane (grid rays), NaN otherwise"},
@@ -211,6 +214,9 @@ def _verified(path: Path, meta: dict, complete: bool) -> tuple[pd.DataFrame, dic
         raise ResultsError("column types differ from the results schema")
     if "r_bounded" not in df:  # a file written before the column existed
         df.insert(len(fixed), "r_bounded", np.nan)
+        fixed = [*fixed, "r_bounded"]
+    if "decided_by" not in df:  # ... before decided_by: unknown
+        df.insert(len(fixed), "decided_by", "")
     cfg = attrs.get("config") if isinstance(attrs.get("config"), dict) else {}
     C = attrs.get("output_matrix")
     try:

@@ -4,11 +4,14 @@ A results row is the outcome of one certified ray search (:func:`doa.estimator.b
 numbers are tied together: ``0 <= r_lo <= r_hi``, ``r_lo <= r_ncr (1 + EPS)``, a closed bracket for
 ``ok``, ``ok_simulated`` and ``not_star_shaped`` rows (``r_hi - r_lo <= tol r_hi``), ``r_hi = inf`` and
 ``r_lo >= r_cap`` for ``capped`` rows, ``r_lo = 0`` for the loops without a domain (``no_equilibrium``,
-``no_certificate``), ``r_undecided`` and ``r_bounded`` NaN or positive radii, a unit direction
+``no_certificate``), ``r_undecided`` and ``r_bounded`` NaN or positive radii, ``decided_by`` naming a known
+lower and upper verdict (``ok`` only with ``terminal_set`` below and ``ncr_bound``/``ncr_exit`` above,
+``orbit_heuristic`` only with an orbit test above), a unit direction
 ``d``, ``x = r_lo d``, and (when the output matrix is known) ``y = C x`` and ``yncr = r_ncr C d``.  A
 file that breaks any of them was corrupted (or written by something else) and is never summarised.
 
-Files written before the ``r_bounded`` column existed (:data:`LEGACY_FIXED`) are read with it as NaN.
+Files written before the ``r_bounded`` column existed (:data:`LEGACY_FIXED`) are read with it as NaN, files
+written before ``decided_by`` (:data:`PRE_DECIDED_FIXED`) with it empty (unknown).
 """
 
 from __future__ import annotations
@@ -17,25 +20,43 @@ import numpy as np
 import pandas as pd
 
 from doa.core.errors import ResultsError
-from doa.core.outcomes import CAPPED, NO_CERTIFICATE, NO_EQUILIBRIUM, NOT_STAR, OK, OK_SIMULATED, RAY_STATUSES
+from doa.core.outcomes import (
+    BY_BAND,
+    BY_CYCLE,
+    BY_TERMINAL,
+    CAPPED,
+    CERTIFIED_UPPER,
+    LOWER_BY,
+    NO_CERTIFICATE,
+    NO_EQUILIBRIUM,
+    NOT_STAR,
+    OK,
+    OK_SIMULATED,
+    ORBIT_HEURISTIC,
+    RAY_STATUSES,
+    UPPER_BY,
+)
 
 EPS = 1e-9  # relative slack of the inequalities (the numbers are stored exactly; this only absorbs rounding)
 FIXED = ("plant", "fault", "controller", "ray", "theta", "r_lo", "r_hi", "r_ncr", "status", "n_sims",
-         "n_steps", "n_bisect", "wall_s", "r_undecided", "r_bounded")
-LEGACY_FIXED = FIXED[:-1]  # before r_bounded
+         "n_steps", "n_bisect", "wall_s", "r_undecided", "r_bounded", "decided_by")
+PRE_DECIDED_FIXED = FIXED[:-1]  # before decided_by
+LEGACY_FIXED = FIXED[:-2]  # before r_bounded
 BELIEF = ("believed", "detection_delay")  # after yncr_*, in estimate files since the belief columns
 
 
 def expected_columns(names: list[str], extra: list[str] | None = None) -> tuple[int, int, list[str]]:
     """Return the state and output counts and the fixed columns of a file whose columns are the declared ones.
 
-    The columns must be exactly the fixed ones (or :data:`LEGACY_FIXED`), ``d_*``, ``x_*``, ``y_*``,
+    The columns must be exactly the fixed ones (or :data:`PRE_DECIDED_FIXED`, :data:`LEGACY_FIXED`), ``d_*``,
+    ``x_*``, ``y_*``,
     ``yncr_*``, then optionally :data:`BELIEF`, then ``extra`` (a sweep's parameters).
     """
     names = list(names)
     n = sum(1 for c in names if c.startswith("d_"))
     k = sum(1 for c in names if c.startswith("yncr_"))
-    fixed = list(FIXED) if "r_bounded" in names else list(LEGACY_FIXED)
+    fixed = list(FIXED if "decided_by" in names
+                 else PRE_DECIDED_FIXED if "r_bounded" in names else LEGACY_FIXED)
     body = [*fixed, *(f"d_{i}" for i in range(n)), *(f"x_{i}" for i in range(n)),
             *(f"y_{i}" for i in range(k)), *(f"yncr_{i}" for i in range(k))]
     extra = list(extra or [])
@@ -60,7 +81,14 @@ def row_problems(df: pd.DataFrame, n: int, k: int, tol: float | None = None, r_c
     r_und, theta, wall = (df[c].to_numpy(float) for c in ("r_undecided", "theta", "wall_s"))
     status = df["status"].astype(object).to_numpy()
     r_bnd = df["r_bounded"].to_numpy(float) if "r_bounded" in df else np.full(len(df), np.nan)
-    bracketed = np.isin(status, (OK, OK_SIMULATED, NOT_STAR))
+    bracketed = np.isin(status, (OK, OK_SIMULATED, NOT_STAR, ORBIT_HEURISTIC))
+    by = df["decided_by"].fillna("").astype(str) if "decided_by" in df else pd.Series("", index=df.index)
+    sides = by.str.partition("/")
+    lower, upper = sides[0].to_numpy(object), sides[2].to_numpy(object)
+    known = by.to_numpy(object) == ""  # a file written before the column: nothing to check
+    bad_by = ~known & ~(np.isin(lower, LOWER_BY) & np.isin(upper, UPPER_BY) & (sides[1] == "/").to_numpy())
+    ok_uncertified = (status == OK) & ~known & ~((lower == BY_TERMINAL) & np.isin(upper, CERTIFIED_UPPER))
+    heuristic_wrong = (status == ORBIT_HEURISTIC) & ~np.isin(upper, (BY_CYCLE, BY_BAND))
     with np.errstate(invalid="ignore", over="ignore"):
         finite_ncr = np.isfinite(r_ncr)
         d, x = _block(df, "d_", n), _block(df, "x_", n)
@@ -83,6 +111,9 @@ def row_problems(df: pd.DataFrame, n: int, k: int, tol: float | None = None, r_c
              np.isin(status, (NO_EQUILIBRIUM, NO_CERTIFICATE)) & (r_lo > 0)),
             ("r_undecided is not NaN or a radius", ~np.isnan(r_und) & ~(np.isfinite(r_und) & (r_und > 0))),
             ("r_bounded is not NaN or a radius", ~np.isnan(r_bnd) & ~(np.isfinite(r_bnd) & (r_bnd > 0))),
+            ("decided_by is not '<lower>/<upper>' of known verdicts", bad_by),
+            ("an ok row's bracket is not certified at both ends", ok_uncertified),
+            ("an orbit_heuristic row's upper end is not an orbit test", heuristic_wrong),
             ("counters out of range", (df["n_sims"].to_numpy() < 0) | (df["n_steps"].to_numpy() < 0)
              | (df["n_bisect"].to_numpy() < 0) | (df["n_bisect"].to_numpy() > df["n_sims"].to_numpy())),
             ("wall_s is not a finite time >= 0", ~(np.isfinite(wall) & (wall >= 0))),

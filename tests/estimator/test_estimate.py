@@ -166,7 +166,9 @@ def test_bounded_orbit_does_not_stop_the_search():
     """ADMIRE, tighter limits, standard MPC, ray 0 of sphere:64 (once ``undecided`` with r_lo = 0).
 
     The run at r_ncr / 2 settles at an equilibrium other than the origin.  Now the ray has a certified
-    r_lo > 0 and the recorded r_bounded is a radius whose orbit is a fixed point away from the origin.
+    r_lo > 0 and the recorded r_bounded is a radius whose orbit is a fixed point away from the origin; the
+    recurrence test that judged it is a heuristic, so the ray is ``orbit_heuristic`` (decided by the
+    terminal set below and the cycle test above), not ``ok``.
     """
     from doa.estimator.bisection import search_ray
     from doa.estimator.rays import make_rays
@@ -176,7 +178,8 @@ def test_bounded_orbit_does_not_stop_the_search():
     loop = ClosedLoop(plant, "tighter", "standard")
     d = make_rays("sphere:64", plant.C, seed=0).D[0]
     res = search_ray(loop, d)
-    assert res.status == "ok" and 0 < res.r_lo < res.r_hi <= res.r_ncr
+    assert res.status == "orbit_heuristic" and 0 < res.r_lo < res.r_hi <= res.r_ncr
+    assert res.decided_by == "terminal_set/cycle_test"
     assert res.r_hi - res.r_lo <= 1e-3 * res.r_hi
     assert res.r_bounded == res.r_hi
     assert loop.run(res.r_lo * d)[0] == CONVERGED or loop.classify()[0] == CONVERGED

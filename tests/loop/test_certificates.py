@@ -167,8 +167,8 @@ def test_no_antistable_mode_gives_an_empty_ncr_and_runs():
 
 
 def test_orbit_classification():
-    """Cycles, fixed points and a quasi-periodic band are bounded; decaying or growing orbits undecided."""
-    from doa.loop.orbits import BOUNDED, UNDECIDED, classify_orbit, period
+    """Cycles and fixed points are recurrent, a quasi-periodic band trendless; decaying or growing orbits undecided."""
+    from doa.loop.orbits import BOUNDED, BOUNDED_BAND, UNDECIDED, classify_orbit, period
 
     t = np.arange(300)
     cyc = np.column_stack([np.cos(2 * np.pi * t / 3), np.sin(2 * np.pi * t / 3)]) * 5.0
@@ -183,4 +183,7 @@ def test_orbit_classification():
     assert classify_orbit(grow, (grow**2).sum(axis=1)) == UNDECIDED
     amp = (2 + 0.1 * np.cos(t * 0.37))[:, None]
     quasi = np.column_stack([np.cos(t * np.sqrt(2)), np.sin(t * np.sqrt(2))]) * amp
-    assert period(quasi) == 0 and classify_orbit(quasi, (quasi**2).sum(axis=1)) == BOUNDED
+    assert period(quasi) == 0 and classify_orbit(quasi, (quasi**2).sum(axis=1)) == BOUNDED_BAND
+    # the band test is a heuristic: a mode at 1 - 1e-6 decays by 5e-4 over the window and passes it
+    slow = np.column_stack([(1 - 1e-6) ** t, np.zeros_like(t, dtype=float)]) * 3.0
+    assert classify_orbit(slow, (slow**2).sum(axis=1)) == BOUNDED_BAND
