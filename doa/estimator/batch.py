@@ -16,6 +16,7 @@ stop the workers and raise :class:`doa.core.signals.Interrupted`.
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from dataclasses import asdict
@@ -39,8 +40,9 @@ from doa.estimator.config import (
 )
 from doa.estimator.pool import local_backend, pool_started, pool_starting, prestart, wait_warm
 from doa.estimator.store import PartStore, check_output, with_belief_columns
-from doa.estimator.worker import ray_row
+from doa.estimator.worker import closed_loop, ray_row
 from doa.results.schema import plant_metadata, read_results, schema
+from doa.results.volume import replicates
 
 __all__ = ["BELIEF_COLUMNS", "CONTROLLER_CHOICES", "EstimateConfig", "RAY_COST", "ResolvedEstimate",
            "belief_args", "estimate", "prepare", "resolve", "with_belief_columns"]
@@ -126,9 +128,32 @@ def estimate(config: EstimateConfig, progress: Callable[[int, int], None] | None
 
 def estimate_metadata(est: ResolvedEstimate) -> dict[str, str]:
     """Return the key-value metadata of the results files of ``est`` (see :mod:`doa.results.schema`)."""
-    return {"kind": "estimate", "version": __version__,
+    meta = {"kind": "estimate", "version": __version__,
             "config": json.dumps(est.record, sort_keys=True, default=str), "config_hash": est.config_hash,
             "plant_hash": est.plant.content_hash, "seed": est.config.seed, **plant_metadata(est.plant)}
+    if est.rays.kind == "sphere":  # randomised QMC directions: the volume interval's replicates
+        meta["ray_replicates"] = str(replicates(est.rays.count))
+        meta["ncr_volume"] = json.dumps(_ncr_volumes(est))
+    return meta
+
+
+def _ncr_volumes(est: ResolvedEstimate) -> dict:
+    """Return ``{fault: {controller: volume}}`` of the NCRs ``r_ncr`` comes from, where finite."""
+    from doa.core.errors import DoaError
+
+    cfg, out = est.config, {}
+    for fault in est.faults:
+        for ctl in est.controllers:
+            try:
+                loop = closed_loop(est.plant, fault, ctl, est.params_for(ctl), cfg.max_steps,
+                                   believed=cfg.believed, detection_delay=cfg.detection_delay,
+                                   rates=cfg.rates)
+            except DoaError:
+                continue
+            vol = loop.ncr.volume
+            if math.isfinite(vol):
+                out.setdefault(fault, {})[ctl] = vol
+    return out
 
 
 def _total_cost(est: ResolvedEstimate) -> float:

@@ -1,8 +1,9 @@
 """Ray directions in the state space (docs/theory.md §9).
 
 * ``grid:K`` — K equally spaced angles in the plane of two outputs, ``d(θ) = C⁺[cos θ, sin θ]`` normalised.
-* ``sphere:K`` — K directions spread quasi-uniformly over the unit sphere of the state space: a scrambled
-  Sobol' sequence (scipy.stats.qmc, seeded) pushed through the inverse normal CDF and normalised.
+* ``sphere:K`` — K directions spread quasi-uniformly over the unit sphere of the state space, randomised
+  QMC: ``R`` independently scrambled Sobol' sequences (scipy.stats.qmc, seeded; ray ``i`` in set ``i mod R``)
+  pushed through the inverse normal CDF and normalised.
 * a directions file (``.npy`` or ``.csv``, one direction per row), normalised.
 
 :func:`ray_source` checks a specification and returns a :class:`RaySource`, which generates the
@@ -156,15 +157,31 @@ def grid_rays(C: np.ndarray, K: int, outputs: tuple[int, int] = (0, 1)) -> Rays:
 
 
 def _sphere_chunks(n: int, K: int, seed: int, size: int):
+    """Randomised QMC: ``R`` scrambled Sobol' sets; ray ``i`` is point ``i // R`` of set ``i mod R``.
+
+    Set 0 is scrambled with ``seed`` itself, set ``j > 0`` with the ``j``-th child of ``SeedSequence(seed)``
+    (:func:`doa.results.volume.replicates` gives ``R``; the volume's interval is their spread).
+    """
+    import warnings
+
     from scipy.stats import norm, qmc  # imported here: scipy.stats costs ~0.5 s, grid rays do not need it
 
-    eng = qmc.Sobol(d=n, scramble=True, seed=seed)
-    if K <= size:  # the first K points of a 2^m scrambled Sobol' sequence
-        chunks = [(0, eng.random_base2(max(0, (K - 1).bit_length()))[:K])]
-    else:
-        chunks = ((s, eng.random(size)[:K - s]) for s in range(0, K, size))  # first draw: 2^12 points
-    for start, u in chunks:
-        D = norm.ppf(np.clip(u, 1e-12, 1 - 1e-12))
+    from doa.results.volume import replicates
+
+    R = replicates(K)
+    children = np.random.SeedSequence(seed).spawn(R - 1)
+    engines = [qmc.Sobol(d=n, scramble=True, seed=seed)]
+    engines += [qmc.Sobol(d=n, scramble=True, seed=np.random.default_rng(c)) for c in children]
+    for start in range(0, K, size):
+        idx = np.arange(start, min(start + size, K))
+        U = np.empty((idx.size, n))
+        for j, eng in enumerate(engines):
+            mine = idx[idx % R == j]
+            if mine.size:
+                with warnings.catch_warnings():  # a prefix that is not a power of two: still unbiased
+                    warnings.simplefilter("ignore", UserWarning)
+                    U[mine - start] = eng.random(mine.size)
+        D = norm.ppf(np.clip(U, 1e-12, 1 - 1e-12))
         D /= np.linalg.norm(D, axis=1, keepdims=True)
         yield start, D, np.full(len(D), np.nan)
 

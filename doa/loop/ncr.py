@@ -70,6 +70,20 @@ class NullControllableRegion:
         object.__setattr__(self, "_hi_out", self.hi + DIVERGENCE_MARGIN * width)
 
     @property
+    def volume(self) -> float:
+        """Volume of the NCR when it is a bounded parallelotope (every mode real and anti-stable), else inf.
+
+        ``{lo < W x < hi}`` with ``W`` square and invertible: ``prod(hi - lo) / |det W|`` (the control variate
+        of the volume estimate, :mod:`doa.results.volume`).
+        """
+        n = self.W.shape[1]
+        if self.W.shape[0] != n or self.radius_rows is not None or np.iscomplexobj(self.eigenvalues) and \
+                np.any(np.abs(np.imag(self.eigenvalues)) > 0):
+            return np.inf
+        det = abs(float(np.linalg.det(self.W)))
+        return float(np.prod(self.hi - self.lo) / det) if det > 0 else np.inf
+
+    @property
     def empty(self) -> bool:
         """True when the plant has no anti-stable mode (the NCR is the whole space)."""
         return self.W.shape[0] == 0

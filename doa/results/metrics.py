@@ -26,11 +26,15 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
 from scipy.special import gammaln, logsumexp, ndtri  # ndtri: scipy.stats.norm.ppf without scipy.stats
+
+from doa.results.volume import radial_volume as rqmc_volume
+from doa.results.volume import ray_brackets, replicate_of, replicates
+from doa.results.volume import volume_ratio as rqmc_ratio
 
 N_BOOT = 2000  # bootstrap resamples
 LEVEL = 0.95  # confidence level of every interval
@@ -193,14 +197,17 @@ def _kind(part: pd.DataFrame) -> str:
 
 
 # the columns of the summary after the group keys, in order (the README's metrics table documents each)
-METRIC_COLUMNS = ["rays", "ok", "capped", "heuristic", "undecided", "other", "log10_volume", "vol_over_ncr",
+METRIC_COLUMNS = ["rays", "ok", "capped", "heuristic", "undecided", "other", "volume", "volume_lo",
+                  "volume_hi",
+                  "rays_for_10pct", "log10_volume", "vol_over_ncr",
                   "vol_over_ncr_lo",
                   "vol_over_ncr_hi", "n_inf_vol", "area", "area_lower_bound", "area_common", "area_over_ncr",
                   "mean_r_over_ncr", "min_r_over_ncr", "n_inf_ncr", "fca_over_standard",
                   "fca_over_standard_lo", "fca_over_standard_hi", "n_inf_pair", "area_fca_over_standard",
                   "frac_fca_gt_standard", "frac_lo", "frac_hi", "frac_certified", "n_sims", "n_steps", "note"]
 # printed after a run: the point estimates without their intervals, counts of left-out rays and costs
-BRIEF_COLUMNS = ["rays", "ok", "capped", "heuristic", "undecided", "other", "log10_volume", "vol_over_ncr",
+BRIEF_COLUMNS = ["rays", "ok", "capped", "heuristic", "undecided", "other", "volume", "log10_volume",
+                 "vol_over_ncr",
                  "area", "area_common",
                  "area_over_ncr", "fca_over_standard", "area_fca_over_standard", "mean_r_over_ncr",
                  "min_r_over_ncr", "frac_fca_gt_standard", "frac_certified", "note"]
@@ -220,6 +227,33 @@ def radius(part: pd.DataFrame) -> np.ndarray:
     return np.where(np.isin(st, RELIABLE), r, np.nan)
 
 
+def replicate_ids(part: pd.DataFrame, attrs: dict | None = None) -> tuple[np.ndarray, int]:
+    """Replicate index of each sphere ray and their count (docs/theory.md §13).
+
+    Files that record ``ray_replicates`` (randomised QMC rays) use :func:`doa.results.volume.replicate_of`;
+    older files (one scrambled Sobol' set) take every ray as its own replicate: the plain Monte Carlo
+    interval, which ignores the QMC variance reduction (conservative for smooth radii).
+    """
+    attrs = part.attrs if attrs is None else attrs
+    ray = part.ray.to_numpy(np.int64)
+    spec = str((attrs.get("config") or {}).get("rays", ""))
+    if attrs.get("ray_replicates") and spec.startswith("sphere:"):
+        K = int(spec.split(":")[1])
+        return replicate_of(ray, K), replicates(K)
+    return np.arange(len(ray)), len(ray)
+
+
+def ncr_volume(part: pd.DataFrame) -> float:
+    """Return the NCR volume of the rows' (fault, controller) from ``doa.ncr_volume`` (inf if none)."""
+    vols = part.attrs.get("ncr_volume") or {}
+    if isinstance(vols, str):
+        vols = json.loads(vols)
+    try:
+        return float(vols[str(part.fault.iloc[0])][str(part.controller.iloc[0])])
+    except (KeyError, TypeError, ValueError, IndexError):
+        return np.inf
+
+
 def _controller_metrics(part: pd.DataFrame, kind: str, n: int, outputs: tuple[int, int], seed: int,
                         bounded: np.ndarray) -> dict:
     finite = np.isfinite(part.r_ncr.to_numpy())
@@ -233,7 +267,17 @@ def _controller_metrics(part: pd.DataFrame, kind: str, n: int, outputs: tuple[in
            "n_sims": int(part.n_sims.sum()) if "n_sims" in part else np.nan,
            "n_steps": int(part.n_steps.sum()) if "n_steps" in part else np.nan}
     if kind == "sphere":
-        vol = radial_volume(radius(part), n, seed)
+        a, b = ray_brackets(part.status.to_numpy(), part.r_lo, part.r_hi, part.r_ncr)
+        rep, R = replicate_ids(part)
+        vol = rqmc_volume(a, b, rep, n, R)
+        v_ncr = ncr_volume(part)
+        r_ncr = part.r_ncr.to_numpy(float)
+        if np.isfinite(v_ncr) and np.isfinite(r_ncr).all():  # the NCR's radius as a control variate
+            cv = rqmc_ratio(a, b, r_ncr, r_ncr, rep, n, R)
+            note = "; ".join(x for x in ("NCR control variate", cv.note) if x)
+            vol = replace(cv, value=v_ncr * cv.value, lo=v_ncr * cv.lo, hi=v_ncr * cv.hi, note=note)
+        rec.update(volume=vol.value, volume_lo=vol.lo, volume_hi=vol.hi, rays_for_10pct=vol.rays_for_target,
+                   note=vol.note or None)
         rec["log10_volume"] = math.log10(vol.value) if vol.value > 0 else -np.inf
         ratio = volume_ratio(radius(part), part.r_ncr.to_numpy(), n, seed)
         rec.update(vol_over_ncr=ratio.value, vol_over_ncr_lo=ratio.lo, vol_over_ncr_hi=ratio.hi,
@@ -257,12 +301,14 @@ def _comparison(fca: pd.DataFrame, std: pd.DataFrame, kind: str, n: int, outputs
         a_f, a_s = (polygon_area(p[p.ray.isin(bounded)], cols) for p in (fca, std))
         rec["area_fca_over_standard"] = a_f / a_s if a_s > 0 else np.nan
     ok = pair.status_f.isin(RELIABLE).to_numpy() & pair.status_s.isin(RELIABLE).to_numpy()
-    if kind == "sphere":
-        r_f = np.where(ok, np.where(pair.status_f == "capped", np.inf, pair.r_lo_f), np.nan)
-        r_s = np.where(ok, np.where(pair.status_s == "capped", np.inf, pair.r_lo_s), np.nan)
-        ratio = volume_ratio(r_f, r_s, n, seed)
+    if kind == "sphere":  # paired rays, every one with its certified bracket (doa.results.volume)
+        a_f, b_f = ray_brackets(pair.status_f.to_numpy(), pair.r_lo_f, pair.r_hi_f, pair.r_ncr_f)
+        a_s, b_s = ray_brackets(pair.status_s.to_numpy(), pair.r_lo_s, pair.r_hi_s, pair.r_ncr_s)
+        rep, R = replicate_ids(pair, fca.attrs)
+        ratio = rqmc_ratio(a_f, b_f, a_s, b_s, rep, n, R)
         rec.update(fca_over_standard=ratio.value, fca_over_standard_lo=ratio.lo,
-                   fca_over_standard_hi=ratio.hi, n_inf_pair=ratio.n_inf)
+                   fca_over_standard_hi=ratio.hi,
+                   n_inf_pair=int((~np.isfinite(b_f) | ~np.isfinite(b_s)).sum()))
     r_lo_f = np.where(ok, pair.r_lo_f.to_numpy(float), np.nan)  # pairs with a non-star ray are left out
     frac = fraction_greater(r_lo_f, pair.r_lo_s.to_numpy(), rel=tol)
     cert = fraction_greater(r_lo_f, pair.r_hi_s.to_numpy())

@@ -70,7 +70,7 @@ _FIXED = [
 assert tuple(n for n, _ in _FIXED) == FIXED
 FIELD_META = {"theta": {"unit": "rad", "description": "angle in the output plane (grid rays), NaN otherwise"},
               "wall_s": {"unit": "s", "description": "wall time of the ray search"}}
-JSON_KEYS = ("config", "names", "units", "output_matrix", "sweep_params", "infeasible")
+JSON_KEYS = ("config", "names", "units", "output_matrix", "sweep_params", "infeasible", "ncr_volume")
 
 
 def schema(n: int, k: int, extra: dict[str, pa.DataType] | None = None) -> pa.Schema:
