@@ -7,11 +7,18 @@ until ``r_hi - r_lo <= tol r_hi``, then checks a few radii below ``r_lo``.
 
 A run that ends its budget uncertified is continued and classified (:meth:`ClosedLoop.classify`,
 :mod:`doa.loop.orbits`): a recurrent orbit is ``bounded`` at once; otherwise it is retried with
-``RETRY_BUDGET`` times the budget and classified again, now also accepting a trendless (bounded) orbit.
+``RETRY_BUDGET`` times the budget and classified again, now also accepting a trendless orbit (``bounded_band``).
 ``bounded`` and ``undecided`` runs are not in the domain as far as the search can tell: the bisection
-continues below them, so ``r_lo`` is always the largest radius certified to converge.  The ray is ``ok``
-when the upper end of the final bracket is a certified divergence, a bounded orbit or ``r_ncr``, and
-``undecided`` when it is an unclassified run.
+continues below them, so ``r_lo`` is always the largest radius certified to converge.
+
+Every ray records what decided each end of its bracket (``decided_by``, ``"<lower>/<upper>"``,
+:func:`doa.core.outcomes.decided_by`): the lower end ``terminal_set`` (a certified convergence),
+``simulated`` (convergence seen in simulation only) or ``none`` (``r_lo = 0``); the upper end ``ncr_bound``
+(``r_hi = r_ncr``), ``ncr_exit`` (a run left the NCR), ``cycle_test`` / ``band_test`` (the orbit
+heuristics), ``budget`` (an unclassified run), ``cap`` or ``solver``.  The ray is ``ok`` only when both ends
+are certified (``terminal_set`` / ``ncr_bound`` or ``ncr_exit``), ``orbit_heuristic`` when the upper end is
+an orbit test, ``undecided`` when it is an unclassified run (or nothing converged), ``ok_simulated`` when the
+lower end is a simulation.
 
 **Fewer runs, the same bracket.**  The bisection's radii are fixed by its outcomes, so a run is needed only
 where the outcomes so far do not settle it.  If the converging radii along the ray form an interval
@@ -39,6 +46,18 @@ import numpy as np
 
 from doa.core.outcomes import (  # noqa: F401  (RAY_STATUSES re-exported)
     BOUNDED,
+    BOUNDED_BAND,
+    BY_BAND,
+    BY_BUDGET,
+    BY_CAP,
+    BY_CYCLE,
+    BY_NCR_BOUND,
+    BY_NCR_EXIT,
+    BY_NO_EQUILIBRIUM,
+    BY_NONE,
+    BY_SIMULATED,
+    BY_SOLVER,
+    BY_TERMINAL,
     CAPPED,
     CONVERGED,
     DIVERGED,
@@ -46,6 +65,7 @@ from doa.core.outcomes import (  # noqa: F401  (RAY_STATUSES re-exported)
     NOT_STAR,
     OK,
     OK_SIMULATED,
+    ORBIT_HEURISTIC,
     RAY_STATUSES,
     SOLVER_FAILED,
     UNDECIDED,
@@ -55,8 +75,14 @@ from doa.loop.closedloop import ClosedLoop
 STAR_CHECK = (0.25, 0.5, 0.75)  # fractions of r_lo re-simulated to catch non-star-shaped rays
 RETRY_BUDGET = 4  # an undecided run is retried once with this many times the budget
 MAX_HALVINGS = 60  # bisection steps from r_lo = 0 before the ray is given up as undecided
-NOT_IN_DOMAIN = (DIVERGED, BOUNDED, UNDECIDED)
+NOT_IN_DOMAIN = (DIVERGED, BOUNDED, BOUNDED_BAND, UNDECIDED)
 IMPLIED_OUT = "implied_out"  # not in the domain, implied by a smaller radius that was not (never stored)
+FROM_NCR = "r_ncr"  # the bracket's upper end is still r_ncr (search-internal, mapped to BY_NCR_BOUND)
+FROM_SOLVER = "solver"  # a failed solve ended the search (search-internal, mapped to BY_SOLVER)
+# what decided r_hi, from the outcome that set it
+UPPER_OF = {FROM_NCR: BY_NCR_BOUND, DIVERGED: BY_NCR_EXIT, BOUNDED: BY_CYCLE, BOUNDED_BAND: BY_BAND,
+            UNDECIDED: BY_BUDGET, FROM_SOLVER: BY_SOLVER}
+HEURISTIC_UPPER = (BY_CYCLE, BY_BAND)
 
 
 @dataclass(frozen=True)
@@ -64,6 +90,8 @@ class RayResult:
     """Outcome of one ray search (like scipy's RootResults: bracket, status, counters).
 
     ``r_undecided`` / ``r_bounded``: the smallest radius whose run stayed undecided / was a bounded orbit.
+    ``lower_by`` / ``upper_by``: what decided ``r_lo`` / ``r_hi`` (:data:`doa.core.outcomes.LOWER_BY`,
+    :data:`~doa.core.outcomes.UPPER_BY`); ``decided_by`` joins them as the results column stores it.
     """
 
     r_lo: float
@@ -76,6 +104,13 @@ class RayResult:
     wall_s: float
     r_undecided: float = np.nan
     r_bounded: float = np.nan
+    lower_by: str = BY_NONE
+    upper_by: str = BY_NCR_BOUND
+
+    @property
+    def decided_by(self) -> str:
+        """``"<lower_by>/<upper_by>"``, the results column."""
+        return f"{self.lower_by}/{self.upper_by}"
 
 
 class _Runs:
@@ -95,8 +130,9 @@ class _Runs:
 
     def __call__(self, r: float) -> str:
         out = self.probe(r)
-        if out in self.seen:
-            self.seen[out] = r if math.isnan(self.seen[out]) else min(self.seen[out], r)
+        seen = BOUNDED if out == BOUNDED_BAND else out  # r_bounded: either orbit test
+        if seen in self.seen:
+            self.seen[seen] = r if math.isnan(self.seen[seen]) else min(self.seen[seen], r)
         return out
 
     def probe(self, r: float) -> str:
@@ -136,12 +172,12 @@ def _expand(sim: _Runs, r_start: float, r_cap: float) -> tuple[str, float, float
         if out == CONVERGED:
             r_lo = r
             if r >= r_cap:
-                return CAPPED, r_lo, np.inf, "r_ncr"
+                return CAPPED, r_lo, np.inf, FROM_NCR
             r *= 2
             continue
         if out in NOT_IN_DOMAIN:
             return OK, r_lo, r, out
-        return SOLVER_FAILED, r_lo, np.inf, "r_ncr"
+        return SOLVER_FAILED, r_lo, np.inf, FROM_SOLVER
 
 
 def _final_status(sim: _Runs, status: str, r_lo: float, upper: str) -> tuple[str, bool]:
@@ -161,7 +197,7 @@ def _star_status(sim: _Runs, r_lo: float) -> str:
             sim.checked.add(frac * r_lo)
         out = sim(frac * r_lo)
         if out != CONVERGED:
-            if out in (DIVERGED, BOUNDED):
+            if out in (DIVERGED, BOUNDED, BOUNDED_BAND):
                 return NOT_STAR
             return UNDECIDED if out == UNDECIDED else SOLVER_FAILED
     return OK
@@ -235,7 +271,7 @@ def _bisect(sim: _Runs, r_lo: float, r_hi: float, upper: str, tol: float,
         elif out in NOT_IN_DOMAIN or out == IMPLIED_OUT:
             r_hi, upper = r, out
         else:
-            status = SOLVER_FAILED
+            status, upper = SOLVER_FAILED, FROM_SOLVER
             break
     if known is None:
         return status, r_lo, r_hi, upper, True
@@ -294,10 +330,11 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
     r_ncr = loop.ncr.radius(d)
     no_domain = getattr(loop, "status", None)  # no terminal set for this loop (doa.loop.belief): nothing certain
     if no_domain is not None:
-        r_hi = 0.0 if no_domain == NO_EQUILIBRIUM else r_ncr  # no_equilibrium: the domain is empty
-        return RayResult(0.0, r_hi, r_ncr, no_domain, 0, 0, 0, time.perf_counter() - t0)
+        empty = no_domain == NO_EQUILIBRIUM  # no_equilibrium: the domain is empty
+        return RayResult(0.0, 0.0 if empty else r_ncr, r_ncr, no_domain, 0, 0, 0, time.perf_counter() - t0,
+                         lower_by=BY_NONE, upper_by=BY_NO_EQUILIBRIUM if empty else BY_NCR_BOUND)
     sim = _Runs(loop, d)
-    r_lo, r_hi, upper = 0.0, r_ncr, "r_ncr"
+    r_lo, r_hi, upper = 0.0, r_ncr, FROM_NCR
     known = _Known()
     if not np.isfinite(r_ncr):  # no anti-stable mode excited: expand by doubling
         status, r_lo, r_hi, upper = _expand(sim, r_start, r_cap)
@@ -313,7 +350,12 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
             status, r_lo, r_hi, upper, _ = _bisect(sim, *start, tol, None)
             status, _ = _final_status(sim, status, r_lo, upper)
     n_bisect = sim.n_radii - n0 - len(sim.checked)
-    if status == OK and not getattr(loop, "certified", True):
+    certified = getattr(loop, "certified", True)
+    lower = BY_NONE if r_lo == 0 else (BY_TERMINAL if certified else BY_SIMULATED)
+    upper_by = BY_CAP if status == CAPPED else UPPER_OF[upper]
+    if status == OK and not certified:
         status = OK_SIMULATED  # convergence seen in simulation only (a solver budget): not certified
+    elif status == OK and upper_by in HEURISTIC_UPPER:
+        status = ORBIT_HEURISTIC  # r_hi judged by a tolerance test on a finite window, not certified
     return RayResult(r_lo, r_hi, r_ncr, status, sim.n_sims, sim.n_steps, n_bisect, time.perf_counter() - t0,
-                     sim.seen[UNDECIDED], sim.seen[BOUNDED])
+                     sim.seen[UNDECIDED], sim.seen[BOUNDED], lower, upper_by)
