@@ -13,12 +13,14 @@ import pytest
 
 from doa.estimator.bisection import (
     BOUNDED,
+    BOUNDED_BAND,
     CONVERGED,
     DIVERGED,
     MAX_HALVINGS,
     NOT_IN_DOMAIN,
     NOT_STAR,
     OK,
+    ORBIT_HEURISTIC,
     SOLVER_FAILED,
     STAR_CHECK,
     UNDECIDED,
@@ -49,38 +51,54 @@ class _Loop:
         return UNDECIDED, 0
 
 
+# what decided r_hi in the reference, written out from the vocabulary of doa.core.outcomes
+_UPPER = {"r_ncr": "ncr_bound", DIVERGED: "ncr_exit", BOUNDED: "cycle_test", BOUNDED_BAND: "band_test",
+          UNDECIDED: "budget", "infeasible": "infeasible", SOLVER_FAILED: "solver"}
+
+
 def _plain(outcome, r_ncr, tol):
-    """Bisect ``[0, r_ncr]`` simulating every midpoint, then star-check: the reference search."""
+    """Bisect ``[0, r_ncr]`` simulating every midpoint, then star-check: the reference search.
+
+    Returns ``(r_lo, r_hi, status, r_undecided, r_bounded, decided_by)``; a bracket whose upper end is an
+    orbit test (bounded) is ``orbit_heuristic``, never ``ok``.
+    """
     lo, hi, upper, n = 0.0, r_ncr, "r_ncr", 0
     seen = {}
     status = OK
+
+    def note(out, r):
+        kind = BOUNDED if out == BOUNDED_BAND else out
+        if kind in (UNDECIDED, BOUNDED):
+            seen[kind] = min(seen.get(kind, math.inf), r)
+
     while hi - lo > tol * hi:
         if lo == 0 and n >= MAX_HALVINGS:
             break
         r = 0.5 * (lo + hi)
         out = outcome(r)
         n += 1
-        if out in (UNDECIDED, BOUNDED):
-            seen[out] = min(seen.get(out, math.inf), r)
+        note(out, r)
         if out == CONVERGED:
             lo = r
         elif out in NOT_IN_DOMAIN:
             hi, upper = r, out
         else:
-            status = SOLVER_FAILED
+            status, upper = SOLVER_FAILED, SOLVER_FAILED
             break
     if status == OK and (upper == UNDECIDED or lo == 0):
         status = UNDECIDED
     if status == OK:
         for f in STAR_CHECK:
             out = outcome(f * lo)
-            if out in (UNDECIDED, BOUNDED):
-                seen[out] = min(seen.get(out, math.inf), f * lo)
+            note(out, f * lo)
             if out != CONVERGED:
-                status = NOT_STAR if out in (DIVERGED, BOUNDED) else (UNDECIDED if out == UNDECIDED else
-                                                                       SOLVER_FAILED)
+                status = NOT_STAR if out in (DIVERGED, BOUNDED, BOUNDED_BAND) else (
+                    UNDECIDED if out == UNDECIDED else SOLVER_FAILED)
                 break
-    return lo, hi, status, seen.get(UNDECIDED, math.nan), seen.get(BOUNDED, math.nan)
+    if status == OK and upper in (BOUNDED, BOUNDED_BAND):
+        status = ORBIT_HEURISTIC
+    decided = f"{'none' if lo == 0 else 'terminal_set'}/{_UPPER[upper]}"
+    return lo, hi, status, seen.get(UNDECIDED, math.nan), seen.get(BOUNDED, math.nan), decided
 
 
 def _once(loop):
@@ -90,7 +108,7 @@ def _once(loop):
 
 
 def _fields(res):
-    return res.r_lo, res.r_hi, res.status, res.r_undecided, res.r_bounded
+    return res.r_lo, res.r_hi, res.status, res.r_undecided, res.r_bounded, res.decided_by
 
 
 def _interval(b, above=DIVERGED):
@@ -162,7 +180,7 @@ def test_rays_that_are_not_intervals_keep_a_certified_bracket():
         guess = rng.choice([None, rng.uniform(0, r_ncr)])
         res = search_ray(loop, D, tol=tol, r_guess=guess)
         assert _once(loop)
-        if res.status in (OK, NOT_STAR):  # the certified bracket: r_lo converged, r_hi did not (or is r_ncr)
+        if res.status in (OK, ORBIT_HEURISTIC, NOT_STAR):  # the certified bracket: r_lo converged, r_hi did not (or is r_ncr)
             assert out(res.r_lo) == CONVERGED and res.r_hi - res.r_lo <= tol * res.r_hi
             assert res.r_hi == r_ncr or out(res.r_hi) in NOT_IN_DOMAIN
             assert res.r_lo in loop.radii and (res.r_hi == r_ncr or res.r_hi in loop.radii)
@@ -181,8 +199,8 @@ def test_rays_that_are_not_intervals_keep_a_certified_bracket():
 
 def search_ray_plain(loop, tol):
     """:func:`_plain` on a :class:`_Loop` (its radii recorded), as a RayResult-like namespace."""
-    lo, hi, status, und, bnd = _plain(lambda r: loop.run(r * D)[0], loop.ncr.radius(D), tol)
-    return SimpleNamespace(r_lo=lo, r_hi=hi, status=status, r_undecided=und, r_bounded=bnd)
+    lo, hi, status, und, bnd, decided = _plain(lambda r: loop.run(r * D)[0], loop.ncr.radius(D), tol)
+    return SimpleNamespace(r_lo=lo, r_hi=hi, status=status, r_undecided=und, r_bounded=bnd, decided_by=decided)
 
 
 def test_real_rays_equal_the_plain_bisection():
