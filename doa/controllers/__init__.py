@@ -2,12 +2,13 @@
 
 The protocols (:class:`Controller`, :class:`Estimable`) and the public registry lookups are in
 :mod:`doa.controllers.protocols`; importing this package registers ``fca``, ``standard``, ``unconstrained``
-and ``dynamic-fca``.
+``dynamic-fca``, ``fca-terminal`` and ``standard-terminal``.
 """
 
 from doa.controllers import (
     comparators,  # noqa: F401  (registers unconstrained, dynamic-fca)
     mpc,  # noqa: F401  (registers fca, standard)
+    terminal,  # noqa: F401  (registers fca-terminal, standard-terminal)
 )
 from doa.controllers.protocols import (
     Controller,

@@ -2,6 +2,8 @@
 
 * a controller step or a QP solve: :data:`SOLVED`, or ``"solver_failed:<piqp status>"``
   (:func:`solver_failed`);
+* a controller step whose QP has no feasible point (a terminal-set MPC outside its feasible set):
+  :data:`INFEASIBLE` (checked by a phase-one LP);
 * one estimator run (:class:`doa.loop.closedloop.ClosedLoop`): :data:`CONVERGED`, :data:`DIVERGED`,
   :data:`UNDECIDED`, or a failed solve's status; a continued undecided run may be :data:`BOUNDED`
   (a recurrent or trendless orbit, :mod:`doa.loop.orbits`);
@@ -15,6 +17,7 @@ SOLVER_FAILED = "solver_failed"
 
 CONVERGED, DIVERGED, UNDECIDED = "converged", "diverged", "undecided"
 BOUNDED = "bounded"
+INFEASIBLE = "infeasible"  # a QP with state-dependent bounds (a terminal set) has no solution here
 
 # ray statuses
 OK, CAPPED, NOT_STAR = "ok", "capped", "not_star_shaped"
@@ -30,5 +33,6 @@ def solver_failed(detail: str) -> str:
     return f"{SOLVER_FAILED}:{detail}"
 
 
-__all__ = ["SOLVED", "SOLVER_FAILED", "CONVERGED", "DIVERGED", "UNDECIDED", "BOUNDED", "OK", "CAPPED",
-           "NOT_STAR", "NO_EQUILIBRIUM", "NO_CERTIFICATE", "OK_SIMULATED", "RAY_STATUSES", "solver_failed"]
+__all__ = ["SOLVED", "SOLVER_FAILED", "CONVERGED", "DIVERGED", "UNDECIDED", "BOUNDED", "INFEASIBLE", "OK",
+           "CAPPED", "NOT_STAR", "NO_EQUILIBRIUM", "NO_CERTIFICATE", "OK_SIMULATED", "RAY_STATUSES",
+           "solver_failed"]

@@ -27,6 +27,7 @@ from doa.core.outcomes import (  # noqa: F401  (RAY_STATUSES re-exported)
     CAPPED,
     CONVERGED,
     DIVERGED,
+    INFEASIBLE,
     NO_EQUILIBRIUM,
     NOT_STAR,
     OK,
@@ -40,7 +41,7 @@ from doa.loop.closedloop import ClosedLoop
 STAR_CHECK = (0.25, 0.5, 0.75)  # fractions of r_lo re-simulated to catch non-star-shaped rays
 RETRY_BUDGET = 4  # an undecided run is retried once with this many times the budget
 MAX_HALVINGS = 60  # bisection steps from r_lo = 0 before the ray is given up as undecided
-NOT_IN_DOMAIN = (DIVERGED, BOUNDED, UNDECIDED)
+NOT_IN_DOMAIN = (DIVERGED, BOUNDED, UNDECIDED, INFEASIBLE)  # infeasible: outside a terminal MPC's X_N
 
 
 @dataclass(frozen=True)
@@ -114,7 +115,7 @@ def _star_status(sim: _Runs, r_lo: float) -> str:
     for frac in STAR_CHECK:
         out = sim(frac * r_lo)
         if out != CONVERGED:
-            if out in (DIVERGED, BOUNDED):
+            if out in (DIVERGED, BOUNDED, INFEASIBLE):
                 return NOT_STAR
             return UNDECIDED if out == UNDECIDED else SOLVER_FAILED
     return OK

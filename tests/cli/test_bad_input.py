@@ -108,7 +108,7 @@ CASES = {
     "unknown plant": (lambda t: EST + ["--plant", "nope"], "unknown plant 'nope'; valid: admire, mimo2x5"),
     "unknown fault": (lambda t: EST + ["--fault", "melted"], "unknown fault of plant 'mimo2x5': 'melted'; valid: none"),
     "unknown controller": (lambda t: EST + ["--controller", "pid"],
-                           "--controller: got 'pid', expected one of fca, standard, unconstrained, all, both"),
+                           "--controller: got 'pid', expected one of fca, fca-terminal, standard, standard-terminal, unconstrained, all, both"),
     "unknown controller in job": (lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\ncontrollers = ["pid"]\n')],
                                   "field 'estimate.controllers': got 'pid', expected one of fca, standard, "
                                   "unconstrained, all, both"),

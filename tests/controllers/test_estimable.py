@@ -27,12 +27,14 @@ from doa.loop.closedloop import ClosedLoop
 from ..conftest import REPO
 
 runner = CliRunner()
+ALL = ("fca", "fca-terminal", "standard", "standard-terminal", "unconstrained")  # `all`
 
 
 def test_estimable_controllers_are_declared(mimo):
     """Estimability is a declared flag, per class and (when parameters take it away) per instance."""
-    assert estimable_controllers() == ["fca", "standard", "unconstrained"]
-    assert set(controller_names()) == {"fca", "standard", "unconstrained", "dynamic-fca"}
+    assert estimable_controllers() == ["fca", "fca-terminal", "standard", "standard-terminal", "unconstrained"]
+    assert set(controller_names()) == {"fca", "standard", "unconstrained", "dynamic-fca", "fca-terminal",
+                                       "standard-terminal"}
     for name in controller_names():
         ctl = make_controller(name, mimo, mimo.fault("stuck")) if name != "dynamic-fca" else None
         if ctl is not None:
@@ -48,7 +50,7 @@ def test_controller_params_are_the_constructor_arguments():
     assert controller_params("fca") == ["N", "Q_scale", "R_scale", "W_p", "Q", "R", "max_iter"]
     assert controller_params("standard") == ["N", "Q_scale", "R_scale", "target", "Q", "R", "max_iter"]
     assert {"allocator", "N", "Q_scale", "allocator_params"} <= set(controller_params("unconstrained"))
-    with pytest.raises(DoaError, match="unknown controller 'pid'; valid: dynamic-fca, fca, standard"):
+    with pytest.raises(DoaError, match="unknown controller 'pid'; valid: dynamic-fca, fca, fca-terminal, standard"):
         controller_params("pid")
 
 
@@ -61,11 +63,11 @@ def test_no_module_reads_the_private_registry():
 
 def test_resolve_controllers_expands_aliases_in_order_without_duplicates():
     """``all`` and ``both`` expand; unknown and non-estimable names list the valid ones."""
-    assert resolve_controllers(["all"]) == ("fca", "standard", "unconstrained")
+    assert resolve_controllers(["all"]) == ALL
     assert resolve_controllers(["both"]) == ("fca", "standard")
     assert resolve_controllers(["unconstrained", "both", "fca"]) == ("unconstrained", "fca", "standard")
-    with pytest.raises(ControllerError, match=r"^--controller: got 'pid', expected one of fca, standard, "
-                                              r"unconstrained, all, both$"):
+    with pytest.raises(ControllerError, match=r"^--controller: got 'pid', expected one of fca, "
+                                              r"fca-terminal, standard, standard-terminal, unconstrained, all, both$"):
         resolve_controllers(["fca", "pid"])
     assert resolve_controllers(["dynamic-fca"]) == ("dynamic-fca",)  # estimated by simulation only
     with pytest.raises(ControllerError, match="got no controller"):
@@ -76,7 +78,7 @@ def test_job_controllers_accept_all(tmp_path):
     """A job file's ``controllers = ["all"]`` is every estimable controller."""
     table = {"plant": "mimo2x5", "controllers": ["all"]}
     cfg, _ = estimate_config(table, tmp_path / "job.toml")
-    assert cfg.controllers == ("fca", "standard", "unconstrained")
+    assert cfg.controllers == ALL
     cfg, _ = estimate_config({"plant": "mimo2x5"}, tmp_path / "job.toml")
     assert cfg.controllers == ("fca", "standard")  # the default, unchanged
     cfg, _ = estimate_config({"plant": "mimo2x5", "controllers": ["dynamic-fca"]}, tmp_path / "job.toml")
@@ -98,7 +100,7 @@ def test_cli_controller_is_repeatable_and_takes_all(tmp_path):
     res = runner.invoke(app, [*EST, "--controller", "all", "--out", str(out)])
     assert res.exit_code == 0, res.output
     df = pd.read_parquet(out)
-    assert list(df.controller.unique()) == ["fca", "standard", "unconstrained"]
+    assert list(df.controller.unique()) == list(ALL)
     # standard MPC and unconstrained MPC + qp share the admissible set (the attainable set): same NCR bound
     ncr = df.pivot(index="ray", columns="controller", values="r_ncr")
     pd.testing.assert_series_equal(ncr.standard, ncr.unconstrained, check_names=False, rtol=1e-12)
@@ -116,14 +118,14 @@ def test_job_file_with_all_runs(tmp_path):
                    f'rays = "grid:2"\ntol = 0.05\njobs = 1\nout = "{out.as_posix()}"\n')
     res = runner.invoke(app, ["run", str(job), "--quiet"])
     assert res.exit_code == 0, res.output
-    assert list(pd.read_parquet(out).controller.unique()) == ["fca", "standard", "unconstrained"]
+    assert list(pd.read_parquet(out).controller.unique()) == list(ALL)
 
 
 @pytest.mark.parametrize("argv, fragment", [
     (["--controller", "dynamic-fca"],
      "dynamic-fca needs rate limits: fault 'stuck' of plant 'mimo2x5' has none"),
     (["--controller", "fca", "--controller", "lqr"],
-     "--controller: got 'lqr', expected one of fca, standard, unconstrained, all, both"),
+     "--controller: got 'lqr', expected one of fca, fca-terminal, standard, standard-terminal, unconstrained, all, both"),
 ])
 def test_cli_bad_controller_is_one_line(argv, fragment):
     """A bad ``--controller`` is one line listing the valid names, exit code 2."""
