@@ -241,6 +241,9 @@ def estimate_cmd(
                                                  "(default: each --fault, instant exact knowledge)."),
     detection_delay: int = typer.Option(0, help="Samples of the 'none' design before the believed one."),
     rates: bool = typer.Option(False, "--rates", help="Apply the faults' rate limits in the closed loop."),
+    disturbance: Optional[list[str]] = typer.Option(
+        None, help="Disturbance set of the plant; repeatable (the sets act together)."),
+    true_plant: Optional[str] = typer.Option(None, help="Plant the loop runs on; controllers designed on --plant."),
 ):
     """Estimate domains of attraction by bisection over rays; write Parquet, figures and a summary."""
     from doa.controllers import resolve_controllers
@@ -252,7 +255,8 @@ def estimate_cmd(
                          outputs=parse_outputs(outputs), directions=str(directions) if directions else None,
                          tol=tol, seed=seed, max_steps=max_steps, jobs=jobs,
                          out=str(out) if out else None, backend=backend, scheduler=scheduler, force=force,
-                         believed=believed_fault, detection_delay=detection_delay, rates=rates)
+                         believed=believed_fault, detection_delay=detection_delay, rates=rates,
+                         disturbances=tuple(disturbance or ()), true_plant=true_plant)
     folder = Path(cfg.out).parent if cfg.out else Path("results")  # default results paths are in results/
     _run_estimate(cfg, folder if figure else None, quiet or as_json, as_json)
 

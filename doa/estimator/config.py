@@ -59,6 +59,9 @@ class EstimateConfig:
     believed: str | None = None  # the fault the controllers are designed for (None: each true fault)
     detection_delay: int = 0  # samples of the `none` design before the believed one (doa.loop.closedloop)
     rates: bool = False  # apply the faults' rate limits in the closed loop (eq. 9)
+    disturbances: tuple[str, ...] = ()  # the plant's disturbance sets acting together (robust domain, §13)
+    disturbance_scale: float = 1.0  # the sets scaled about the origin (a sweep knob)
+    true_plant: str | Plant | None = None  # the plant the loop runs on (default: `plant`, the design model)
     jobs: int = 2
     out: str | None = None
     backend: str = "loky"
@@ -95,6 +98,14 @@ class EstimateConfig:
                            "number of samples")
         if not isinstance(self.rates, bool):
             raise JobError(f"rates: got {self.rates!r}, expected true or false")
+        names = self.disturbances
+        if not (isinstance(names, (tuple, list)) and all(isinstance(n, str) for n in names)):
+            raise JobError(f"disturbances: got {self.disturbances!r}, expected a list of disturbance names")
+        dup = [n for i, n in enumerate(self.disturbances) if n in self.disturbances[:i]]
+        if dup:
+            raise JobError(f"disturbances: {dup[0]!r} is listed twice, expected each disturbance once")
+        if not (_number(self.disturbance_scale) and self.disturbance_scale >= 0):
+            raise JobError(f"disturbance_scale: got {self.disturbance_scale!r}, expected a number >= 0")
         if self.backend not in ("loky", "dask"):
             raise JobError(f"backend: got {self.backend!r}, expected one of loky, dask")
         if self.backend == "dask" and not self.scheduler:
@@ -142,6 +153,7 @@ class ResolvedEstimate:
     jobs: int  # config.jobs, clamped to the CPUs for the local backend
     notes: tuple[str, ...] = ()
     parent_pid: int = field(default_factory=os.getpid)  # the process that dispatches (and writes)
+    robust: dict = field(default_factory=dict)  # the loops' disturbance and true_plant, when set
 
     @property
     def controllers(self) -> tuple[str, ...]:
@@ -185,6 +197,34 @@ class ResolvedEstimate:
                             yield Task(f, c, start + j, D[j], float(theta[j]))
 
 
+def _robust(config: EstimateConfig, plant: Plant) -> tuple[dict, dict]:
+    """``(loop keywords, hash record)`` of the disturbance and the true plant (empty when not set)."""
+    from doa.core.errors import PlantError
+    from doa.plant.disturbances import combine
+    from doa.plant.faultparams import apply_fault_params
+    from doa.plant.model import resolve_plant
+
+    kw, rec = {}, {}
+    if config.disturbances:
+        dist = combine(plant.disturbance(n) for n in config.disturbances)
+        if config.disturbance_scale != 1.0:
+            dist = dist.scaled(float(config.disturbance_scale))
+        if np.any(dist.lo > 0) or np.any(dist.hi < 0):
+            raise JobError(f"disturbances {list(config.disturbances)}: the box must contain 0 (the origin is "
+                           "then the equilibrium the robust domain is of)")
+        kw["disturbance"] = None if dist.zero else dist
+        rec["disturbance"] = {**dist.to_dict(), "scale": config.disturbance_scale}
+    if config.true_plant is not None:
+        true = apply_fault_params(resolve_plant(config.true_plant), config.fault_params, config.faults)
+        for what in ("n", "d", "m", "k"):
+            if getattr(true, what) != getattr(plant, what):
+                raise PlantError(f"true_plant: {true.name!r} has {what} = {getattr(true, what)}, the design "
+                                 f"plant {plant.name!r} {getattr(plant, what)}: expected the same dimensions")
+        rec["true_plant"] = {"name": true.name, "hash": true.content_hash}
+        kw["true_plant"] = None if true.content_hash == plant.content_hash else true
+    return {k: v for k, v in kw.items() if v is not None}, rec
+
+
 def belief_args(config: EstimateConfig, only_set: bool = False) -> dict:
     """Return the closed loop's ``believed``, ``detection_delay``, ``rates`` (``only_set``: if set)."""
     args = {"believed": config.believed, "detection_delay": config.detection_delay, "rates": config.rates}
@@ -217,9 +257,11 @@ def resolve(config: EstimateConfig, plant: Plant | None = None) -> ResolvedEstim
                       config.force)
     check_params(config.controllers, config.params, plant)
     reserve_loops(len(faults) * len(config.controllers))
+    robust, robust_record = _robust(config, plant)
     for f in faults:  # a fault that cannot be realised fails here; the loops stay in this process's cache
         for c in config.controllers:
-            closed_loop(plant, f, c, params_for(c, config.params), config.max_steps, **belief_args(config))
+            closed_loop(plant, f, c, params_for(c, config.params), config.max_steps, **belief_args(config),
+                        **robust)
     record = {
         "plant": plant.name, "plant_hash": plant.content_hash, "faults": list(faults),
         "controllers": list(config.controllers), "rays": rays.spec, "outputs": list(config.outputs),
@@ -228,11 +270,13 @@ def resolve(config: EstimateConfig, plant: Plant | None = None) -> ResolvedEstim
         "params": config.params,
         **({"fault_params": config.fault_params} if config.fault_params else {}),
         **belief_args(config, only_set=True),  # in the hash only when set: older hashes stay valid
+        **robust_record,
     }
     digest = hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()[:16]
     jobs, notes = config.jobs, []
     if config.backend == "loky" and jobs > cpu_count():
         jobs = cpu_count()
         notes.append(f"--jobs {config.jobs} is above the {jobs} CPUs available: using {jobs} workers")
-    return ResolvedEstimate(config, plant, rays, tuple(faults), record, digest, jobs, tuple(notes))
+    return ResolvedEstimate(config, plant, rays, tuple(faults), record, digest, jobs, tuple(notes),
+                            robust=robust)
 

@@ -39,7 +39,7 @@ from doa.estimator.batch import CONTROLLER_CHOICES, EstimateConfig
 
 ESTIMATE_KEYS = {"plant", "faults", "controllers", "rays", "outputs", "directions", "tol", "seed",
                  "max_steps", "r_cap", "params", "jobs", "out", "figures", "backend", "scheduler",
-                 "believed", "detection_delay", "rates"}
+                 "believed", "detection_delay", "rates", "disturbances", "disturbance_scale", "true_plant"}
 
 
 def _typed(p: Path, table: dict, key: str, kind, what: str, default):
@@ -87,6 +87,9 @@ def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, 
         believed=_typed(p, table, "believed", str, "a fault name of the plant", None),
         detection_delay=_typed(p, table, "detection_delay", int, "a non-negative number of samples", 0),
         rates=_typed(p, table, "rates", bool, "true or false", False),
+        disturbances=tuple(_typed(p, table, "disturbances", list, "a list of disturbance names", [])),
+        disturbance_scale=_typed(p, table, "disturbance_scale", (int, float), "a non-negative number", 1.0),
+        true_plant=_typed(p, table, "true_plant", str, "a plant name or path", None),
     )
     given = {k: v for k, v in overrides.items() if v is not None}
     kw.update(given)
@@ -94,8 +97,9 @@ def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, 
     for key in ("directions", "out"):  # resolved against the job file unless given on the command line
         if kw[key] is not None and key not in given:
             kw[key] = job_path(p, kw[key], f"estimate.{key}")
-    if isinstance(kw["plant"], str) and kw["plant"].endswith(".toml") and "plant" not in given:
-        kw["plant"] = job_path(p, kw["plant"], "estimate.plant")
+    for key in ("plant", "true_plant"):
+        if isinstance(kw[key], str) and kw[key].endswith(".toml") and key not in given:
+            kw[key] = job_path(p, kw[key], f"estimate.{key}")
     figures = _typed(p, table, "figures", str, "a folder path", None)
     if figures is not None:
         if "out" in given:  # beside the results file named on the command line

@@ -58,15 +58,28 @@ def reserve_loops(n: int) -> None:
 
 
 def closed_loop(plant: Plant, fault: str, controller: str, params: dict, max_steps: int,
-                **belief) -> ClosedLoop:
-    """Return the closed loop of (plant, fault, controller, parameters), built once per process and reused."""
+                disturbance=None, true_plant: Plant | None = None, **belief) -> ClosedLoop:
+    """Return the closed loop of (plant, fault, controller, parameters), built once per process and reused.
+
+    ``true_plant``: the loop runs on it, the controller designed on ``plant``; ``disturbance``: a nonzero
+    :class:`~doa.plant.disturbances.DisturbanceSet` acting on it (a :class:`~doa.loop.robust.RobustLoop`).
+    """
     key = (plant.content_hash, fault, controller, json.dumps(params, sort_keys=True, default=str), max_steps,
-           json.dumps(belief, sort_keys=True))
+           json.dumps(belief, sort_keys=True), None if true_plant is None else true_plant.content_hash,
+           None if disturbance is None else json.dumps(disturbance.to_dict()))
     if key in _LOOPS:
         _LOOPS.move_to_end(key)
     else:
         check_params((controller,), params, plant)
-        _LOOPS[key] = ClosedLoop(plant, fault, controller, params, max_steps, **belief)
+        if true_plant is None:
+            loop = ClosedLoop(plant, fault, controller, params, max_steps, **belief)
+        else:
+            loop = ClosedLoop(true_plant, fault, controller, params, max_steps, model=plant, **belief)
+        if disturbance is not None:
+            from doa.loop.robust import RobustLoop
+
+            loop = RobustLoop(loop, disturbance)
+        _LOOPS[key] = loop
         BUILT["loops"] += 1
         while len(_LOOPS) > _CAPACITY["loops"]:
             _LOOPS.popitem(last=False)
@@ -79,7 +92,8 @@ def ray_row(est, task) -> dict:  # (doa.estimator.config.ResolvedEstimate, doa.e
         watch_parent()  # also started when the pool starts a worker (loky's initializer)
     plant, cfg = est.plant, est.config
     loop = closed_loop(plant, task.fault, task.controller, est.params_for(task.controller), cfg.max_steps,
-                       believed=cfg.believed, detection_delay=cfg.detection_delay, rates=cfg.rates)
+                       believed=cfg.believed, detection_delay=cfg.detection_delay, rates=cfg.rates,
+                       **est.robust)
     d = task.d
     res = search_ray(loop, d, tol=cfg.tol, r_cap=cfg.r_cap)
     x = res.r_lo * d

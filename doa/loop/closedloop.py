@@ -49,6 +49,9 @@ class ClosedLoop:
     detection_delay : for the first ``K`` samples of every run the controller acting is the ``none`` design
         (the plant's fault ``none``, else its nominal limits), then the believed fault's design
     rates : apply the true condition's rate limits (eq. 9); the actuators start at rest, ``u(-1)``
+    model : the plant the controllers are designed on (default: ``plant``); ``plant`` is then the TRUE plant
+        the loop runs on (same dimensions; its fault ``fault_name`` is the true condition), and the
+        certificates are those of a controller that does not know its plant (docs/theory.md §13)
 
     With ``believed`` the plant's fault, ``detection_delay = 0`` and ``rates = False`` this is the loop of
     instant, exact knowledge, built from the same objects as always (docs/theory.md §11).  Otherwise the
@@ -63,10 +66,11 @@ class ClosedLoop:
 
     def __init__(self, plant: Plant, fault_name: str, controller: str, params: dict | None = None,
                  max_steps: int = 2000, believed: str | None = None, detection_delay: int = 0,
-                 rates: bool = False):
+                 rates: bool = False, model: Plant | None = None):
         fault = plant.fault(fault_name)
         believed = fault_name if believed is None else believed
-        bel = plant.fault(believed)
+        design = plant if model is None or model is plant else model  # the plant the controller is built on
+        bel = design.fault(believed)
         check_detection_delay(detection_delay)
         if plant.motors is not None:
             raise DoaError(f"plant {plant.name!r} has a position-dependent effectiveness B(x) (eq. 31): the "
@@ -76,10 +80,12 @@ class ClosedLoop:
             raise DoaError(f"rates: fault {fault_name!r} of plant {plant.name!r} has no rate limits "
                            "(add 'rate' or 'rate_deg' to its [limits] or fault table)")
         self.plant, self.fault, self.believed = plant, fault, bel
-        self.knows = believed == fault_name  # the controller is designed for the plant's own condition
+        self.design = design
+        # the controller is designed for the plant's own condition (and on the plant itself)
+        self.knows = believed == fault_name and design is plant
         self.delay, self.rates = int(detection_delay), bool(rates)
         check_prediction_growth(plant.A, (params or {}).get("N") or plant.defaults.N)
-        self.ctl = make_controller(controller, plant, bel, **(params or {}))
+        self.ctl = make_controller(controller, design, bel, **(params or {}))
         self.simulated = False  # True: a dynamic scheme estimated by simulation only (see _simulation_only)
         if not is_estimable(self.ctl) and getattr(self.ctl, "simulation_estimable", False):
             self._simulation_only(plant, fault, controller, params, max_steps)
@@ -119,8 +125,8 @@ class ClosedLoop:
             self.ncr = null_controllable_region(plant.A, plant.Bv, true_attainable_range(fault, plant.B))
         self.ctl0 = None
         if self.delay > 0:
-            nominal = nominal_condition(plant)
-            self.ctl0 = self.ctl if nominal is bel else make_controller(controller, plant, nominal,
+            nominal = nominal_condition(design)
+            self.ctl0 = self.ctl if nominal is bel else make_controller(controller, design, nominal,
                                                                         **(params or {}))
         self.fused = None
         if _fusable(self.ctl) and not self.rates and self.cert is not None:
@@ -144,7 +150,8 @@ class ClosedLoop:
         self.cert = self.lcert = self.fused = None
         self.ctl0 = None
         if self.delay > 0:
-            self.ctl0 = make_controller(controller, plant, nominal_condition(plant), **(params or {}))
+            self.ctl0 = make_controller(controller, self.design, nominal_condition(self.design),
+                                        **(params or {}))
 
     def run(self, x0: np.ndarray, budget: int | None = None) -> tuple[str, int]:
         """Simulate from ``x0`` until certain; return ``(outcome, QP steps taken)``."""

@@ -100,12 +100,18 @@ class NullControllableRegion:
 
 
 def null_controllable_region(A: np.ndarray, Bv: np.ndarray, v_range,
-                             pairs: int = COMPLEX_PAIRS) -> NullControllableRegion:
+                             pairs: int = COMPLEX_PAIRS, dist=None) -> NullControllableRegion:
     """NCR intervals for the anti-stable modes of ``A`` with ``v`` in a set given by ``v_range``.
 
     ``v_range(c) -> (min, max)`` of ``c'v`` over the admissible virtual controls (an LP for a feasible
     region, closed form for the attainable zonotope).  Real modes first (in ``numpy.linalg.eig`` order),
     then ``pairs`` direction rows (intervals) per complex pair.
+
+    ``dist`` (a :class:`~doa.plant.disturbances.DisturbanceSet`, ``x+ = A x + B_v v + E w``) gives the
+    robust NCR (docs/theory.md §13): a real mode's input range ``[g_min, g_max]`` shrinks to
+    ``[g_min + e_max, g_max + e_min]`` (``[e_min, e_max]`` the range of ``w_l'E w``), a complex pair's support
+    ``h(y)`` to ``h(y) - S_W(-y)`` with ``S_W`` the disturbance's series, bounded from below.  Outside it some
+    admissible disturbance sequence makes every controller diverge.
     """
     lam, vecs = np.linalg.eig(A.T)
     rows, los, his, eigs = [], [], [], []
@@ -114,6 +120,13 @@ def null_controllable_region(A: np.ndarray, Bv: np.ndarray, v_range,
         w = np.real(vecs[:, i])
         w = w / np.linalg.norm(w)
         gmin, gmax = v_range(Bv.T @ w)
+        if dist is not None:
+            emin, emax = dist.range(w)
+            gmin, gmax = gmin + emax, gmax + emin
+            if gmin >= gmax:
+                raise DoaError(f"disturbance {dist.name!r} overpowers the admissible controls along mode "
+                               f"λ = {lr:.4g} (its range {emax - emin:.4g} exceeds theirs): the robust "
+                               "domain is empty")
         if lr > 1:
             lo, hi = -gmax / (lr - 1), -gmin / (lr - 1)
         else:  # λ < -1: two-step map, interval ((|λ| gmin - gmax), (|λ| gmax - gmin)) / (λ² - 1)
@@ -130,7 +143,7 @@ def null_controllable_region(A: np.ndarray, Bv: np.ndarray, v_range,
     cpx = np.flatnonzero((np.abs(lam) > 1 + ANTISTABLE_TOL) & (lam.imag >= 1e-12))
     if cpx.size == 0:
         return NullControllableRegion(W, lo, hi, eigs)
-    blocks = [_complex_block(lam[i], vecs[:, i], Bv, v_range, pairs) for i in cpx]
+    blocks = [_complex_block(lam[i], vecs[:, i], Bv, v_range, pairs, dist) for i in cpx]
     loop = [(g[::RADIUS_DENSITY], a[::RADIUS_DENSITY], b[::RADIUS_DENSITY]) for g, a, b in blocks]
     dense = tuple(np.concatenate([b[j] for b in blocks]) for j in range(3))
     eigs = np.concatenate([eigs.astype(complex)] + [np.full(pairs, lam[i]) for i in cpx])
@@ -267,7 +280,7 @@ class PolygonSupport:
         return (self.V @ Y).max(axis=0)
 
 
-def _complex_block(lam: complex, omega: np.ndarray, Bv: np.ndarray, v_range, pairs: int):
+def _complex_block(lam: complex, omega: np.ndarray, Bv: np.ndarray, v_range, pairs: int, dist=None):
     """Rows ``(g (RADIUS_DENSITY pairs, n), lo, hi)`` of one complex anti-stable pair's NCR polygon."""
     W, L = complex_basis(lam, omega)
     support = PolygonSupport(image_polygon(W @ Bv, v_range))
@@ -275,7 +288,35 @@ def _complex_block(lam: complex, omega: np.ndarray, Bv: np.ndarray, v_range, pai
     ang = np.pi * np.arange(2 * pairs) / pairs  # 2 pairs directions, antipodes at index + pairs
     Y = np.vstack([np.cos(ang), np.sin(ang)])
     h, _, _ = series_support(L, Y, support)
+    if dist is not None:  # h(y) - S_W(-y): the antipode of direction j is j + pairs (mod 2 pairs)
+        sw = disturbance_series_lower(L, W, Y, dist)
+        h = h - np.roll(sw, pairs)
     hi, lo = h[:pairs], -h[pairs:]
     for a, b in zip(lo, hi, strict=True):
         _check_origin(a, b, f"{lam:.4g}")
     return Y[:, :pairs].T @ W, lo, hi
+
+
+def disturbance_series_lower(L: np.ndarray, W: np.ndarray, Y: np.ndarray, dist, terms: int = 4000
+                             ) -> np.ndarray:
+    """Lower bounds of ``S_W(y) = sum_{k>=0} h_{W E 𝒲}(-L^-(k+1)' y)`` for the columns of ``Y`` (2, D).
+
+    Exact support of the box per term (:meth:`DisturbanceSet.support` of ``W' c``); the partial sum minus the
+    tail bound of :func:`series_support` (the terms' magnitudes are at most ``R |L^-(k+1)' y|``).
+    """
+    Linv_T = np.linalg.inv(L).T
+    m, P = 1, Linv_T.copy()
+    while np.linalg.norm(P, 2) >= 1.0:
+        m, P = m + 1, P @ Linv_T
+    beta = float(np.linalg.norm(P, 2))
+    R = float(np.linalg.norm(np.abs(W @ dist.E) @ np.maximum(np.abs(dist.lo), np.abs(dist.hi))))
+    total = np.zeros(Y.shape[1])
+    Yk = Linv_T @ Y
+    for k in range(terms):
+        total += dist.support(W.T @ -Yk)
+        if k % 16 == 15:
+            tail = _tail(Yk, Linv_T, m, R, beta)
+            if np.all(tail <= TAIL_TOL * np.maximum(np.abs(total), 1e-300)):
+                return total - tail
+        Yk = Linv_T @ Yk
+    return total - _tail(Yk, Linv_T, m, R, beta) - R * np.linalg.norm(Yk, axis=0)  # Yk: the next term

@@ -42,6 +42,7 @@ TOP_KEYS = {
     "limits": "table: the nominal actuator limits",
     "faults": "table of tables: the named actuator conditions (default: one fault `none`)",
     "controller": "table: MPC horizon and weights (optional)",
+    "disturbances": "table of tables: named bounded additive disturbance sets (optional, default none)",
 }
 
 LIMITS_KEYS = {
@@ -63,6 +64,13 @@ FAULT_KEYS = {
     "rate_deg": "`rate` in degrees per second",
     "stuck": "list of stuck actuators, each `{actuator = i, position = p}`",
     "effectiveness": "m gains k in [0, 1]: the plant applies `B diag(k) u` (k = 0: a lost actuator)",
+}
+
+DISTURBANCE_KEYS = {
+    "description": "one line describing the disturbance",
+    "lo": "q lower bounds of w",
+    "hi": "q upper bounds of w (lo <= hi)",
+    "E": "n×q input matrix: the plant is `x+ = A x + B_v v + E w` (default the identity, q = n)",
 }
 
 STUCK_KEYS = {

@@ -78,6 +78,7 @@ class Plant:
     output_units: tuple[str, ...] = ()  # empty: not given (figures then print no unit)
     actuator_units: tuple[str, ...] = ()
     virtual_units: tuple[str, ...] = ()
+    disturbances: dict = field(default_factory=dict)  # name -> doa.plant.disturbances.DisturbanceSet
 
     @property
     def n(self) -> int:
@@ -104,6 +105,12 @@ class Plant:
         if name not in self.faults:
             raise unknown_name(f"fault of plant {self.name!r}:", name, self.faults)
         return self.faults[name]
+
+    def disturbance(self, name: str):
+        """Return the named disturbance set (an unknown name lists the valid ones)."""
+        if name not in self.disturbances:
+            raise unknown_name(f"disturbance of plant {self.name!r}:", name, self.disturbances)
+        return self.disturbances[name]
 
     def B_at(self, x: np.ndarray) -> np.ndarray:
         """Control effectiveness, shape (d, m), at state ``x`` (eq. 31 for a cable robot)."""
@@ -135,7 +142,7 @@ class Plant:
     def from_state_space(cls, A, Bv, C, B, lo, hi, *, Ts: float, name: str = "custom", description: str = "",
                          faults: dict | None = None, controller: dict | None = None, state_names=None,
                          output_names=None, actuator_names=None, rate=None,
-                         continuous: bool = False) -> "Plant":
+                         continuous: bool = False, disturbances: dict | None = None) -> "Plant":
         """Build a plant from matrices, validated like a plant file.
 
         Parameters
@@ -159,6 +166,9 @@ class Plant:
         state_names, output_names, actuator_names : sequences of str, optional
         rate : array_like, shape (m,), optional
             Rate limits per second.
+        disturbances : dict, optional
+            ``{name: {"lo": q bounds, "hi": q bounds, "E": n×q (default I), "description": str}}``: bounded
+            additive disturbance sets ``x+ = A x + B_v v + E w`` (plant-file ``[disturbances.NAME]``).
 
         Returns
         -------
@@ -168,6 +178,10 @@ class Plant:
         data = state_space_data(A, Bv, C, B, lo, hi, Ts=Ts, name=name, description=description, faults=faults,
                                 controller=controller, state_names=state_names, output_names=output_names,
                                 actuator_names=actuator_names, rate=rate, continuous=continuous)
+        if disturbances is not None:
+            from doa.plant.from_python import plain
+
+            data["disturbances"] = plain(disturbances)
         return _from_data(data, f"plant {name!r}", None, "")
 
     @classmethod

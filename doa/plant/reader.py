@@ -21,8 +21,10 @@ import numpy as np
 
 from doa.core.errors import PlantError
 from doa.plant.actuators import ActuatorCondition
+from doa.plant.disturbances import DisturbanceSet
 from doa.plant.keys import (
     CONTROLLER_KEYS,
+    DISTURBANCE_KEYS,
     FAULT_KEYS,
     LIMITS_KEYS,
     MAX_DELAY,
@@ -231,7 +233,36 @@ def read_plant(data: dict, where: str) -> dict:
            (("output_units", k), ("actuator_units", m), ("virtual_units", d)) if key in data},
         "limits": nominal, "faults": faults, "controller": _read_controller(rd, data, k, d, m),
         "motors": motors, "position_states": pos_states, "notes": model.notes,
+        **({"disturbances": _read_disturbances(rd, data, n)} if "disturbances" in data else {}),
     }
+
+
+def _read_disturbances(rd: FieldReader, data: dict, n: int) -> dict[str, DisturbanceSet]:
+    """``[disturbances.NAME]`` tables: ``lo``, ``hi`` (q), ``E`` (n×q, default I), ``description``."""
+    table = rd.table(data, "disturbances", "")
+    out = {}
+    for name, dt in table.items():
+        rd.string(name, "disturbances", NAME_RE)
+        prefix = f"disturbances.{name}."
+        if not isinstance(dt, dict):
+            rd.fail(prefix[:-1], dt, "a table")
+        check_keys(dt, DISTURBANCE_KEYS, rd.where, prefix, f"[disturbances.{name}]")
+        E = np.eye(n) if "E" not in dt else rd.matrix(dt["E"], prefix + "E")
+        if E.ndim != 2 or E.shape[0] != n or E.shape[1] < 1:
+            rd.fail(prefix + "E", list(E.shape), f"a matrix of {n} rows (one per state) and q columns")
+        q = E.shape[1]
+        for key in ("lo", "hi"):
+            if key not in dt:
+                rd.fail(prefix + key, None, f"{q} bounds of w")
+        lo = rd.matrix(dt["lo"], prefix + "lo", (q,), ndim=1)
+        hi = rd.matrix(dt["hi"], prefix + "hi", (q,), ndim=1)
+        bad = np.flatnonzero(lo > hi)
+        if bad.size:
+            i = int(bad[0])
+            rd.fail(prefix + "lo", float(lo[i]), f"lo <= hi for disturbance input {i + 1} (hi = {hi[i]:g})")
+        desc = rd.string(dt.get("description", ""), prefix + "description")
+        out[name] = DisturbanceSet(name, E, lo, hi, desc)
+    return out
 
 
 def _read_conditions(rd: FieldReader, data: dict, B: np.ndarray, d: int):
@@ -332,5 +363,5 @@ def key_tables() -> dict[str, dict[str, str]]:
     tables.update({f'[model] kind = "{k.name}"': k.keys for k in MODEL_KINDS.values()})
     tables.update({f'[effectiveness] kind = "{k.name}"': k.keys for k in EFFECTIVENESS_KINDS.values()})
     tables.update({"[limits]": LIMITS_KEYS, "[faults.NAME]": FAULT_KEYS, "Stuck entries": STUCK_KEYS,
-                   "[controller]": CONTROLLER_KEYS})
+                   "[controller]": CONTROLLER_KEYS, "[disturbances.NAME]": DISTURBANCE_KEYS})
     return tables

@@ -1,0 +1,208 @@
+"""Robust domains: the closed loop under a bounded additive disturbance ``x+ = A x + B_v v + E w`` (§13).
+
+The robust domain is the set of states from which the loop stays bounded and enters the robust positively
+invariant (RPI) ellipsoid of the near-origin law for EVERY admissible disturbance sequence.
+
+* divergence — :func:`~doa.loop.ncr.null_controllable_region` with the disturbance: outside the robust NCR
+  some admissible sequence makes every controller diverge (a state reached under any sequence may be
+  continued by that one, so the initial state is not in the robust domain);
+* convergence — :class:`RobustTerminalCertificate`: the nominal roll-out of ``x+ = A_cl x`` meets the
+  constraints of ``X_free`` tightened by the reachable disturbance set ``F_t = sum_{j<t} A_cl^j E W`` until it
+  is inside the RPI ellipsoid shrunk by the largest ``|d_t|_P``: then every sequence keeps the loop on its
+  linear law and takes it into the ellipsoid (certified);
+* in between, :class:`RobustLoop` simulates a set of disturbance sequences (per anti-stable mode the one
+  pushing that mode outwards, the one maximising the terminal Lyapunov function, constant vertices, random
+  vertices).  One diverging run proves divergence; convergence of all of them is a simulation verdict
+  (``certified`` False: the rays are ``ok_simulated``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import solve_discrete_lyapunov
+
+from doa.controllers.protocols import near_origin_law
+from doa.core.outcomes import CONVERGED, DIVERGED, NO_CERTIFICATE, SOLVED, UNDECIDED
+from doa.loop.belief import true_attainable_range
+from doa.loop.ncr import null_controllable_region
+
+RANDOM_SEQUENCES = 2  # random-vertex sequences per run (seeded: the same for every run)
+CHUNK = 32  # roll-out states per matrix product in RobustTerminalCertificate.certifies
+EXACT_VERTICES = 12  # |E w|_P is maximised over the box's vertices up to this many inputs, else bounded
+
+
+class RobustTerminalCertificate:
+    """Certified robust convergence of ``x+ = A_cl x + E w`` on ``X_free = {lo <= Gx x <= hi}``.
+
+    ``ok`` is False (with ``reason``) when no RPI ellipsoid fits in ``X_free``: the disturbance is too large.
+    """
+
+    def __init__(self, A_cl, Gx, lo, hi, dist, rollout: int = 2000):
+        n = A_cl.shape[0]
+        self.A_cl, self.Gx, self.lo, self.hi, self.dist, self.rollout = A_cl, Gx, lo, hi, dist, rollout
+        P = solve_discrete_lyapunov(A_cl.T, np.eye(n))
+        self.P = P = 0.5 * (P + P.T)
+        Lc = np.linalg.cholesky(P)  # |x|_P = |Lc' x|
+        self.rho = rho = float(np.linalg.norm(Lc.T @ A_cl @ np.linalg.inv(Lc.T), 2))  # |A x|_P <= rho |x|_P
+        EP = Lc.T @ dist.E  # |E w|_P = |EP w|
+        width = np.maximum(np.abs(dist.lo), np.abs(dist.hi))
+        if dist.q <= EXACT_VERTICES:
+            import itertools
+
+            V = np.array(list(itertools.product(*zip(dist.lo, dist.hi, strict=True))))
+            self.e_P = float(np.linalg.norm(V @ EP.T, axis=1).max())
+        else:  # triangle inequality over the inputs: an upper bound
+            self.e_P = float(np.linalg.norm(EP, axis=0) @ width)
+        g_norm = np.sqrt(np.einsum("ij,ij->i", Gx, np.linalg.solve(P, Gx.T).T))
+        margin = np.minimum(hi, -lo)
+        keep = g_norm > 1e-14
+        self.s = float(np.min(margin[keep] / g_norm[keep])) * (1 - 1e-9) if keep.any() else np.inf
+        self.ok = rho < 1 and self.e_P <= (1 - rho) * self.s
+        self.reason = "" if self.ok else (
+            f"no robust invariant ellipsoid of the near-origin law fits in the region where it holds (the "
+            f"disturbance's reach {self.e_P / max(1 - rho, 1e-300):.3g} exceeds the room {self.s:.3g} in the "
+            "Lyapunov norm)")
+        self._tight(min(rollout, 4000))
+        pw = [np.eye(n)]
+        for _ in range(CHUNK):
+            pw.append(A_cl @ pw[-1])
+        self.Phi, self.Ak = np.vstack(pw[:CHUNK]), pw[CHUNK]
+
+    def _tight(self, T: int) -> None:
+        """Per step t, the tightening of each row by F_t and the bound of ``|d_t|_P`` (rows of (T+1, q))."""
+        G = self.Gx.T.copy()  # columns A'^j g
+        up = np.zeros((T + 1, G.shape[1]))
+        dn = np.zeros_like(up)
+        for t in range(T):
+            up[t + 1] = up[t] + self.dist.support(G)
+            dn[t + 1] = dn[t] + self.dist.support(-G)
+            G = self.A_cl.T @ G
+        self.hi_t = self.hi[None, :] - up
+        self.lo_t = self.lo[None, :] + dn
+        self.d_P = self.e_P * (1 - self.rho ** np.arange(T + 1)) / (1 - self.rho) if self.rho < 1 else None
+
+    def certifies(self, x: np.ndarray) -> bool:
+        """Whether every sequence from ``x`` keeps the law and enters the RPI ellipsoid (exact roll-out).
+
+        The roll-out ``A_cl^t x`` is taken :data:`CHUNK` states at a time (stacked powers, equal to rounding).
+        """
+        if not self.ok:
+            return False
+        P, s, k, n = self.P, self.s, CHUNK, self.A_cl.shape[0]
+        T = self.hi_t.shape[0]
+        for t0 in range(0, T, k):
+            m = min(k, T - t0)
+            X = (self.Phi[: m * n] @ x).reshape(m, n)
+            inside = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", X, P, X), 0.0)) + self.d_P[t0:t0 + m] <= s
+            g = X @ self.Gx.T
+            out = ((g > self.hi_t[t0:t0 + m]) | (g < self.lo_t[t0:t0 + m])).any(axis=1)
+            hit = inside | out
+            i = int(hit.argmax())
+            if hit[i]:
+                return bool(inside[i])  # entered before (or when) it would have left
+            x = self.Ak @ x
+        return False
+
+
+class RobustLoop:
+    """A :class:`~doa.loop.closedloop.ClosedLoop` under the disturbance ``dist`` (what the bisection asks)."""
+
+    certified = False  # convergence between the certificate and the robust NCR is simulated
+
+    def __init__(self, base, dist, seed: int = 0):
+        self.base, self.dist, self.seed = base, dist, seed
+        plant, ctl = base.plant, base.ctl
+        self.max_steps = base.max_steps
+        self.plant, self.ctl = plant, ctl
+        v_range = ctl.v_range if base.knows else true_attainable_range(base.fault, plant.B)
+        self.ncr = null_controllable_region(plant.A, plant.Bv, v_range, dist=dist)
+        self.status, self.reason = base.status, base.reason
+        self.cert = None
+        if base.cert is not None:
+            law = near_origin_law(ctl)
+            Gx, lo, hi, A_cl = (law.Gx, law.lo, law.hi, law.A_cl) if base.lcert is None else \
+                (base.cert.Gx, base.cert.lo, base.cert.hi, base.cert.A_cl)
+            if np.abs(law.x_eq).max() > 0:
+                self.status, self.reason = NO_CERTIFICATE, "the near-origin law settles at an offset"
+            else:
+                self.cert = RobustTerminalCertificate(A_cl, Gx, lo, hi, dist)
+                if not self.cert.ok:
+                    self.status, self.reason = NO_CERTIFICATE, self.cert.reason
+        self.lterm = base.cert  # the nominal terminal certificate's P (the adversary's Lyapunov function)
+        self.x_end = None
+        self.policies = self._policies()
+
+    def sequences(self):
+        """Return the disturbance policies of one run: ``(name, policy(t, x, x_next_nominal) -> w)``."""
+        return self.policies
+
+    def _policies(self):
+        d = self.dist
+        out = [(f"mode{i}", (lambda t, x, xn, g=g: d.worst(np.sign(g @ xn) * g if g @ xn != 0 else g)))
+               for i, g in enumerate(self._mode_rows())]
+        if self.lterm is not None:
+            P = self.lterm.P
+            out.append(("lyapunov", lambda t, x, xn: d.worst(P @ xn)))
+        out.append(("hi", lambda t, x, xn: d.hi))
+        out.append(("lo", lambda t, x, xn: d.lo))
+        for k in range(RANDOM_SEQUENCES):
+            rng = np.random.default_rng([self.seed, k])
+            W = np.where(rng.random((1024, d.q)) < 0.5, d.lo, d.hi)  # periodic beyond 1024 samples
+            out.append((f"random{k}", lambda t, x, xn, W=W: W[t % len(W)]))
+        return out
+
+    def _mode_rows(self):
+        """One row per real anti-stable mode and per complex pair (its first direction row)."""
+        seen, rows = set(), []
+        for g, lam in zip(self.ncr.W, self.ncr.eigenvalues, strict=True):
+            key = complex(lam)
+            if key in seen:
+                continue
+            seen.add(key)
+            rows.append(g)
+        return rows
+
+    def run(self, x0: np.ndarray, budget: int | None = None) -> tuple[str, int]:
+        """Return ``(outcome, steps)``: converged only when every sequence converged (or x0 is certified)."""
+        budget = self.max_steps if budget is None else budget
+        if self.ncr.left(x0):
+            return DIVERGED, 0
+        if self.cert is not None and self.cert.certifies(np.asarray(x0, dtype=float)):
+            return CONVERGED, 0
+        total, verdict = 0, CONVERGED
+        for _, policy in self.sequences():
+            out, steps = self._run_one(x0, policy, budget)
+            total += steps
+            if out == DIVERGED or (out != CONVERGED and out != UNDECIDED):
+                return out, total
+            if out == UNDECIDED:
+                verdict = UNDECIDED
+        return verdict, total
+
+    def _run_one(self, x0, policy, budget) -> tuple[str, int]:
+        base, ctl, ncr, cert = self.base, self.ctl, self.ncr, self.cert
+        A, ABv, E = self.plant.A, base.ABv, self.dist.E
+        lo, hi = base.lo, base.hi
+        x = np.array(x0, dtype=float)
+        next_try, wait = 0, 1
+        for t in range(budget):
+            if ncr.left(x):
+                return DIVERGED, t
+            if t >= next_try and cert is not None:
+                if cert.certifies(x):
+                    return CONVERGED, t
+                next_try, wait = t + wait, wait * 2
+            mv = ctl.step(x)
+            if mv.status != SOLVED:
+                return mv.status, t + 1
+            xn = A @ x + ABv @ np.minimum(np.maximum(mv.u, lo), hi)
+            x = xn + E @ policy(t, x, xn)
+        self.x_end = x
+        return (DIVERGED if ncr.left(x) else UNDECIDED), budget
+
+    def classify(self, band: bool = True, steps: int = 0) -> tuple[str, int]:
+        """No orbit classification under a disturbance: an undecided run stays undecided."""
+        return UNDECIDED, 0
+
+
+__all__ = ["RobustLoop", "RobustTerminalCertificate"]

@@ -1,0 +1,137 @@
+"""Robust domains against a plant whose robust domain is known exactly (docs/theory.md §13).
+
+``tests/plants/decoupled.toml``: two decoupled scalar modes ``x_i+ = a_i x_i + v_i + w_i``.  Along a mode
+with ``v_i`` in ``[g_min, g_max]`` and ``w_i`` in ``[-w, w]`` the loop (saturating towards the origin) holds
+``x_i`` exactly while ``-(g_max - w)/(a - 1) < x_i < (-g_min - w)/(a - 1)``: the robust domain is that box, and
+under a faster true plant the same with ``a_true`` and ``w = 0``.  Per ray the truth is the distance to the box.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from doa import EstimateConfig, estimate
+from doa.core.errors import DoaError
+from doa.loop.closedloop import ClosedLoop
+from doa.loop.robust import RobustLoop, RobustTerminalCertificate
+from doa.plant.model import load_plant
+
+from ..conftest import REPO
+
+PLANT = str(REPO / "tests" / "plants" / "decoupled.toml")
+FAST = str(REPO / "tests" / "plants" / "decoupled_fast.toml")
+# the modes' input ranges: fault-free v1 = u1 + u3 in [-2, 2]; actuator 3 stuck at 0.3: v1 in [-0.7, 1.3]
+RANGES = {"none": [(-2.0, 2.0), (-1.0, 1.0)], "stuck": [(-0.7, 1.3), (-1.0, 1.0)]}
+
+
+def truth(d, a, ranges, w):
+    """Distance along unit ``d`` to the box ``-(g_max - w)/(a - 1) < x < (-g_min - w)/(a - 1)`` per axis."""
+    r = np.inf
+    for di, ai, (gmin, gmax), wi in zip(d, a, ranges, w, strict=True):
+        if di > 1e-12:
+            r = min(r, (-gmin - wi) / (ai - 1) / di)
+        elif di < -1e-12:
+            r = min(r, (gmax - wi) / (ai - 1) / -di)
+    return r
+
+
+def check_rows(df, a, w, faults):
+    """No r_lo above the truth; within 2 % of it on at least 90 % of the rays (per controller and fault)."""
+    for (fault, ctl), g in df.groupby(["fault", "controller"]):
+        assert fault in faults
+        D = g[["d_0", "d_1"]].to_numpy()
+        t = np.array([truth(d, a, RANGES[fault], w) for d in D])
+        r = g.r_lo.to_numpy()
+        assert np.all(r <= t * (1 + 1e-9)), (fault, ctl, r / t)
+        assert np.mean(r >= 0.98 * t) >= 0.9, (fault, ctl, r / t)
+
+
+def run(tmp_path, name, **kw):
+    cfg = EstimateConfig(plant=PLANT, faults=kw.pop("faults", ("none", "stuck")), rays=kw.pop("rays", "grid:8"),
+                         jobs=1, out=str(tmp_path / f"{name}.parquet"), **kw)
+    return estimate(cfg)
+
+
+def test_model_mismatch_decoupled_modes_exact(tmp_path):
+    """Designed on a = (1.05, 1.1), run on a = (1.08, 1.15): the domain of the true plant, certified."""
+    df = run(tmp_path, "fast", true_plant=FAST, rays="grid:16")
+    assert set(df.status) == {"ok"}
+    check_rows(df, (1.08, 1.15), (0.0, 0.0), RANGES)
+
+
+def test_disturbance_decoupled_modes_fast(tmp_path):
+    """Fault-free FCA-MPC on 4 rays under the gust: exact to the bisection tolerance, never above."""
+    df = run(tmp_path, "gust", faults=("none",), controllers=("fca",), rays="grid:4", disturbances=("gust",))
+    assert set(df.status) == {"ok_simulated"}  # convergence between the certificate and the NCR is simulated
+    check_rows(df, (1.05, 1.1), (0.2, 0.1), RANGES)
+
+
+@pytest.mark.slow
+def test_disturbance_decoupled_modes_exact(tmp_path):
+    """Both controllers, fault-free and stuck, 16 rays each, under the gust."""
+    df = run(tmp_path, "gust", disturbances=("gust",), rays="grid:16")
+    check_rows(df, (1.05, 1.1), (0.2, 0.1), RANGES)
+
+
+def _rows(df):
+    return df.drop(columns=[c for c in df.columns if c.endswith("_s")]).sort_values(
+        ["fault", "controller", "ray"]).reset_index(drop=True)
+
+
+def test_zero_disturbance_and_same_true_plant_give_todays_rows(tmp_path):
+    """``--disturbance`` with the zero set and ``--true-plant`` equal to ``--plant``: the same rows, bit for bit."""
+    base = _rows(run(tmp_path, "base"))
+    zero = _rows(run(tmp_path, "zero", disturbances=("zero",)))
+    same = _rows(run(tmp_path, "same", true_plant=PLANT))
+    for other in (zero, same):
+        assert list(other.columns) == list(base.columns)
+        for c in base.columns:
+            assert base[c].equals(other[c]), c
+
+
+def test_robust_certificate_is_invariant_under_every_vertex_sequence():
+    """States the certificate accepts stay inside X_free under random vertex sequences and reach the ellipsoid."""
+    plant = load_plant(PLANT)
+    loop = RobustLoop(ClosedLoop(plant, "none", "fca"), plant.disturbance("gust"))
+    cert = loop.cert
+    assert isinstance(cert, RobustTerminalCertificate) and cert.ok
+    rng = np.random.default_rng(0)
+    dist = plant.disturbance("gust")
+    accepted = 0
+    for x in rng.uniform(-3, 3, size=(300, 2)):
+        if not cert.certifies(x):
+            continue
+        accepted += 1
+        for _ in range(3):
+            y = x.copy()
+            for _ in range(300):
+                g = cert.Gx @ y
+                assert np.all(g <= cert.hi + 1e-12) and np.all(g >= cert.lo - 1e-12)
+                y = cert.A_cl @ y + dist.E @ np.where(rng.random(dist.q) < 0.5, dist.lo, dist.hi)
+            assert np.sqrt(y @ cert.P @ y) <= cert.s + 1e-9
+    assert accepted > 20
+
+
+def test_robust_ncr_shrinks_by_the_worst_disturbance():
+    """Per real anti-stable mode the interval shrinks by the disturbance's range / (a - 1)."""
+    plant = load_plant(PLANT)
+    nominal = ClosedLoop(plant, "stuck", "standard")
+    robust = RobustLoop(nominal, plant.disturbance("gust"))
+    for d, a, (gmin, gmax), w in ((np.array([1.0, 0.0]), 1.05, RANGES["stuck"][0], 0.2),
+                                 (np.array([-1.0, 0.0]), 1.05, RANGES["stuck"][0], 0.2),
+                                 (np.array([0.0, 1.0]), 1.1, RANGES["stuck"][1], 0.1)):
+        assert robust.ncr.radius(d) == pytest.approx(truth(d, (a, a), [(gmin, gmax)] * 2, (w, w)), rel=1e-12)
+        assert nominal.ncr.radius(d) == pytest.approx(truth(d, (a, a), [(gmin, gmax)] * 2, (0, 0)), rel=1e-12)
+
+
+@pytest.mark.parametrize("kw, fragment", [
+    ({"disturbances": ("nope",)}, "unknown disturbance of plant 'decoupled': 'nope'; valid: gust, zero"),
+    ({"true_plant": "mimo2x5"}, "true_plant: 'mimo2x5' has n = 14, the design plant 'decoupled' 2"),
+    ({"disturbances": ("gust", "gust")}, "disturbances: 'gust' is listed twice"),
+])
+def test_bad_robust_options_are_one_line(tmp_path, kw, fragment):
+    """Unknown names, other dimensions: a one-line error naming the field."""
+    with pytest.raises(DoaError) as exc:
+        run(tmp_path, "bad", **kw)
+    assert fragment in str(exc.value) and "\n" not in str(exc.value)
