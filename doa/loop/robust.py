@@ -28,13 +28,18 @@ from doa.loop.ncr import null_controllable_region
 
 RANDOM_SEQUENCES = 2  # random-vertex sequences per run (seeded: the same for every run)
 CHUNK = 32  # roll-out states per matrix product in RobustTerminalCertificate.certifies
-EXACT_VERTICES = 12  # |E w|_P is maximised over the box's vertices up to this many inputs, else bounded
 
 
 class RobustTerminalCertificate:
     """Certified robust convergence of ``x+ = A_cl x + E w`` on ``X_free = {lo <= Gx x <= hi}``.
 
-    ``ok`` is False (with ``reason``) when no RPI ellipsoid fits in ``X_free``: the disturbance is too large.
+    The maximal robust positively invariant set of the law in ``X_free`` (Kolmanovsky & Gilbert 1998),
+    evaluated pointwise: the nominal roll-out ``l_t = A_cl^t x`` must meet ``X_free`` tightened by the support of
+    the reachable disturbance set ``F_t = sum_{j<t} A_cl^j E W`` at every step until ``|l_t|_P <= s``, where ``P``
+    is the Lyapunov matrix of ``A_cl`` (so ``|A_cl l|_P <= |l|_P``) and ``s`` is the largest P-ball inside
+    ``X_free`` tightened by the whole ``F_inf`` (an upper bound of its support): from there no later step can
+    leave.  Every sequence then keeps the loop on its law forever, and the state converges to the minimal RPI
+    set ``F_inf``.  ``ok`` is False (with ``reason``) when ``F_inf`` does not fit inside ``X_free``.
     """
 
     def __init__(self, A_cl, Gx, lo, hi, dist, rollout: int = 2000):
@@ -42,64 +47,64 @@ class RobustTerminalCertificate:
         self.A_cl, self.Gx, self.lo, self.hi, self.dist, self.rollout = A_cl, Gx, lo, hi, dist, rollout
         P = solve_discrete_lyapunov(A_cl.T, np.eye(n))
         self.P = P = 0.5 * (P + P.T)
-        Lc = np.linalg.cholesky(P)  # |x|_P = |Lc' x|
-        self.rho = rho = float(np.linalg.norm(Lc.T @ A_cl @ np.linalg.inv(Lc.T), 2))  # |A x|_P <= rho |x|_P
-        EP = Lc.T @ dist.E  # |E w|_P = |EP w|
-        width = np.maximum(np.abs(dist.lo), np.abs(dist.hi))
-        if dist.q <= EXACT_VERTICES:
-            import itertools
-
-            V = np.array(list(itertools.product(*zip(dist.lo, dist.hi, strict=True))))
-            self.e_P = float(np.linalg.norm(V @ EP.T, axis=1).max())
-        else:  # triangle inequality over the inputs: an upper bound
-            self.e_P = float(np.linalg.norm(EP, axis=0) @ width)
+        self.T = T = max(int(rollout), 1)
+        up_inf, dn_inf = self._tight(T)
         g_norm = np.sqrt(np.einsum("ij,ij->i", Gx, np.linalg.solve(P, Gx.T).T))
-        margin = np.minimum(hi, -lo)
+        margin = np.minimum(hi - up_inf, -lo - dn_inf)  # room left by F_inf on each row
         keep = g_norm > 1e-14
-        self.s = float(np.min(margin[keep] / g_norm[keep])) * (1 - 1e-9) if keep.any() else np.inf
-        self.ok = rho < 1 and self.e_P <= (1 - rho) * self.s
+        self.ok = bool(np.all(margin[keep] > 0)) and bool(np.all(margin > -np.inf))
+        self.s = float(np.min(margin[keep] / g_norm[keep])) * (1 - 1e-9) if keep.any() and self.ok else 0.0
         self.reason = "" if self.ok else (
-            f"no robust invariant ellipsoid of the near-origin law fits in the region where it holds (the "
-            f"disturbance's reach {self.e_P / max(1 - rho, 1e-300):.3g} exceeds the room {self.s:.3g} in the "
-            "Lyapunov norm)")
-        self._tight(min(rollout, 4000))
+            "the minimal robust invariant set of the near-origin law does not fit in the region where the law "
+            f"holds (smallest room {float(np.min(margin)):.3g}): the disturbance is too large for a certificate")
         pw = [np.eye(n)]
         for _ in range(CHUNK):
             pw.append(A_cl @ pw[-1])
         self.Phi, self.Ak = np.vstack(pw[:CHUNK]), pw[CHUNK]
 
-    def _tight(self, T: int) -> None:
-        """Per step t, the tightening of each row by F_t and the bound of ``|d_t|_P`` (rows of (T+1, q))."""
+    def _tight(self, T: int) -> tuple[np.ndarray, np.ndarray]:
+        """Tightenings ``h_{F_t}(±g)`` per step (rows ``hi_t``, ``lo_t``, (T+1, q)); return bounds of ``F_inf``'s."""
         G = self.Gx.T.copy()  # columns A'^j g
         up = np.zeros((T + 1, G.shape[1]))
         dn = np.zeros_like(up)
+        norms = 0.0  # sum_{s<T} |A^s|_2
         for t in range(T):
             up[t + 1] = up[t] + self.dist.support(G)
             dn[t + 1] = dn[t] + self.dist.support(-G)
             G = self.A_cl.T @ G
+        An = np.linalg.matrix_power(self.A_cl, T)
+        q = float(np.linalg.norm(An, 2))
+        Ap = np.eye(self.A_cl.shape[0])
+        for _ in range(T):
+            norms += float(np.linalg.norm(Ap, 2))
+            Ap = self.A_cl @ Ap
         self.hi_t = self.hi[None, :] - up
         self.lo_t = self.lo[None, :] + dn
-        self.d_P = self.e_P * (1 - self.rho ** np.arange(T + 1)) / (1 - self.rho) if self.rho < 1 else None
+        if q >= 1:
+            return np.full(G.shape[1], np.inf), np.full(G.shape[1], np.inf)
+        # terms j = T(k+1) + s: |A^j| <= q^(k+1) |A^s|; each term at most |g| |E|_2 |w|_2 |A^j|
+        wmax = float(np.linalg.norm(np.maximum(np.abs(self.dist.lo), np.abs(self.dist.hi))))
+        tail = np.linalg.norm(self.Gx, axis=1) * float(np.linalg.norm(self.dist.E, 2)) * wmax * norms * q / (1 - q)
+        return up[T] + tail, dn[T] + tail
 
     def certifies(self, x: np.ndarray) -> bool:
-        """Whether every sequence from ``x`` keeps the law and enters the RPI ellipsoid (exact roll-out).
+        """Whether every sequence from ``x`` keeps the law forever (the roll-out against tightened rows).
 
         The roll-out ``A_cl^t x`` is taken :data:`CHUNK` states at a time (stacked powers, equal to rounding).
         """
         if not self.ok:
             return False
-        P, s, k, n = self.P, self.s, CHUNK, self.A_cl.shape[0]
-        T = self.hi_t.shape[0]
+        P, s, k, n, T = self.P, self.s, CHUNK, self.A_cl.shape[0], self.T
         for t0 in range(0, T, k):
             m = min(k, T - t0)
             X = (self.Phi[: m * n] @ x).reshape(m, n)
-            inside = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", X, P, X), 0.0)) + self.d_P[t0:t0 + m] <= s
+            inside = np.einsum("ij,jk,ik->i", X, P, X) <= s * s
             g = X @ self.Gx.T
             out = ((g > self.hi_t[t0:t0 + m]) | (g < self.lo_t[t0:t0 + m])).any(axis=1)
             hit = inside | out
             i = int(hit.argmax())
             if hit[i]:
-                return bool(inside[i])  # entered before (or when) it would have left
+                return bool(inside[i] and not out[i])  # in the final ball before leaving a tightened row
             x = self.Ak @ x
         return False
 
