@@ -110,8 +110,8 @@ CASES = {
     "unknown controller": (lambda t: EST + ["--controller", "pid"],
                            "--controller: got 'pid', expected one of fca, fca-terminal, standard, standard-terminal, unconstrained, all, both"),
     "unknown controller in job": (lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\ncontrollers = ["pid"]\n')],
-                                  "field 'estimate.controllers': got 'pid', expected one of fca, standard, "
-                                  "unconstrained, all, both"),
+                                  "field 'estimate.controllers': got 'pid', expected one of fca, fca-terminal, "
+                                  "standard, standard-terminal, unconstrained, all, both"),
     "dynamic scheme without rate limits": (
         lambda t: EST + ["--controller", "fca", "--controller", "dynamic-fca"],
         "dynamic-fca needs rate limits: fault 'none' of plant 'mimo2x5' has none"),

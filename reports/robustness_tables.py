@@ -7,7 +7,7 @@ For each plant and controller (FCA-MPC, standard MPC and their terminal variants
 * mismatch: the loop runs on ``A_true = c A`` (the controllers designed on ``A``); rows certified.
 
 Printed: per setting the mean ``r_lo`` over the rays relative to the controller's own undisturbed, matched
-estimate, and the mean ``r_lo`` itself.  Run: ``python examples/robustness.py admire --rays grid:8``.
+estimate, and the mean ``r_lo`` itself.  Run from the repository root: ``python reports/robustness_tables.py admire --rays grid:4`` (results under results/).
 """
 
 from __future__ import annotations
