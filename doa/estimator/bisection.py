@@ -51,6 +51,7 @@ from doa.core.outcomes import (  # noqa: F401  (RAY_STATUSES re-exported)
     BY_BUDGET,
     BY_CAP,
     BY_CYCLE,
+    BY_INFEASIBLE,
     BY_NCR_BOUND,
     BY_NCR_EXIT,
     BY_NO_EQUILIBRIUM,
@@ -61,6 +62,7 @@ from doa.core.outcomes import (  # noqa: F401  (RAY_STATUSES re-exported)
     CAPPED,
     CONVERGED,
     DIVERGED,
+    INFEASIBLE,
     NO_EQUILIBRIUM,
     NOT_STAR,
     OK,
@@ -75,13 +77,14 @@ from doa.loop.closedloop import ClosedLoop
 STAR_CHECK = (0.25, 0.5, 0.75)  # fractions of r_lo re-simulated to catch non-star-shaped rays
 RETRY_BUDGET = 4  # an undecided run is retried once with this many times the budget
 MAX_HALVINGS = 60  # bisection steps from r_lo = 0 before the ray is given up as undecided
-NOT_IN_DOMAIN = (DIVERGED, BOUNDED, BOUNDED_BAND, UNDECIDED)
+# infeasible: outside a terminal MPC's feasible set X_N
+NOT_IN_DOMAIN = (DIVERGED, BOUNDED, BOUNDED_BAND, UNDECIDED, INFEASIBLE)
 IMPLIED_OUT = "implied_out"  # not in the domain, implied by a smaller radius that was not (never stored)
 FROM_NCR = "r_ncr"  # the bracket's upper end is still r_ncr (search-internal, mapped to BY_NCR_BOUND)
 FROM_SOLVER = "solver"  # a failed solve ended the search (search-internal, mapped to BY_SOLVER)
 # what decided r_hi, from the outcome that set it
-UPPER_OF = {FROM_NCR: BY_NCR_BOUND, DIVERGED: BY_NCR_EXIT, BOUNDED: BY_CYCLE, BOUNDED_BAND: BY_BAND,
-            UNDECIDED: BY_BUDGET, FROM_SOLVER: BY_SOLVER}
+UPPER_OF = {FROM_NCR: BY_NCR_BOUND, DIVERGED: BY_NCR_EXIT, INFEASIBLE: BY_INFEASIBLE, BOUNDED: BY_CYCLE,
+            BOUNDED_BAND: BY_BAND, UNDECIDED: BY_BUDGET, FROM_SOLVER: BY_SOLVER}
 HEURISTIC_UPPER = (BY_CYCLE, BY_BAND)
 
 
@@ -197,7 +200,7 @@ def _star_status(sim: _Runs, r_lo: float) -> str:
             sim.checked.add(frac * r_lo)
         out = sim(frac * r_lo)
         if out != CONVERGED:
-            if out in (DIVERGED, BOUNDED, BOUNDED_BAND):
+            if out in (DIVERGED, BOUNDED, BOUNDED_BAND, INFEASIBLE):
                 return NOT_STAR
             return UNDECIDED if out == UNDECIDED else SOLVER_FAILED
     return OK

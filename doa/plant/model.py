@@ -79,6 +79,7 @@ class Plant:
     actuator_units: tuple[str, ...] = ()
     virtual_units: tuple[str, ...] = ()
     state_units: tuple[str, ...] = ()
+    disturbances: dict = field(default_factory=dict)  # name -> doa.plant.disturbances.DisturbanceSet
 
     @property
     def n(self) -> int:
@@ -105,6 +106,12 @@ class Plant:
         if name not in self.faults:
             raise unknown_name(f"fault of plant {self.name!r}:", name, self.faults)
         return self.faults[name]
+
+    def disturbance(self, name: str):
+        """Return the named disturbance set (an unknown name lists the valid ones)."""
+        if name not in self.disturbances:
+            raise unknown_name(f"disturbance of plant {self.name!r}:", name, self.disturbances)
+        return self.disturbances[name]
 
     def B_at(self, x: np.ndarray) -> np.ndarray:
         """Control effectiveness, shape (d, m), at state ``x`` (eq. 31 for a cable robot)."""
@@ -138,7 +145,7 @@ class Plant:
                          faults: dict | None = None, controller: dict | None = None, state_names=None,
                          output_names=None, actuator_names=None, rate=None,
                          continuous: bool = False, output_units=None, actuator_units=None,
-                         virtual_units=None, state_units=None) -> "Plant":
+                         virtual_units=None, state_units=None, disturbances: dict | None = None) -> "Plant":
         """Build a plant from matrices, validated like a plant file.
 
         Parameters
@@ -166,6 +173,9 @@ class Plant:
         output_units, actuator_units, virtual_units, state_units : sequences of str, optional
             The plant file's keys of the same names (``"rad"``, ``"rad/s"`` and ``"rad/s^2"`` are drawn in
             degrees); figures and simulation files carry them.
+        disturbances : dict, optional
+            ``{name: {"lo": q bounds, "hi": q bounds, "E": n×q (default I), "description": str}}``: bounded
+            additive disturbance sets ``x+ = A x + B_v v + E w`` (plant-file ``[disturbances.NAME]``).
 
         Returns
         -------
@@ -177,6 +187,10 @@ class Plant:
                                 actuator_names=actuator_names, rate=rate, continuous=continuous,
                                 units={"output_units": output_units, "actuator_units": actuator_units,
                                        "virtual_units": virtual_units, "state_units": state_units})
+        if disturbances is not None:
+            from doa.plant.from_python import plain
+
+            data["disturbances"] = plain(disturbances)
         return _from_data(data, f"plant {name!r}", None, "")
 
     @classmethod
