@@ -182,8 +182,6 @@ def _test_imports(tests: Path) -> set[str]:
     return names
 
 
-@pytest.mark.xfail(strict=True, reason="issue 19 item 6 open: cli.errors, cli.text, loop.fastloop, plant.from_python, "
-                   "qp.result, results.verify, simulation.figures, sweep.figures are exercised only through other modules")
 def test_every_module_is_imported_by_a_test():
     """Each module of the package is imported by some test (by its dotted name, or run with ``-m``)."""
     imported = _test_imports(Path(__file__).resolve().parent)
