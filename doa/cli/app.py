@@ -217,7 +217,8 @@ def estimate_cmd(
     rates: bool = typer.Option(False, "--rates", help="Apply the faults' rate limits in the closed loop."),
     disturbance: Optional[list[str]] = typer.Option(
         None, help="Disturbance set of the plant; repeatable (the sets act together)."),
-    true_plant: Optional[str] = typer.Option(None, help="Plant the loop runs on; controllers designed on --plant."),
+    true_plant: Optional[str] = typer.Option(
+        None, help="Plant the loop runs on; controllers designed on --plant."),
 ):
     """Estimate domains of attraction by bisection over rays; write Parquet, figures and a summary."""
     from doa.controllers import resolve_controllers

@@ -1,8 +1,8 @@
 """The paper's comparison schemes (§3.2, §4.1, §4.2) as controllers of the common protocol.
 
 * ``unconstrained`` — MPC in the virtual-control space with no constraints (its first move is the linear
-  law ``v_d = K x + K_w W``), followed by an optimisation allocator from :mod:`doa.controllers.allocators`: ``qp``
-  (QCAT WLS, Example 1) or ``dynamic-qp`` (Härkegård 2004, Example 2).  The allocator sees the current
+  law ``v_d = K x + K_w W``), followed by an optimisation allocator from :mod:`doa.controllers.allocators`:
+  ``qp`` (QCAT WLS, Example 1) or ``dynamic-qp`` (Härkegård 2004, Example 2).  The allocator sees the current
   actuator box (position limits, stuck actuators pinned, and for ``dynamic-qp`` the rate limits of eq. 9)
   and the current effectiveness ``B(x)``; where ``v_d`` is not attainable it returns the least-violation
   ``u`` and the produced ``B u`` differs from ``v_d``.
@@ -79,8 +79,9 @@ class UnconstrainedMPC:
     Estimable (:class:`~doa.controllers.protocols.Estimable`) with the static ``qp`` allocator (finite
     ``gamma``, no rate limits) on a constant ``B``: its admissible set is the attainable set
     ``{B_eff u : u in the pinned box}``; near the origin the allocator is the affine map ``u = Mv v + m0`` of
-    :func:`doa.controllers.allocators.unsaturated_map`, so ``x+ = (A + B_v B_eff Mv K) x + B_v B_eff m0`` wherever
-    ``Mv K x + m0`` is inside the box (the MPC itself has no constraint; only the allocation saturates).
+    :func:`doa.controllers.allocators.unsaturated_map`, so ``x+ = (A + B_v B_eff Mv K) x + B_v B_eff m0``
+    wherever ``Mv K x + m0`` is inside the box (the MPC itself has no constraint; only the allocation
+    saturates).
     """
 
     estimable = True

@@ -1,10 +1,10 @@
 """What a controller is, what it declares it can do, and the registry that finds it by name.
 
 * :class:`Controller` — ``step(x, u_prev, ref) -> Move``: all a simulation needs.
-* :class:`Estimable` — what the estimator's certificates need (``doa/loop/certificates.py``): the admissible set
-  of virtual controls (``v_range``), the affine law near the origin (``A_cl``, ``a_cl``) and the region where
-  that law holds (``free_region``).  A class says it offers them with ``estimable = True``; an instance whose
-  parameters take that away (e.g. a rate-dependent allocator) sets ``estimable = False`` and
+* :class:`Estimable` — what the estimator's certificates need (``doa/loop/certificates.py``): the admissible
+  set of virtual controls (``v_range``), the affine law near the origin (``A_cl``, ``a_cl``) and the region
+  where that law holds (``free_region``).  A class says it offers them with ``estimable = True``; an instance
+  whose parameters take that away (e.g. a rate-dependent allocator) sets ``estimable = False`` and
   ``not_estimable_reason``.
 * The registry: :func:`register` (class decorator) records what a controller is, beside its class: its
   label and colour in figures and tables, the relative CPU cost of one of its rays (the dispatch order and
@@ -114,7 +114,7 @@ _INFO: dict[str, ControllerInfo] = {}
 
 def register(name: str, *, label: str | None = None, color: str | None = None, ray_cost: float = 1.0,
              sweep: Mapping[str, object] | None = None):
-    """Class decorator registering a controller class under ``name`` with what it is (:class:`ControllerInfo`).
+    """Register a controller class under ``name`` with what it is (:class:`ControllerInfo`): a decorator.
 
     ``label`` defaults to ``name``.  Every ``sweep`` parameter must be a constructor argument of the class
     (checked here, at import), with one of :data:`SWEEP_TYPES`, the same for every controller that declares
@@ -202,7 +202,7 @@ RAY_COST = RegistryTable("ray_cost")  # controller -> relative CPU cost of one r
 
 
 def sweep_params() -> dict[str, tuple[str, ...]]:
-    """Return each sweepable controller parameter with the controllers that declare it (registration order)."""
+    """Return each sweepable controller parameter with the controllers declaring it (registration order)."""
     out: dict[str, list[str]] = {}
     for name in _INFO:
         for key in _INFO[name].sweep:

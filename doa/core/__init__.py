@@ -1,8 +1,9 @@
-"""Foundations every stage stands on: errors, outcome strings, atomic writes, locks, signals, job files and
-the field reader of every table a user writes.
+"""Foundations every stage stands on: errors, outcomes, atomic writes, locks, signals, job files, fields.
 
-Modules: ``atomic``, ``errors``, ``fields``, ``jobfiles``, ``lazy``, ``locking``, ``outcomes``, ``outputs`` (the
-output discipline every command asks), ``signals``.  The names
+The field reader (``fields``) reads every table a user writes.
+
+Modules: ``atomic``, ``errors``, ``fields``, ``jobfiles``, ``lazy``, ``locking``, ``outcomes``, ``outputs``
+(the output discipline every command asks), ``signals``.  The names
 below are loaded on first use (importing the package imports none of its modules), so a worker pays only for
 what it asks.
 """

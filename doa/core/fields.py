@@ -2,10 +2,10 @@
 
 :class:`FieldReader` gives typed access to the fields of a table; every error is one line naming the
 source (a file), the field, the value received (cut to 200 characters) and what was expected, raised as
-the reader's ``error`` class (a :class:`~doa.core.errors.DoaError`: :class:`~doa.core.errors.PlantError` for plant
-definitions, :class:`~doa.core.errors.JobError` and its subclasses for job files).  :meth:`FieldReader.known`
-refuses unknown fields of a job table (listing the valid ones); :func:`check_keys` the unknown keys of a plant
-table (with a "did you mean" for near misses).
+the reader's ``error`` class (a :class:`~doa.core.errors.DoaError`: :class:`~doa.core.errors.PlantError` for
+plant definitions, :class:`~doa.core.errors.JobError` and its subclasses for job files).
+:meth:`FieldReader.known` refuses unknown fields of a job table (listing the valid ones); :func:`check_keys`
+the unknown keys of a plant table (with a "did you mean" for near misses).
 """
 
 from __future__ import annotations

@@ -1,5 +1,8 @@
-"""Lazy re-exports for the stage packages (PEP 562): ``from doa.plant import Plant`` imports only the module
-that defines ``Plant``, so a worker that asks for the closed loop never pays for pandas or matplotlib."""
+"""Lazy re-exports for the stage packages (PEP 562).
+
+``from doa.plant import Plant`` imports only the module that defines ``Plant``, so a worker that asks for the
+closed loop never pays for pandas or matplotlib.
+"""
 
 from __future__ import annotations
 

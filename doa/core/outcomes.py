@@ -45,13 +45,15 @@ BY_CAP = "cap"  # r_hi = inf: no divergence up to r_cap
 BY_SOLVER = "solver"  # r_hi: a failed solve ended the search
 BY_NO_EQUILIBRIUM = "no_equilibrium"  # r_hi = 0: the origin is not a fixed point of the loop (certain)
 LOWER_BY = (BY_TERMINAL, BY_SIMULATED, BY_NONE)
-UPPER_BY = (BY_NCR_BOUND, BY_NCR_EXIT, BY_INFEASIBLE, BY_CYCLE, BY_BAND, BY_BUDGET, BY_CAP, BY_SOLVER, BY_NO_EQUILIBRIUM)
-# an ``ok`` row is terminal_set / one of these; an infeasible QP is outside a terminal MPC's domain for certain
+UPPER_BY = (BY_NCR_BOUND, BY_NCR_EXIT, BY_INFEASIBLE, BY_CYCLE, BY_BAND, BY_BUDGET, BY_CAP, BY_SOLVER,
+            BY_NO_EQUILIBRIUM)
+# an ``ok`` row is terminal_set / one of these; an infeasible QP is outside a terminal MPC's domain for
+# certain
 CERTIFIED_UPPER = (BY_NCR_BOUND, BY_NCR_EXIT, BY_INFEASIBLE)
 
 
 def decided_by(lower: str, upper: str) -> str:
-    """Return the ``decided_by`` value of a bracket, ``"<lower>/<upper>"`` (:data:`LOWER_BY`, :data:`UPPER_BY`)."""
+    """Return a bracket's ``decided_by`` value ``"<lower>/<upper>"`` (:data:`LOWER_BY`, :data:`UPPER_BY`)."""
     return f"{lower}/{upper}"
 
 

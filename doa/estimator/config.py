@@ -1,9 +1,9 @@
 """What an estimate computes: :class:`EstimateConfig` (as given) and :class:`ResolvedEstimate` (checked).
 
 :func:`resolve` validates a configuration once, loads its plant once, checks its rays and builds each
-(fault, controller) closed loop once (into this process's cache, :func:`doa.estimator.worker.closed_loop`, which
-the in-process worker of ``jobs = 1`` reuses); the resulting :class:`ResolvedEstimate` is what travels to
-the workers, whole.  It pickles without the rows of a directions file (each task carries its direction).
+(fault, controller) closed loop once (into this process's cache, :func:`doa.estimator.worker.closed_loop`,
+which the in-process worker of ``jobs = 1`` reuses); the resulting :class:`ResolvedEstimate` is what travels
+to the workers, whole.  It pickles without the rows of a directions file (each task carries its direction).
 
 Kept free of pandas, pyarrow and joblib: a worker process unpickling a :class:`ResolvedEstimate` imports
 only this module, the plant and the closed loop.
@@ -42,8 +42,8 @@ class EstimateConfig:
     """Everything that determines the rows of an estimate (the configuration hash covers it).
 
     ``jobs``, ``out``, ``backend``, ``scheduler`` and ``force`` only say where and how to run, not what.
-    ``force`` allows ray counts above :data:`doa.estimator.rays.RAY_LIMIT` and replacing an output that is not a doa
-    results file of the same kind.
+    ``force`` allows ray counts above :data:`doa.estimator.rays.RAY_LIMIT` and replacing an output that is not
+    a doa results file of the same kind.
     """
 
     plant: str | Plant  # a name, a path to a plant file or a Plant (doa.plant.model.resolve_plant)
@@ -57,7 +57,8 @@ class EstimateConfig:
     max_steps: int = 2000
     r_cap: float = 1e6
     params: dict = field(default_factory=dict)
-    fault_params: dict = field(default_factory=dict)  # doa.plant.faultparams: stuck actuator/position, limit scale
+    # doa.plant.faultparams: stuck actuator/position, limit scale
+    fault_params: dict = field(default_factory=dict)
     believed: str | None = None  # the fault the controllers are designed for (None: each true fault)
     detection_delay: int = 0  # samples of the `none` design before the believed one (doa.loop.closedloop)
     rates: bool = False  # apply the faults' rate limits in the closed loop (eq. 9)
@@ -97,7 +98,7 @@ class EstimateConfig:
         return new
 
     def check(self) -> None:
-        """The checks of :meth:`validate` (every call runs them)."""
+        """Run the checks of :meth:`validate` (every call runs them)."""
         if not (_number(self.tol) and TOL_MIN <= self.tol < 1):
             raise JobError(f"tol: got {self.tol!r}, expected a relative tolerance in [{TOL_MIN:g}, 1)")
         if not _integer(self.max_steps) or not 1 <= self.max_steps <= MAX_STEPS_MAX:
@@ -196,7 +197,7 @@ class ResolvedEstimate:
 
     @property
     def jobs(self) -> int:
-        """The workers to use: ``config.jobs``, clamped to the CPUs for the local backend by :func:`resolve`."""
+        """Workers to use: ``config.jobs``, clamped to the CPUs for the local backend by :func:`resolve`."""
         return self.config.jobs
 
     @property
@@ -336,8 +337,8 @@ def resolve(config: EstimateConfig, plant: Plant | None = None) -> ResolvedEstim
 def resolve_checked(config: EstimateConfig, plant: Plant, rays=None) -> ResolvedEstimate:
     """Resolve a configuration already validated, on its plant with ``config.fault_params`` already applied.
 
-    What a sweep does for each of its runs (:func:`doa.sweep.sweeps.plan`): the base configuration is validated
-    once, the plant loaded once and derived once per point, the faults checked once, and ``rays`` (a
+    What a sweep does for each of its runs (:func:`doa.sweep.sweeps.plan`): the base configuration is
+    validated once, the plant loaded once and derived once per point, the faults checked once, and ``rays`` (a
     :class:`~doa.estimator.rays.RaySource`, default: made from the configuration) shared by every run.
     The closed loops are built here, once, into this process's cache.
     """

@@ -48,8 +48,8 @@ def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, 
 
     ``overrides`` come from the command line (``jobs``, ``out``, ``backend``, ``scheduler``, ``force``):
     ``None`` values are ignored; paths among them are taken as given.  The values are validated here, once
-    (:meth:`EstimateConfig.validate`; the configuration returned carries it, so :func:`~doa.estimator.config.resolve`
-    does not check them again).
+    (:meth:`EstimateConfig.validate`; the configuration returned carries it, so
+    :func:`~doa.estimator.config.resolve` does not check them again).
     """
     rd = FieldReader(p, JobError)
     rd.known(table, ESTIMATE_KEYS, "[estimate]")

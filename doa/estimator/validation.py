@@ -47,7 +47,7 @@ def _outcome(loop: ClosedLoop, x0: np.ndarray) -> str:
 
 def scan_ray(loop: ClosedLoop, d: np.ndarray, n_radii: int = N_RADII, tol: float = 1e-3,
              r_cap: float = 1e6) -> dict:
-    """Bisect ray ``d`` (:func:`~doa.estimator.bisection.search_ray`), then simulate ``n_radii`` radii along it.
+    """Bisect ray ``d`` (:func:`~doa.estimator.bisection.search_ray`), then simulate ``n_radii`` radii on it.
 
     The radii are ``r_k = (k - 1/2) dr``, ``k = 1..n_radii``, ``dr = r_max / n_radii``, with ``r_max = r_ncr``
     (or ``1.5 r_lo`` when ``r_ncr`` is infinite): none lies on the NCR boundary itself, where rounding alone

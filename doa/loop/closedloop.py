@@ -99,8 +99,8 @@ class ClosedLoop:
         law = near_origin_law(self.ctl)  # x+ = A_cl x + a_cl near the origin, settling at law.x_eq
         if self.knows and relative_offset(law.x_eq, *self.ctl.free_region()) > OFFSET_TOL:
             # the loop settles at an offset: nothing reaches the origin (an offset below OFFSET_TOL of the
-            # free region's extent, e.g. the 1/gamma residual of the qp allocator, counts as convergence to x_eq,
-            # certified by law's region; relative, so the verdict does not depend on the plant's units)
+            # free region's extent, e.g. the 1/gamma residual of the qp allocator, counts as convergence to
+            # x_eq, certified by law's region; relative, so the verdict does not depend on the plant's units)
             raise FaultError(f"controller {controller!r} under fault {fault_name!r} does not have the origin "
                              f"as an equilibrium (its law near the origin settles at an offset of "
                              f"{np.abs(law.x_eq).max():.3g}; e.g. the naive u'Ru target with a stuck "

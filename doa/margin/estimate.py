@@ -1,11 +1,12 @@
 """The x0 scale of a fixed fault: a domain of attraction along the ray of x0, read from the estimator.
 
 For one condition, :func:`x0_rows` writes the direction of x0 to a small CSV beside the results
-(``<out>.runs/x0-direction.csv``), runs :func:`doa.estimator.batch.estimate` along it for every estimable controller
-(``<out>.runs/<scan>-<condition>-x0.parquet``, resumable like any estimate) and, with the scan's ``rays``,
-along those directions too (their scale is ``r / |x0|``: the same length as x0 in another direction).
-A controller the estimator refuses is recorded (``not_estimable`` with the reason, or ``infeasible`` when
-the origin is not admissible), or decided by simulation with the job's ``fallback = "simulated"``.
+(``<out>.runs/x0-direction.csv``), runs :func:`doa.estimator.batch.estimate` along it for every estimable
+controller (``<out>.runs/<scan>-<condition>-x0.parquet``, resumable like any estimate) and, with the scan's
+``rays``, along those directions too (their scale is ``r / |x0|``: the same length as x0 in another
+direction).  A controller the estimator refuses is recorded (``not_estimable`` with the reason, or
+``infeasible`` when the origin is not admissible), or decided by simulation with the job's
+``fallback = "simulated"``.
 """
 
 from __future__ import annotations

@@ -3,11 +3,11 @@
 A *probe* turns a value of the scalar into a verdict: certified runs of the estimator's closed loop
 (:class:`doa.loop.closedloop.ClosedLoop`: ``converged`` by the terminal certificate, ``diverged`` by the NCR
 certificate, else ``undecided``) for a fixed fault, or a simulated scenario classified segment by segment
-(:func:`doa.simulation.scenarios.classify`: ``stable``, ``bounded``, ``unstable``; a run holds when every chosen segment
-is in the scan's ``accept`` classes).  :func:`find_flip` walks from the paper's point towards the end of the
-range where the verdict changes and bisects the first change.  The x0 scale of a fixed fault is a domain of
-attraction along one ray: it is read from :func:`doa.estimator.batch.estimate` (``r_lo / |x0|``, bracket
-``[r_lo, r_hi] / |x0|``) and, with ``rays``, along other directions of the same length.
+(:func:`doa.simulation.scenarios.classify`: ``stable``, ``bounded``, ``unstable``; a run holds when every
+chosen segment is in the scan's ``accept`` classes).  :func:`find_flip` walks from the paper's point towards
+the end of the range where the verdict changes and bisects the first change.  The x0 scale of a fixed fault is
+a domain of attraction along one ray: it is read from :func:`doa.estimator.batch.estimate` (``r_lo / |x0|``,
+bracket ``[r_lo, r_hi] / |x0|``) and, with ``rays``, along other directions of the same length.
 
 Choices (the issue is silent):
 
@@ -159,8 +159,8 @@ class CertifiedProbe:
         key = plant.content_hash
         if key not in self._loops:
             try:  # through this process's loop cache: an x0 scan's loop is the estimate's
-                self._loops[key] = closed_loop(plant, self.cond.fault, self.controller, {}, self.job.max_steps,
-                                               **NO_BELIEF)
+                self._loops[key] = closed_loop(plant, self.cond.fault, self.controller, {},
+                                               self.job.max_steps, **NO_BELIEF)
             except FaultError:
                 self._loops[key] = "infeasible"
             except DoaError as exc:

@@ -59,7 +59,7 @@ CONDITION_KEYS = {"fault", "label", *FAULT_PARAMS, "stuck_position_deg"}
 
 @dataclass(frozen=True)
 class Condition:
-    """A fixed actuator condition: a fault of the plant modified by fault parameters (doa.plant.faultparams)."""
+    """A fixed actuator condition: a plant fault modified by fault parameters (doa.plant.faultparams)."""
 
     label: str
     fault: str

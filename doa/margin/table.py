@@ -32,8 +32,8 @@ wall_s             float64   wall time of the row
 d                  list      the unit direction of an x0 scale (state space), null otherwise
 =================  ========  ===========================================================================
 
-Key-value metadata: ``doa.schema``, ``doa.kind = margin``, ``doa.version``, ``doa.estimator.config`` (JSON of the
-``[margin]`` table), ``doa.plant_hash`` (of the job's plant, when it has one).
+Key-value metadata: ``doa.schema``, ``doa.kind = margin``, ``doa.version``, ``doa.estimator.config`` (JSON of
+the ``[margin]`` table), ``doa.plant_hash`` (of the job's plant, when it has one).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Plants: the model (A, B_v, C, B, Ts, names, faults), the actuator condition, plant files and Python systems.
+"""Plants: the model (A, B_v, C, B, Ts, names, faults), the actuator condition, plant files, Python systems.
 
 Modules: ``actuators``, ``faultparams``, ``files``, ``from_python``, ``keys``, ``model``, ``reader``,
 ``realization``, ``step``.  The names below are loaded on first use (importing the package imports none of

@@ -24,8 +24,9 @@ A condition is frozen and is changed only with :func:`dataclasses.replace` (:met
 :meth:`with_stuck`), never rebuilt positionally, so a new field can never be dropped on the way.
 
 The plant has one condition (what it really has); a controller is designed for another (what its fault
-detection believes).  The two are separate arguments wherever both matter (:class:`doa.loop.closedloop.ClosedLoop`,
-:func:`doa.simulation.runs.simulate`); by default they are the same object.
+detection believes).  The two are separate arguments wherever both matter
+(:class:`doa.loop.closedloop.ClosedLoop`, :func:`doa.simulation.runs.simulate`); by default they are the
+same object.
 """
 
 from __future__ import annotations

@@ -17,8 +17,8 @@ effectiveness           float    that actuator's gain ``k`` in ``[0, 1]`` (the p
 ``effectiveness_actuator`` needs ``effectiveness``.  A derived fault whose healthy actuators no longer span
 the virtual controls (a gain 0 on an actuator the plant cannot do without) is refused where the controllers
 are built (a :class:`~doa.core.errors.FaultError`: an infeasible sweep point).  The
-derived :class:`~doa.plant.model.Plant` carries the derived faults under their own names and a content hash that
-covers the fault parameters (so per-process caches keyed by the plant hash never mix two derivations).
+derived :class:`~doa.plant.model.Plant` carries the derived faults under their own names and a content hash
+that covers the fault parameters (so per-process caches keyed by the plant hash never mix two derivations).
 """
 
 from __future__ import annotations
@@ -110,7 +110,7 @@ def apply_fault_params(plant: Plant, fault_params: dict | None, faults: tuple[st
 
 
 def derive_plant(plant: Plant, fault_params: dict | None, faults: tuple[str, ...] = ()) -> Plant:
-    """:func:`apply_fault_params` for parameters already checked (:func:`check_fault_params`: a sweep's points)."""
+    """Run :func:`apply_fault_params` on parameters already checked (a sweep's points)."""
     if not fault_params:
         return plant
     names = faults or tuple(plant.faults)

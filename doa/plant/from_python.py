@@ -44,7 +44,7 @@ def _broadcast(value, B):
 def state_space_data(A, Bv, C, B, lo, hi, *, Ts, name, description="", faults=None, controller=None,
                      state_names=None, output_names=None, actuator_names=None, rate=None,
                      continuous=False, units: dict | None = None) -> dict:
-    """Return the plant-file dictionary of a state-space plant (:meth:`doa.plant.model.Plant.from_state_space`)."""
+    """Return the plant-file dictionary of a state-space plant (for :meth:`Plant.from_state_space`)."""
     kind = "continuous_state_space" if continuous else "discrete_state_space"
     model = {"kind": kind, "A": A, "Bv": Bv, "C": C}
     if state_names is not None:

@@ -2,9 +2,9 @@
 
 A plant definition (a plant file, or the dictionary :meth:`doa.plant.model.Plant.from_state_space` builds) is
 strict: a key that is not listed here for its table is an error naming the valid keys of that table, with a
-"did you mean" for near misses (the reader, :class:`doa.core.fields.FieldReader`, is the one of every job table too).  The tables of this module are the reference that ``docs/plant-format.md``
-is tested against; the keys of each model and effectiveness kind are declared with its builder
-(:mod:`doa.plant.reader`).
+"did you mean" for near misses (the reader, :class:`doa.core.fields.FieldReader`, is the one of every job
+table too).  The tables of this module are the reference that ``docs/plant-format.md`` is tested against; the
+keys of each model and effectiveness kind are declared with its builder (:mod:`doa.plant.reader`).
 
 Sizes that could make the tool allocate absurd memory are bounded (:data:`MAX_HORIZON`,
 :data:`MAX_DELAY`, :data:`MAX_STATES`, :data:`MAX_NAME`).

@@ -1,7 +1,8 @@
 """Reading a plant definition: validated data in, the fields of a :class:`doa.plant.model.Plant` out.
 
-The input is the dictionary of a plant file (``tomllib``) or the one :meth:`doa.plant.model.Plant.from_state_space`
-builds, so plants from files and from Python pass the same checks and fail with the same one-line errors.
+The input is the dictionary of a plant file (``tomllib``) or the one
+:meth:`doa.plant.model.Plant.from_state_space` builds, so plants from files and from Python pass the same
+checks and fail with the same one-line errors.
 
 Model kinds and effectiveness kinds are registries: a new kind is one function decorated with
 :func:`model_kind` (or :func:`effectiveness_kind`), declaring the keys of its table beside the code that reads

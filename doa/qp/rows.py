@@ -24,7 +24,7 @@ PARALLEL_TOL = 1e-12  # rows whose normalised directions differ by less than thi
 
 def merge_parallel_rows(G: np.ndarray, lo: np.ndarray, hi: np.ndarray
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Return ``(G', lo', hi', keep)``: ``G`` without parallel duplicates, the tighter bounds, kept row indices.
+    """Return ``(G', lo', hi', keep)``: ``G`` less parallel duplicates, the tighter bounds, kept rows.
 
     When no two rows are parallel the inputs themselves are returned (``keep`` every index).
     """

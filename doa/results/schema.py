@@ -30,17 +30,17 @@ yncr_0..       float64   output projection of the NCR bound point r_ncr C d (NaN
 =============  ========  =====================================================================
 
 Key-value metadata: ``doa.schema`` (schema version), ``doa.kind`` (``estimate`` or ``sweep``),
-``doa.version``, ``doa.estimator.config`` (JSON of the job configuration), ``doa.config_hash``, ``doa.plant_hash``
-(SHA-256 of the plant file), ``doa.seed``, ``doa.names`` (JSON: the plant's ``states``, ``outputs`` and
-``actuators``), ``doa.units`` and ``doa.output_matrix`` (C, JSON), ``doa.rows_digest`` (:func:`rows_digest`: SHA-256 of the
-column names, types and every value, so that a file rewritten with its metadata kept, rows changed, is
-found on read) and ``doa.digest`` (of the metadata itself).  The same, with the JSON values parsed,
-is stored under ``PANDAS_ATTRS``, so that a plain ``pandas.read_parquet`` fills ``df.attrs``.  ``theta``
-carries ``unit: rad`` in its field metadata, ``wall_s`` ``unit: s``.
+``doa.version``, ``doa.estimator.config`` (JSON of the job configuration), ``doa.config_hash``,
+``doa.plant_hash`` (SHA-256 of the plant file), ``doa.seed``, ``doa.names`` (JSON: the plant's ``states``,
+``outputs`` and ``actuators``), ``doa.units`` and ``doa.output_matrix`` (C, JSON), ``doa.rows_digest``
+(:func:`rows_digest`: SHA-256 of the column names, types and every value, so that a file rewritten with its
+metadata kept, rows changed, is found on read) and ``doa.digest`` (of the metadata itself).  The same, with
+the JSON values parsed, is stored under ``PANDAS_ATTRS``, so that a plain ``pandas.read_parquet`` fills
+``df.attrs``. ``theta`` carries ``unit: rad`` in its field metadata, ``wall_s`` ``unit: s``.
 
 Files are written with Parquet page checksums (CRC-32) and read with their verification; every row is
-checked for consistency on read (:mod:`doa.results.verify`), so a corrupted file is an error naming it, never a
-silently wrong number.  :func:`with_names` renames the indexed columns after the plant's names.
+checked for consistency on read (:mod:`doa.results.verify`), so a corrupted file is an error naming it, never
+a silently wrong number.  :func:`with_names` renames the indexed columns after the plant's names.
 """
 
 from __future__ import annotations
@@ -136,7 +136,8 @@ def rows_digest(table: pa.Table) -> str:
     """
     h = hashlib.sha256()
     types = [re.sub(r"<(item|element): ", "<", str(f.type)) for f in table.schema]  # list child: a name only
-    h.update(json.dumps([[f.name, t] for f, t in zip(table.schema, types)], separators=(",", ":")).encode())
+    h.update(json.dumps([[f.name, t] for f, t in zip(table.schema, types, strict=True)],
+                                separators=(",", ":")).encode())
     h.update(str(table.num_rows).encode())
     for col in table.columns:
         col = col.combine_chunks() if isinstance(col, pa.ChunkedArray) else col
@@ -144,7 +145,8 @@ def rows_digest(table: pa.Table) -> str:
         typ = col.type
         if pa.types.is_floating(typ) or pa.types.is_integer(typ):
             want = np.float64 if pa.types.is_floating(typ) else np.int64
-            h.update(np.ascontiguousarray(col.fill_null(0).to_numpy(zero_copy_only=False), dtype=want).tobytes())
+            values = col.fill_null(0).to_numpy(zero_copy_only=False)
+            h.update(np.ascontiguousarray(values, dtype=want).tobytes())
         else:
             h.update(json.dumps(col.to_pylist(), default=str, separators=(",", ":")).encode())
     return h.hexdigest()[:16]
@@ -217,7 +219,8 @@ def read_metadata(path: str | Path) -> dict[str, str]:
         raise CorruptResults(f"{path}: corrupted metadata (its digest does not match)")
     if "config" in out and "config_hash" in out and \
             hashlib.sha256(out["config"].encode()).hexdigest()[:16] != out["config_hash"]:
-        raise CorruptResults(f"{path}: corrupted metadata (doa.estimator.config does not match doa.config_hash)")
+        raise CorruptResults(f"{path}: corrupted metadata (doa.estimator.config does not match "
+                             "doa.config_hash)")
     return out
 
 
@@ -275,7 +278,7 @@ def _verified(path: Path, meta: dict, complete: bool) -> tuple[pd.DataFrame, dic
     check_rows(df, str(path), n, k, tol=tol if isinstance(tol, float) else None,
                r_cap=r_cap if isinstance(r_cap, (int, float)) else None, C=C)
     _check_keys(df, path, meta, cfg, extra, complete)
-    check_rows_digest(path, table, meta)  # last: a rule a row breaks is named first, the digest finds the rest
+    check_rows_digest(path, table, meta)  # last: a rule a row breaks is named first, the digest the rest
     return df, attrs
 
 

@@ -9,8 +9,8 @@ stuck position.  Fault schedules and state resets are data
 The plant applies its TRUE condition (``fault``, then the events); the controller is designed for what its
 fault detection knows.  By default it knows at once (rebuilt at every fault event).  With
 ``detection_delay = K`` it keeps its previous design for ``K`` samples after each change (from t = 0 the
-``none`` design, :func:`doa.plant.actuators.nominal_condition`); with ``believed`` it is designed for that fault
-of the plant (after the delay) and ignores the events: a fault detection that never sees them.
+``none`` design, :func:`doa.plant.actuators.nominal_condition`); with ``believed`` it is designed for that
+fault of the plant (after the delay) and ignores the events: a fault detection that never sees them.
 """
 
 from __future__ import annotations

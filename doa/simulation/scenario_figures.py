@@ -24,8 +24,8 @@ from doa.core.atomic import save_figure  # noqa: E402
 from doa.figures.domain import axis_label, display_unit  # noqa: E402
 from doa.simulation.scenarios import Segment, segment_rows  # noqa: E402
 
-# ``sc`` below is a :class:`doa.simulation.scenarios.Scenario`; it is not imported, so that doa.simulation.scenarios may import
-# this module without an import cycle.
+# ``sc`` below is a :class:`doa.simulation.scenarios.Scenario`; it is not imported, so that
+# doa.simulation.scenarios may import this module without an import cycle.
 LEGEND = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "fontsize": 7, "frameon": False}
 FLOOR = 1e-17  # ‖v_d − Bu‖ below this is drawn at it (a log axis has no zero)
 

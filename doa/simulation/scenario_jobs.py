@@ -1,8 +1,8 @@
 """The ``[scenario]`` job kind: simulate a scenario's methods, write the records, tables and figures.
 
 Kept apart from :mod:`doa.simulation.scenarios` (the simulation and its classification) so that the figures
-(:mod:`doa.simulation.scenario_figures`, which use the classification) are imported only by the job, never by the
-scenario code itself.
+(:mod:`doa.simulation.scenario_figures`, which use the classification) are imported only by the job, never by
+the scenario code itself.
 """
 
 from __future__ import annotations

@@ -1,8 +1,9 @@
 """Figures of a sweep: each domain-size metric against the swept parameter (data in, figure out).
 
-One panel per metric of :func:`doa.results.metrics.summarize`, one line per (controller, fault) — and per value of
-any other swept parameter — with the 95 % confidence band where the metric has one (bootstrap for volume
-ratios of sphere rays, Wilson for the fraction of rays where FCA-MPC wins).  Infeasible points are gaps.
+One panel per metric of :func:`doa.results.metrics.summarize`, one line per (controller, fault) — and per
+value of any other swept parameter — with the 95 % confidence band where the metric has one (bootstrap for
+volume ratios of sphere rays, Wilson for the fraction of rays where FCA-MPC wins).  Infeasible points are
+gaps.
 """
 
 from __future__ import annotations
@@ -118,8 +119,8 @@ def write_sweep_figures(df: pd.DataFrame, out_dir: str | Path, stem: str | None 
     """One PNG and SVG per swept parameter with more than one value, plus ``<stem>-summary.md``.
 
     ``stem`` defaults to :func:`sweep_stem` of the results file (``df.attrs['path']``), else to
-    ``sweep-<plant>-<parameters>``; ``table`` is the :func:`doa.results.metrics.summarize` table of ``df`` when
-    the caller has it already.  Every file goes through the atomic writer.
+    ``sweep-<plant>-<parameters>``; ``table`` is the :func:`doa.results.metrics.summarize` table of ``df``
+    when the caller has it already.  Every file goes through the atomic writer.
     """
     out_dir = Path(out_dir)
     params = sweep_params(df)

@@ -21,8 +21,8 @@ solves), ``W_p`` (FCA-MPC's allocator weight: m positive diagonal entries, or an
 :mod:`doa.plant.faultparams` (``stuck_actuator``, ``stuck_position``, ``limit_scale``,
 ``effectiveness_actuator``, ``effectiveness``); what the controller knows (:data:`BELIEF_PARAMS`:
 ``believed``, a fault of the plant, derived by the point's fault parameters when it is one of the job's
-faults, and ``detection_delay``, samples; the :class:`~doa.estimator.batch.EstimateConfig` fields of those names).
-A parameter enters a run's configuration hash only when it is set, so sweeps that do not use the newer
+faults, and ``detection_delay``, samples; the :class:`~doa.estimator.batch.EstimateConfig` fields of those
+names). A parameter enters a run's configuration hash only when it is set, so sweeps that do not use the newer
 parameters keep their hashes (and their stored rows).
 
 Every (point, controller) is one :func:`doa.estimator.batch.estimate` with only the parameters that controller
@@ -122,7 +122,7 @@ def _controller_params(point: dict, base: dict, controller: str) -> dict:
 
 
 def plan(sweep: Sweep, plant: Plant | None = None) -> list[Run]:
-    """Every (point, controller) estimate of ``sweep``, resolved once, with its infeasible faults found up front.
+    """Every (point, controller) estimate of ``sweep``, resolved once, its infeasible faults found up front.
 
     Bad parameter values raise here, before anything is simulated.  Resolved once: the base plant loaded once
     (or ``plant``, loaded by the caller), each point's faults derived and checked once, the rays made once,
@@ -288,8 +288,8 @@ def sweep_from_table(table: dict, p: Path, **overrides) -> tuple[Sweep, str | No
 class SweepOutcome:
     """What a ``[sweep]`` job produced.
 
-    The merged rows (``attrs['path']``, ``attrs['computed']``), their :func:`doa.results.metrics.summarize` table,
-    the figures written and the wall time of the run.
+    The merged rows (``attrs['path']``, ``attrs['computed']``), their :func:`doa.results.metrics.summarize`
+    table, the figures written and the wall time of the run.
     """
 
     rows: pd.DataFrame
