@@ -4,6 +4,7 @@ measured by ``doa bench``, never asserted in tests)."""
 import json
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from doa.bench.run import estimate_states, format_table, step_benchmarks
@@ -28,6 +29,8 @@ def test_step_benchmarks_report_every_method(mimo):
     assert "| fca | step |" in format_table({**res, "throughput": [], "walls": []})
 
 
+# fast counterpart: test_step_benchmarks_report_every_method, test_fused_step_and_sweep_rows_are_measured
+@pytest.mark.slow
 def test_bench_cli_json_short_without_walls():
     out = CliRunner().invoke(app, ["bench", "--short", "--no-walls", "--json"])
     assert out.exit_code == 0, out.output

@@ -98,63 +98,77 @@ EST = ["estimate", "--rays", "grid:4", "--tol", "0.1", "--jobs", "1", "--no-figu
 
 CASES = {
     # name: (argv builder, expected fragment of the one-line message)
-    "malformed plant TOML": (lambda t: EST + ["--plant", plant_variant(t, "sampling_time = 1.0", "sampling_time = = 1")],
-                             "malformed TOML"),
+    "malformed plant TOML": (
+        lambda t: EST + ["--plant", plant_variant(t, "sampling_time = 1.0", "sampling_time = = 1")],
+        "malformed TOML"),
     "malformed job TOML": (lambda t: ["run", job_file(t, "[estimate\nplant = 1")], "malformed TOML"),
     "missing plant field": (lambda t: EST + ["--plant", plant_variant(t, 'kind = "transfer_matrix"\n', "")],
                             "missing required field 'model.kind'"),
     "missing job field": (lambda t: ["run", job_file(t, '[estimate]\nrays = "grid:4"\n')],
                           "missing required field 'estimate.plant'"),
     "unknown plant": (lambda t: EST + ["--plant", "nope"], "unknown plant 'nope'; valid: admire, mimo2x5"),
-    "unknown fault": (lambda t: EST + ["--fault", "melted"], "unknown fault of plant 'mimo2x5': 'melted'; valid: none"),
+    "unknown fault": (lambda t: EST + ["--fault", "melted"],
+                      "unknown fault of plant 'mimo2x5': 'melted'; valid: none"),
     "unknown controller": (lambda t: EST + ["--controller", "pid"],
-                           "--controller: got 'pid', expected one of fca, fca-terminal, standard, standard-terminal, unconstrained, all, both"),
-    "unknown controller in job": (lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\ncontrollers = ["pid"]\n')],
-                                  "field 'estimate.controllers': got 'pid', expected one of fca, fca-terminal, "
-                                  "standard, standard-terminal, unconstrained, all, both"),
+                           "--controller: got 'pid', expected one of fca, fca-terminal, standard, "
+                           "standard-terminal, unconstrained, all, both"),
+    "unknown controller in job": (
+        lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\ncontrollers = ["pid"]\n')],
+        "field 'estimate.controllers': got 'pid', expected one of fca, fca-terminal, standard, "
+        "standard-terminal, unconstrained, all, both"),
     "dynamic scheme without rate limits": (
         lambda t: EST + ["--controller", "fca", "--controller", "dynamic-fca"],
         "dynamic-fca needs rate limits: fault 'none' of plant 'mimo2x5' has none"),
     "dynamic scheme without rate limits in job": (
-        lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\ncontrollers = ["all", "dynamic-fca"]\n')],
+        lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\n'
+                                      'controllers = ["all", "dynamic-fca"]\n')],
         "dynamic-fca needs rate limits: fault 'none' of plant 'mimo2x5' has none"),
     "position-dependent plant to the estimator": (lambda t: EST + ["--plant", "planar_robot"],
                                                   "position-dependent effectiveness B(x)"),
-    "unknown ray spec": (lambda t: EST + ["--rays", "cube:4"], "unknown ray spec 'cube:4'; valid: grid:K, sphere:K"),
+    "unknown ray spec": (lambda t: EST + ["--rays", "cube:4"],
+                         "unknown ray spec 'cube:4'; valid: grid:K, sphere:K"),
     "unknown job field": (lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\nrayz = "grid:4"\n')],
                           "unknown field(s) ['rayz'] in [estimate]; valid:"),
-    "unknown job kind": (lambda t: ["run", job_file(t, '[estimat]\nplant = "mimo2x5"\n')], "expected exactly one job table"),
-    "inconsistent shapes": (lambda t: EST + ["--plant", plant_variant(t, "B = [[2.0, -0.5, -3.0, 1.0, 2.0],",
-                                                                      "B = [[2.0, -0.5, -3.0, 1.0, 2.0, 1.0],")],
-                            "field 'effectiveness.B': got [[2.0, -0.5, -3.0, 1.0, 2.0, 1.0], [0.5, 1.0, -2.0, -0.5, -1.0]], "
-                            "expected a numeric matrix with rows of equal length"),
+    "unknown job kind": (lambda t: ["run", job_file(t, '[estimat]\nplant = "mimo2x5"\n')],
+                         "expected exactly one job table"),
+    "inconsistent shapes": (
+        lambda t: EST + ["--plant", plant_variant(t, "B = [[2.0, -0.5, -3.0, 1.0, 2.0],",
+                                                  "B = [[2.0, -0.5, -3.0, 1.0, 2.0, 1.0],")],
+        "field 'effectiveness.B': got [[2.0, -0.5, -3.0, 1.0, 2.0, 1.0], [0.5, 1.0, -2.0, -0.5, -1.0]], "
+        "expected a numeric matrix with rows of equal length"),
     "effectiveness rows against virtual controls": (
-        lambda t: EST + ["--plant", plant_variant(t, "[0.5, 1.0, -2.0, -0.5, -1.0]]",
-                                                  "[0.5, 1.0, -2.0, -0.5, -1.0], [1.0, 1.0, 1.0, 1.0, 1.0]]")],
+        lambda t: EST + ["--plant", plant_variant(
+            t, "[0.5, 1.0, -2.0, -0.5, -1.0]]", "[0.5, 1.0, -2.0, -0.5, -1.0], [1.0, 1.0, 1.0, 1.0, 1.0]]")],
         "field 'effectiveness.B': got 'shape (3, 5)', expected 2 rows (the virtual controls of the model)"),
-    "limits of the wrong length": (lambda t: EST + ["--plant", plant_variant(t, "lo = [-1.0, -1.0, -1.0, -1.0, -1.0]",
-                                                                             "lo = [-1.0, -1.0]")],
-                                   "field 'limits.lo': got 'shape (2,)', expected shape (5,)"),
-    "non-finite number": (lambda t: EST + ["--plant", plant_variant(t, "pole = [[0.94, 0.95]", "pole = [[nan, 0.95]")],
-                          "field 'model.pole'"),
-    "lower limit above upper": (lambda t: EST + ["--plant", plant_variant(t, "lo = [-0.5, -0.5, -0.5, -0.5, -0.5]",
-                                                                          "lo = [-0.5, 0.7, -0.5, -0.5, -0.5]")],
-                                "field 'faults.tighter.lo': got 0.7, expected lo <= hi for actuator 2"),
-    "zero tolerance": (lambda t: EST[:-4] + ["--tol", "0", "--quiet"], "tol: got 0.0, expected a relative tolerance"),
+    "limits of the wrong length": (
+        lambda t: EST + ["--plant", plant_variant(t, "lo = [-1.0, -1.0, -1.0, -1.0, -1.0]",
+                                                  "lo = [-1.0, -1.0]")],
+        "field 'limits.lo': got 'shape (2,)', expected shape (5,)"),
+    "non-finite number": (
+        lambda t: EST + ["--plant", plant_variant(t, "pole = [[0.94, 0.95]", "pole = [[nan, 0.95]")],
+        "field 'model.pole'"),
+    "lower limit above upper": (
+        lambda t: EST + ["--plant", plant_variant(t, "lo = [-0.5, -0.5, -0.5, -0.5, -0.5]",
+                                                  "lo = [-0.5, 0.7, -0.5, -0.5, -0.5]")],
+        "field 'faults.tighter.lo': got 0.7, expected lo <= hi for actuator 2"),
+    "zero tolerance": (lambda t: EST[:-4] + ["--tol", "0", "--quiet"],
+                       "tol: got 0.0, expected a relative tolerance"),
     "negative tolerance": (lambda t: EST + ["--tol", "-1e-3"], "tol: got -0.001"),
     "zero rays": (lambda t: EST + ["--rays", "grid:0"], "got 0 rays, expected a positive integer"),
     "negative rays": (lambda t: EST + ["--rays", "sphere:-3"], "got -3 rays, expected a positive integer"),
     "zero horizon": (lambda t: EST + ["--plant", plant_variant(t, "N = 10", "N = 0")],
                      "field 'controller.N': got 0, expected a positive integer horizon"),
-    "zero horizon in job params": (lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\nrays = "grid:4"\n'
-                                                                 '[estimate.params]\nN = 0\n')],
-                                   "horizon N: got 0, expected a positive integer"),
+    "zero horizon in job params": (
+        lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\nrays = "grid:4"\n'
+                                      '[estimate.params]\nN = 0\n')],
+        "horizon N: got 0, expected a positive integer"),
     "unknown controller parameter": (lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\n'
                                                                    '[estimate.params]\nhorizon = 5\n')],
                                      "unknown controller parameter(s) ['horizon']"),
-    "stuck index out of range": (lambda t: EST + ["--plant", plant_variant(t, "actuator = 2, position = 0.5",
-                                                                           "actuator = 6, position = 0.5")],
-                                 "field 'faults.stuck.stuck.actuator': got 6, expected an actuator index in 1..5"),
+    "stuck index out of range": (
+        lambda t: EST + ["--plant", plant_variant(t, "actuator = 2, position = 0.5",
+                                                  "actuator = 6, position = 0.5")],
+        "field 'faults.stuck.stuck.actuator': got 6, expected an actuator index in 1..5"),
     "too few healthy actuators": (lambda t: EST + ["--plant", plant_variant(
         t, "stuck = [{ actuator = 2, position = 0.5 }]",
         "stuck = [{ actuator = 1, position = 0.0 }, { actuator = 2, position = 0.0 }, "
@@ -174,33 +188,40 @@ CASES = {
     "non-parquet to plot": (lambda t: ["plot", not_parquet(t)], "not a Parquet file"),
     "missing results to plot": (lambda t: ["plot", str(t / "none.parquet")], "results file not found"),
     "bad --x0": (lambda t: ["simulate", "--x0", "1,nan"], "--x0: got '1,nan', expected finite numbers"),
-    "start on a motor of the cable robot": (lambda t: ["simulate", "--plant", "planar_robot", "--y0", "0.5,0.5"],
-                                           "the effectiveness B(x) of plant 'planar_robot' is undefined there"),
+    "start on a motor of the cable robot": (
+        lambda t: ["simulate", "--plant", "planar_robot", "--y0", "0.5,0.5"],
+        "the effectiveness B(x) of plant 'planar_robot' is undefined there"),
     # issue 13: numbers that would allocate absurd memory or never finish, and unsafe paths
-    "negative seed": (lambda t: EST + ["--rays", "sphere:4", "--seed", "-1"], "seed: got -1, expected an integer in 0.."),
+    "negative seed": (lambda t: EST + ["--rays", "sphere:4", "--seed", "-1"],
+                      "seed: got -1, expected an integer in 0.."),
     "ray count beyond int32": (lambda t: EST + ["--rays", "grid:99999999999999999999"],
                                "got 99999999999999999999 rays, expected at most 1073741824"),
     "ray count above the limit": (lambda t: EST + ["--rays", "grid:20000000"],
                                   "20000000 rays is above the limit of 100000; pass --force"),
-    "absurd horizon in job params": (lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\nrays = "grid:4"\n'
-                                                                   '[estimate.params]\nN = 100000\n')],
-                                     "params.N: got horizon 100000, expected at most 1000"),
+    "absurd horizon in job params": (
+        lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\nrays = "grid:4"\n'
+                                      '[estimate.params]\nN = 100000\n')],
+        "params.N: got horizon 100000, expected at most 1000"),
     "tolerance below float precision": (lambda t: EST + ["--tol", "1e-300"], "tol: got 1e-300"),
-    "sweep of a million points": (lambda t: ["run", job_file(t, '[sweep]\nplant = "mimo2x5"\n[sweep.grid]\n'
-                                                                f'N = {list(range(1, 1001))}\nQ_scale = {[1.0] * 1000}\n')],
-                                  "sweep of 1000000 points is above the limit of 1000; pass --force"),
+    "sweep of a million points": (
+        lambda t: ["run", job_file(t, '[sweep]\nplant = "mimo2x5"\n[sweep.grid]\n'
+                                      f'N = {list(range(1, 1001))}\nQ_scale = {[1.0] * 1000}\n')],
+        "sweep of 1000000 points is above the limit of 1000; pass --force"),
     "job output outside its folder": (lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\n'
                                                                     'out = "../../../x.parquet"\n')],
                                       "field 'estimate.out': got '../../../x.parquet', which resolves to"),
-    "job figures at an absolute path": (lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\n'
-                                                                      'figures = "/tmp/doa-figures-elsewhere"\n')],
-                                        "field 'estimate.figures': got '/tmp/doa-figures-elsewhere'"),
-    "directions file that is not numbers": (lambda t: EST + ["--directions", text_file(t, "root:x:0:0:root:/root:/bin/bash\n")],
-                                            "cannot read directions (row 1, column 1): expected comma-separated numbers"),
+    "job figures at an absolute path": (
+        lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\n'
+                                      'figures = "/tmp/doa-figures-elsewhere"\n')],
+        "field 'estimate.figures': got '/tmp/doa-figures-elsewhere'"),
+    "directions file that is not numbers": (
+        lambda t: EST + ["--directions", text_file(t, "root:x:0:0:root:/root:/bin/bash\n")],
+        "cannot read directions (row 1, column 1): expected comma-separated numbers"),
     "output is a text file": (lambda t: EST + ["--out", text_file(t, "precious notes\n", "notes.parquet")],
                               "refusing to replace"),
     "output is a foreign parquet": (lambda t: EST + ["--out", not_our_parquet(t)], "not a doa results file"),
-    "output is not a regular file": (lambda t: EST + ["--out", fifo(t)], "is not a regular file; refusing to replace it"),
+    "output is not a regular file": (lambda t: EST + ["--out", fifo(t)],
+                                     "is not a regular file; refusing to replace it"),
     "short results file to summarize": (lambda t: ["summarize", short_results(t)], "holds 3 of the 4 rows"),
     "inconsistent row to summarize": (lambda t: ["summarize", flipped_results(t)],
                                       "row 0 is inconsistent: r_lo > r_hi"),

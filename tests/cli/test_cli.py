@@ -8,7 +8,8 @@ from typer.testing import CliRunner
 from doa.cli.app import app
 
 runner = CliRunner()
-COMMANDS = ["plants", "plant", "simulate", "estimate", "run", "plot", "summarize", "report", "bench", "margin"]
+COMMANDS = ["plants", "plant", "simulate", "estimate", "run", "plot", "summarize", "report", "bench",
+            "margin"]
 
 
 @pytest.mark.parametrize("cmd", COMMANDS)
@@ -41,7 +42,8 @@ def test_simulate_writes_a_trajectory(tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["estimate", "--plant", "nope"], "unknown plant 'nope'; valid: admire, mimo2x5, planar_robot"),
-    (["estimate", "--fault", "broken"], "unknown fault of plant 'mimo2x5': 'broken'; valid: none, stuck, tighter"),
+    (["estimate", "--fault", "broken"],
+     "unknown fault of plant 'mimo2x5': 'broken'; valid: none, stuck, tighter"),
     (["estimate", "--controller", "lqr"], "--controller: got 'lqr'"),
     (["estimate", "--rays", "cube:3"], "unknown ray spec 'cube:3'"),
     (["estimate", "--rays", "grid:0"], "expected a positive integer"),
@@ -58,7 +60,8 @@ def test_bad_input_is_one_line_and_exit_2(args, message):
 
 def _tiny_estimate(tmp_path, *extra):
     return runner.invoke(app, ["estimate", "--fault", "stuck", "--controller", "fca", "--rays", "grid:4",
-                               "--tol", "0.1", "--jobs", "1", "--no-figure", "--out", str(tmp_path / "r.parquet"),
+                               "--tol", "0.1", "--jobs", "1", "--no-figure", "--out",
+                               str(tmp_path / "r.parquet"),
                                *extra])
 
 

@@ -14,7 +14,8 @@ from doa.core.signals import Interrupted, Stop
 
 @pytest.mark.parametrize("exc,line", [
     (PlantError("p.toml: A:\n  got 3 rows,   expected 4"), "p.toml: A: got 3 rows, expected 4"),
-    (MemoryError(), "out of memory (a limit such as ulimit -v, or the machine's memory); free memory or lower "
+    (MemoryError(),
+     "out of memory (a limit such as ulimit -v, or the machine's memory); free memory or lower "
                     "the work"),
     (RecursionError("maximum recursion depth exceeded"),
      "input nested too deeply to read (a plant or job file with arrays or tables nested hundreds deep)"),

@@ -99,8 +99,8 @@ def test_controller_all_skips_a_refused_controller_with_a_note(monkeypatch):
 
     def refusing(plant, fault, controller, *a, **k):
         if controller == "unconstrained":
-            raise FaultError(f"controller 'unconstrained' under fault {fault!r} does not have the origin as an "
-                             "equilibrium (offset of 1.16e-06)")
+            raise FaultError(f"controller 'unconstrained' under fault {fault!r} does not have the origin as "
+                             "an equilibrium (offset of 1.16e-06)")
         return real(plant, fault, controller, *a, **k)
 
     monkeypatch.setattr(worker, "closed_loop", refusing)
@@ -152,8 +152,9 @@ def test_a_shipped_job_writes_under_the_working_folder(tmp_path):
 
 
 def test_run_of_an_estimate_job_writes_figures_like_estimate(tmp_path):
-    (tmp_path / "j.toml").write_text('[estimate]\nplant = "mimo2x5"\nfaults = ["stuck"]\ncontrollers = ["fca"]\n'
-                                     'rays = "grid:4"\njobs = 1\nout = "r/e.parquet"\n')
+    (tmp_path / "j.toml").write_text('[estimate]\nplant = "mimo2x5"\nfaults = ["stuck"]\n'
+                                     'controllers = ["fca"]\nrays = "grid:4"\njobs = 1\n'
+                                     'out = "r/e.parquet"\n')
     res = _cli(["run", "j.toml", "--quiet"], tmp_path)
     assert res.exit_code == 0, res.output
     assert (tmp_path / "r" / "doa-e-stuck.png").is_file(), sorted(p.name for p in (tmp_path / "r").iterdir())
@@ -168,8 +169,8 @@ def test_capped_rays_flag_the_domain_size_as_a_lower_bound():
                        "status": ["ok", "ok", "capped", "ok"]})
     df.attrs["config"] = {"r_cap": 1e6}
     notes = lower_bound_notes(df)
-    assert notes == ["standard under stuck: 1 of 2 rays capped at r_cap = 1e+06 (no boundary found): its area "
-                     "or volume is a lower bound"]
+    assert notes == ["standard under stuck: 1 of 2 rays capped at r_cap = 1e+06 (no boundary found): its "
+                     "area or volume is a lower bound"]
 
 
 def test_ratio_columns_are_labelled_when_beliefs_are_mixed():
@@ -177,6 +178,7 @@ def test_ratio_columns_are_labelled_when_beliefs_are_mixed():
 
     from doa.cli.plot import BELIEF_NOTE, belief_notes
 
-    df = pd.DataFrame({"fault": ["none", "none"], "believed": ["none", "stbd_weak"], "detection_delay": [0, 0]})
+    df = pd.DataFrame({"fault": ["none", "none"], "believed": ["none", "stbd_weak"],
+                       "detection_delay": [0, 0]})
     assert belief_notes(df) == [BELIEF_NOTE]
     assert belief_notes(df.iloc[:1]) == []

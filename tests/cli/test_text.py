@@ -7,7 +7,14 @@ from types import SimpleNamespace
 
 import pandas as pd
 
-from doa.cli.text import event_line, fault_line, jobs_listing, outcome_lines, plant_description, plants_listing
+from doa.cli.text import (
+    event_line,
+    fault_line,
+    jobs_listing,
+    outcome_lines,
+    plant_description,
+    plants_listing,
+)
 from doa.core.jobfiles import shipped_jobs
 from doa.plant.model import load_plant
 
@@ -40,7 +47,8 @@ def test_event_lines_of_known_events():
     assert event_line("run", run) == 'run 1/6 fca      {"N": 4}: 8 rows, 3 searched, 1.2 s'
     assert event_line("run", {**run, "infeasible": ["standard", "fca"]}).endswith(
         ", infeasible: standard, fca")
-    method = {"index": 2, "total": 3, "key": "fca/none", "samples": 750, "final_status": "solved", "wall_s": 0.04}
+    method = {"index": 2, "total": 3, "key": "fca/none", "samples": 750, "final_status": "solved",
+              "wall_s": 0.04}
     assert event_line("method", method) == "method 3/3 fca/none: 750 samples, solved, 0.0 s"
     assert event_line("margin", {"done": 2, "total": 5, "label": "prop_stbd"}) == "margins 2/5 prop_stbd"
     assert event_line("ray", {}) is None
@@ -87,6 +95,7 @@ def test_jobs_listing_names_every_shipped_job():
     jobs = shipped_jobs()
     assert len(lines) == len(jobs) + 1
     assert [ln.split()[0] for ln in lines[:-1]] == [p.stem for p in jobs]
-    assert lines[-1].startswith(f"({len(jobs)} jobs in ") and lines[-1].endswith("; run one with: doa run NAME)")
+    assert lines[-1].startswith(f"({len(jobs)} jobs in ")
+    assert lines[-1].endswith("; run one with: doa run NAME)")
     smoke = next(ln for ln in lines if ln.split()[0] == "smoke")
     assert smoke.split()[1] == "estimate"

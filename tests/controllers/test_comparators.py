@@ -29,7 +29,8 @@ def _attainable(B, lo, hi, v):
     return np.linalg.norm(B @ r.x - v) < 1e-9
 
 
-@pytest.mark.parametrize("plant_name, fault", [("admire", "none"), ("admire", "tighter"), ("mimo2x5", "none")])
+@pytest.mark.parametrize("plant_name, fault",
+                         [("admire", "none"), ("admire", "tighter"), ("mimo2x5", "none")])
 def test_qp_matches_scipy_on_random_feasible_and_infeasible_v(plant_name, fault):
     plant = load_plant(plant_name)
     B, lo, hi = plant.B, plant.fault(fault).lo, plant.fault(fault).hi
@@ -80,7 +81,8 @@ def test_sequential_qp_is_exact_and_minimum_norm_when_the_box_is_inactive(admire
 
 
 def _kkt_dynamic(B, v, u0, W1, W2, S):
-    """min ||W1(u - S v)||² + ||W2(u - u0)||² s.t. B u = v, by its KKT system (independent of the closed form)."""
+    """min ||W1(u - S v)||² + ||W2(u - u0)||² s.t. B u = v, by its KKT system (independent of the closed
+    form)."""
     m, d = B.shape[1], B.shape[0]
     H = W1.T @ W1 + W2.T @ W2
     K = np.block([[H, B.T], [B, np.zeros((d, d))]])
@@ -91,7 +93,8 @@ def _kkt_dynamic(B, v, u0, W1, W2, S):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_dynamic_qp_unconstrained_equals_the_closed_form(seed):
     rng = np.random.default_rng(seed)
-    B = cable_effectiveness(np.array([[0.5, 0.5], [-0.5, 0.5], [-0.5, -0.5], [0.5, -0.5]]), rng.uniform(-0.3, 0.3, 2))
+    B = cable_effectiveness(np.array([[0.5, 0.5], [-0.5, 0.5], [-0.5, -0.5], [0.5, -0.5]]),
+                            rng.uniform(-0.3, 0.3, 2))
     W1, W2 = np.diag(rng.uniform(0.5, 2, 4)), np.diag(rng.uniform(1, 20, 4))
     alloc = DynamicQPAllocator(4, 2, W_1=np.diag(W1), W_2=np.diag(W2))
     v, u0 = rng.normal(size=2) * 0.1, rng.normal(size=4) * 0.1

@@ -16,7 +16,8 @@ def small_state(mimo, scale=1e-2):
 
 
 def test_lq_equivalence_unconstrained(mimo):
-    """Standard MPC with R_u equals FCA-MPC with R_v = (B R_u^-1 B')^-1 and the R_u-weighted pseudo-inverse."""
+    """Standard MPC with R_u equals FCA-MPC with R_v = (B R_u^-1 B')^-1 and the R_u-weighted
+    pseudo-inverse."""
     Ru = np.diag([1.0, 2.0, 0.5, 3.0, 1.5])
     Rv = np.linalg.inv(mimo.B @ np.linalg.solve(Ru, mimo.B.T))
     fault = mimo.fault("none")
@@ -141,7 +142,8 @@ def test_unknown_controller_lists_the_valid_ones(mimo):
 
 def test_fca_never_asks_for_an_infeasible_allocation(mimo):
     """Along a saturating trajectory the allocated commands stay inside the box (no clipping needed)."""
-    rec = simulate(SimulationSpec(mimo, "fca", "tighter", np.linalg.pinv(mimo.C) @ np.array([20.0, 15.0]), 150))
+    rec = simulate(SimulationSpec(mimo, "fca", "tighter", np.linalg.pinv(mimo.C) @ np.array([20.0, 15.0]),
+                                  150))
     ucmd = rec[[f"ucmd_{i}" for i in range(5)]].to_numpy()
     assert np.abs(ucmd).max() <= 0.5 + 1e-7
     assert np.abs(ucmd).max() > 0.5 - 1e-6  # the limits were reached

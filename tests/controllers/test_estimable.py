@@ -32,7 +32,8 @@ ALL = ("fca", "fca-terminal", "standard", "standard-terminal", "unconstrained") 
 
 def test_estimable_controllers_are_declared(mimo):
     """Estimability is a declared flag, per class and (when parameters take it away) per instance."""
-    assert estimable_controllers() == ["fca", "fca-terminal", "standard", "standard-terminal", "unconstrained"]
+    assert estimable_controllers() == ["fca", "fca-terminal", "standard", "standard-terminal",
+                                       "unconstrained"]
     assert set(controller_names()) == {"fca", "standard", "unconstrained", "dynamic-fca", "fca-terminal",
                                        "standard-terminal"}
     for name in controller_names():
@@ -50,7 +51,8 @@ def test_controller_params_are_the_constructor_arguments():
     assert controller_params("fca") == ["N", "Q_scale", "R_scale", "W_p", "Q", "R", "max_iter"]
     assert controller_params("standard") == ["N", "Q_scale", "R_scale", "target", "Q", "R", "max_iter"]
     assert {"allocator", "N", "Q_scale", "allocator_params"} <= set(controller_params("unconstrained"))
-    with pytest.raises(DoaError, match="unknown controller 'pid'; valid: dynamic-fca, fca, fca-terminal, standard"):
+    with pytest.raises(DoaError,
+                       match="unknown controller 'pid'; valid: dynamic-fca, fca, fca-terminal, standard"):
         controller_params("pid")
 
 
@@ -66,8 +68,8 @@ def test_resolve_controllers_expands_aliases_in_order_without_duplicates():
     assert resolve_controllers(["all"]) == ALL
     assert resolve_controllers(["both"]) == ("fca", "standard")
     assert resolve_controllers(["unconstrained", "both", "fca"]) == ("unconstrained", "fca", "standard")
-    with pytest.raises(ControllerError, match=r"^--controller: got 'pid', expected one of fca, "
-                                              r"fca-terminal, standard, standard-terminal, unconstrained, all, both$"):
+    with pytest.raises(ControllerError, match=r"^--controller: got 'pid', expected one of fca, fca-terminal, "
+                                              r"standard, standard-terminal, unconstrained, all, both$"):
         resolve_controllers(["fca", "pid"])
     assert resolve_controllers(["dynamic-fca"]) == ("dynamic-fca",)  # estimated by simulation only
     with pytest.raises(ControllerError, match="got no controller"):
@@ -82,7 +84,8 @@ def test_job_controllers_accept_all(tmp_path):
     cfg, _ = estimate_config({"plant": "mimo2x5"}, tmp_path / "job.toml")
     assert cfg.controllers == ("fca", "standard")  # the default, unchanged
     cfg, _ = estimate_config({"plant": "mimo2x5", "controllers": ["dynamic-fca"]}, tmp_path / "job.toml")
-    assert cfg.controllers == ("dynamic-fca",)  # a dynamic scheme: by simulation only (tests/test_dynamic_estimate)
+    # a dynamic scheme: by simulation only (tests/estimator/test_dynamic_estimate.py)
+    assert cfg.controllers == ("dynamic-fca",)
 
 
 EST = ["estimate", "--plant", "mimo2x5", "--fault", "stuck", "--rays", "grid:2", "--tol", "0.05",
@@ -116,7 +119,7 @@ def test_job_file_with_all_runs(tmp_path):
     out = tmp_path / "job.parquet"
     job.write_text(f'[estimate]\nplant = "mimo2x5"\nfaults = ["stuck"]\ncontrollers = ["all"]\n'
                    f'rays = "grid:2"\ntol = 0.05\njobs = 1\nout = "{out.as_posix()}"\n')
-    res = runner.invoke(app, ["run", str(job), "--quiet"])
+    res = runner.invoke(app, ["run", str(job), "--quiet", "--no-figure"])
     assert res.exit_code == 0, res.output
     assert list(pd.read_parquet(out).controller.unique()) == list(ALL)
 
@@ -125,7 +128,8 @@ def test_job_file_with_all_runs(tmp_path):
     (["--controller", "dynamic-fca"],
      "dynamic-fca needs rate limits: fault 'stuck' of plant 'mimo2x5' has none"),
     (["--controller", "fca", "--controller", "lqr"],
-     "--controller: got 'lqr', expected one of fca, fca-terminal, standard, standard-terminal, unconstrained, all, both"),
+     "--controller: got 'lqr', expected one of fca, fca-terminal, standard, standard-terminal, "
+     "unconstrained, all, both"),
 ])
 def test_cli_bad_controller_is_one_line(argv, fragment):
     """A bad ``--controller`` is one line listing the valid names, exit code 2."""

@@ -59,7 +59,8 @@ class SaturatedGain:
 @pytest.fixture
 def throwaway():
     """Register the throwaway controller (one line) and remove it afterwards."""
-    register(NAME, label="saturated gain", color="tab:olive", ray_cost=3.0, sweep={"gain": float})(SaturatedGain)
+    register(NAME, label="saturated gain", color="tab:olive", ray_cost=3.0,
+             sweep={"gain": float})(SaturatedGain)
     yield NAME
     unregister(NAME)
 
@@ -109,7 +110,8 @@ def test_a_throwaway_controller_is_estimated_and_swept_against_its_exact_domain(
     dirs = tmp_path / "dirs.csv"
     dirs.write_text("1\n-1\n")
     base = EstimateConfig(plant=str(scalar_plant_file(lam=LAM)), faults=("none",), controllers=(NAME,),
-                          rays="file", directions=str(dirs), tol=1e-3, jobs=1, out=str(tmp_path / "s.parquet"))
+                          rays="file", directions=str(dirs), tol=1e-3, jobs=1,
+                          out=str(tmp_path / "s.parquet"))
     df = run_sweep(Sweep(base, ("gain",), ({"gain": 1.0}, {"gain": 1.4})))
     assert len(df) == 2 * 2 and set(df.controller) == {NAME} and sorted(set(df.gain)) == [1.0, 1.4]
     assert (df.status == "ok").all()

@@ -21,7 +21,8 @@ def test_lazy_exports_import_only_the_module_asked_for():
     code = ("import sys, doa.sweep as s; before = 'doa.sweep.sweeps' in sys.modules; f = s.plan; "
             "print(before, 'doa.sweep.sweeps' in sys.modules, f.__module__, 'plan' in vars(s), "
             "'doa.sweep.figures' in sys.modules)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
     assert out == ["False", "True", "doa.sweep.sweeps", "True", "False"]
 
 

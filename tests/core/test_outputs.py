@@ -174,8 +174,9 @@ def test_scenario_and_margin_outputs_cannot_escape_their_folder(tmp_path, kind):
         text = ('[scenario]\nname = "s"\nplant = "mimo2x5"\nduration_s = 1.0\nout = "../../victim.txt"\n'
                 '[[scenario.method]]\nkey = "fca"\nlabel = "FCA"\ncontroller = "fca"\nfault = "none"\n')
     else:
-        text = ('[margin]\nname = "m"\nplant = "mimo2x5"\nx0 = [0.1' + ', 0.0' * 13 + ']\nout = "../../victim.txt"\n'
-                '[[margin.scan]]\nname = "s"\nscalar = "x0_scale"\nconditions = [{ fault = "none" }]\n')
+        text = ('[margin]\nname = "m"\nplant = "mimo2x5"\nx0 = [0.1' + ', 0.0' * 13 + ']\n'
+                'out = "../../victim.txt"\n[[margin.scan]]\nname = "s"\nscalar = "x0_scale"\n'
+                'conditions = [{ fault = "none" }]\n')
     (jobs / "j.toml").write_text(text)
     line = _one_line_error(_cli(["run", "jobs/j.toml"], tmp_path / "work"))
     assert "outside the job file's folder" in line, line
@@ -192,7 +193,8 @@ def test_margin_paths_resolve_against_the_job_file(tmp_path):
     (mine / "two.toml").write_bytes(find_plant("mimo2x5").read_bytes())
     jobs = tmp_path / "jobs"
     jobs.mkdir()
-    table = {"name": "m", "plant": "../my-plants/two.toml", "x0": [0.1] + [0.0] * 13, "out": "../results/m.parquet",
+    table = {"name": "m", "plant": "../my-plants/two.toml", "x0": [0.1] + [0.0] * 13,
+             "out": "../results/m.parquet",
              "scan": [{"name": "s", "scalar": "x0_scale", "conditions": [{"fault": "none"}]}]}
     old = os.getcwd()
     os.chdir(tmp_path)

@@ -25,13 +25,15 @@ def test_smoke_job_on_a_local_dask_cluster_equals_local(tmp_path, monkeypatch):
     job = str(REPO / "jobs" / "smoke.toml")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                                   dashboard_address=None) as cluster:
-        res = CliRunner().invoke(app, ["run", job, "--quiet", "--out", "dask.parquet", "--backend", "dask",
+        res = CliRunner().invoke(app, ["run", job, "--quiet", "--no-figure", "--out", "dask.parquet",
+                                       "--backend", "dask",
                                        "--scheduler", cluster.scheduler_address])
         assert res.exit_code == 0, res.output
         with distributed.Client(cluster) as client:  # the rays really ran on the workers
             cached = client.run(_built_loops)
             assert len(cached) == 2 and all(v >= 1 for v in cached.values())  # both workers searched rays
-    res = CliRunner().invoke(app, ["run", job, "--quiet", "--out", "local.parquet", "--jobs", "2"])
+    res = CliRunner().invoke(app, ["run", job, "--quiet", "--no-figure", "--out", "local.parquet",
+                                   "--jobs", "2"])
     assert res.exit_code == 0, res.output
     on_dask, local = read_results("dask.parquet"), read_results("local.parquet")
     assert len(local) == 48

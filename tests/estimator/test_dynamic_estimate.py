@@ -2,8 +2,8 @@
 
 Ray: the direction of Example 1's x0 (alpha 5 deg, beta 5 deg, p 20 deg/s, q 10 deg/s, r 5 deg/s) on ADMIRE
 with the tightened limits and the plant's rate limits (eq. 9) applied.  The bracket is checked against
-``doa.simulation.runs.simulate`` (the scenario simulator: its own loop, clip to eq. 9, 3000 samples): the run from
-``r_lo d`` reaches the origin, the run from just past ``r_hi d`` does not.
+``doa.simulation.runs.simulate`` (the scenario simulator: its own loop, clip to eq. 9, 3000 samples): the run
+from ``r_lo d`` reaches the origin, the run from just past ``r_hi d`` does not.
 """
 
 from __future__ import annotations
@@ -28,7 +28,9 @@ def _final(plant, controller, params, x0, steps=3000):
     return rec.attrs["final_status"], float(np.abs(x).max())
 
 
-@pytest.mark.parametrize("controller, params", [("dynamic-fca", {}), ("unconstrained", {"allocator": "dynamic-qp"})])
+# the dynamic-qp case runs in the slow set: the dynamic-fca case checks the same simulation-only bracket
+@pytest.mark.parametrize("controller, params", [("dynamic-fca", {}), pytest.param(
+    "unconstrained", {"allocator": "dynamic-qp"}, marks=pytest.mark.slow, id="unconstrained-params1")])
 def test_dynamic_scheme_bracket_matches_an_independent_simulation(controller, params):
     plant = load_plant("admire")
     loop = ClosedLoop(plant, "tighter", controller, params, rates=True)
@@ -43,9 +45,12 @@ def test_dynamic_scheme_bracket_matches_an_independent_simulation(controller, pa
     assert status != "solved" or xmax > 1e-3 * res.r_hi  # not at the origin after 3000 samples
 
 
+# fast counterpart: test_dynamic_scheme_bracket_matches_an_independent_simulation[dynamic-fca-params0]
+@pytest.mark.slow
 def test_doa_estimate_of_dynamic_fca_with_rates(tmp_path):
     res = CliRunner().invoke(app, ["estimate", "--plant", "admire", "--fault", "tighter", "--controller",
-                                   "dynamic-fca", "--rates", "--rays", "grid:2", "--tol", "0.05", "--jobs", "1",
+                                   "dynamic-fca", "--rates", "--rays", "grid:2", "--tol", "0.05",
+                                   "--jobs", "1",
                                    "--out", str(tmp_path / "d.parquet"), "--no-figure", "--json"])
     assert res.exit_code == 0, res.output
     import pandas as pd

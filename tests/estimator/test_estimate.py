@@ -29,7 +29,7 @@ def test_analytic_oracle_scalar_antistable_plant(tmp_path, scalar_plant_file, fa
     tol = 1e-3
     df = estimate(EstimateConfig(plant=str(plant), faults=(fault,), controllers=(controller,), rays="grid:2",
                                  directions=str(dirs), tol=tol, jobs=1, out=str(tmp_path / "r.parquet")))
-    for (_, row), r_true in zip(df.iterrows(), expected):
+    for (_, row), r_true in zip(df.iterrows(), expected, strict=True):
         assert row.status == "ok"
         assert row.r_ncr == pytest.approx(r_true, rel=1e-12)
         assert r_true * (1 - tol) <= row.r_lo <= r_true
@@ -82,7 +82,8 @@ def test_rerun_computes_nothing_and_metadata_is_stored(stuck_estimate):
 
 def test_smoke_job_through_the_cli(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    res = CliRunner().invoke(app, ["run", str(REPO / "jobs" / "smoke.toml"), "--quiet", "--out", "results/smoke.parquet"])
+    res = CliRunner().invoke(app, ["run", str(REPO / "jobs" / "smoke.toml"), "--quiet", "--no-figure",
+                                   "--out", "results/smoke.parquet"])
     assert res.exit_code == 0, res.output
     df = read_results(tmp_path / "results" / "smoke.parquet")
     assert len(df) == 3 * 2 * 8
@@ -122,7 +123,8 @@ def test_domain_scales_with_the_limits(tmp_path):
     halves every radius (r_ncr exactly, r_lo to the bisection tolerance)."""
     df = estimate(EstimateConfig(plant="mimo2x5", faults=("none", "tighter"), rays="grid:6", tol=1e-3, jobs=2,
                                  out=str(tmp_path / "scale.parquet")))
-    wide = df[df.status == "ok"].pivot_table(index=["controller", "ray"], columns="fault", values=["r_lo", "r_ncr"])
+    wide = df[df.status == "ok"].pivot_table(index=["controller", "ray"], columns="fault",
+                                             values=["r_lo", "r_ncr"])
     np.testing.assert_allclose(wide["r_ncr"]["tighter"], 0.5 * wide["r_ncr"]["none"], rtol=1e-12)
     np.testing.assert_allclose(wide["r_lo"]["tighter"], 0.5 * wide["r_lo"]["none"], rtol=2e-3)
 
@@ -134,14 +136,15 @@ def test_summary_compares_controllers_on_common_rays():
     assert shoelace(square) == pytest.approx(2.0)
     rows = []
     for ctl, scale in (("fca", 1.0), ("standard", 2.0)):
-        for r, (th, pt) in enumerate(zip(np.arange(4) * np.pi / 2, square)):
+        for r, (th, pt) in enumerate(zip(np.arange(4) * np.pi / 2, square, strict=True)):
             capped = ctl == "standard" and r == 0
             rows.append({"plant": "p", "fault": "f", "controller": ctl, "ray": r, "theta": th,
                          "r_lo": 1e6 if capped else scale, "r_hi": np.inf if capped else 1.001 * scale,
                          "r_ncr": np.inf if capped else 4.0, "status": "capped" if capped else "ok",
                          "n_sims": 1, "n_steps": 1,
                          "y_0": pt[0] * (1e6 if capped else scale), "y_1": pt[1] * (1e6 if capped else scale),
-                         "yncr_0": np.nan if capped else 4 * pt[0], "yncr_1": np.nan if capped else 4 * pt[1]})
+                         "yncr_0": np.nan if capped else 4 * pt[0],
+                         "yncr_1": np.nan if capped else 4 * pt[1]})
     s = summarize(pd.DataFrame(rows)).set_index("controller")
     assert s.loc["standard", "area_lower_bound"] and not s.loc["fca", "area_lower_bound"]
     assert s.loc["fca", "area_common"] == pytest.approx(1.0)  # triangle of rays 1, 2, 3
@@ -155,7 +158,8 @@ def test_estimate_cli_writes_figures_named_after_the_results(tmp_path, monkeypat
     monkeypatch.chdir(tmp_path)
     for rays in ("grid:4", "sphere:4"):
         out = f"results/{rays.replace(':', '')}.parquet"
-        res = CliRunner().invoke(app, ["estimate", "--fault", "stuck", "--rays", rays, "--tol", "0.1", "--jobs", "1",
+        res = CliRunner().invoke(app, ["estimate", "--fault", "stuck", "--rays", rays, "--tol", "0.1",
+                                       "--jobs", "1",
                                        "--out", out, "--quiet"])
         assert res.exit_code == 0, res.output
     for stem in ("grid4", "sphere4"):  # two estimates in one folder keep their own figures

@@ -1,4 +1,5 @@
-"""What a fresh ``doa estimate`` process imports before its first ray: not pandas, pyarrow, joblib, matplotlib.
+"""What a fresh ``doa estimate`` process imports before its first ray: not pandas, pyarrow, joblib,
+matplotlib.
 
 They are needed later (the first part file, the pool, the figures), so the first ray does not wait for them.
 """

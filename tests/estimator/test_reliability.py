@@ -70,14 +70,16 @@ def test_two_writers_on_one_output_never_lose_a_row(tmp_path, reference):
         busy += sum(isinstance(o, str) for o in outcomes)
         assert all(o == 4 or "is being written by another doa run (PID" in o for o in outcomes), outcomes
         same_rows(read_results(out), reference)
-        assert not (tmp_path / f"r{i}.parquet.parts").exists() and not (tmp_path / f"r{i}.parquet.lock").exists()
+        assert not (tmp_path / f"r{i}.parquet.parts").exists()
+        assert not (tmp_path / f"r{i}.parquet.lock").exists()
     assert busy >= 1  # the runs really overlapped
 
 
 def test_a_second_run_names_the_holder_and_exits_2(tmp_path):
     out = tmp_path / "held.parquet"
     with output_lock(out):
-        res = CliRunner().invoke(app, ["estimate", "--rays", "grid:4", "--jobs", "1", "--quiet", "--no-figure",
+        res = CliRunner().invoke(app, ["estimate", "--rays", "grid:4", "--jobs", "1", "--quiet",
+                                       "--no-figure",
                                        "--out", str(out)])
     assert res.exit_code == 2
     assert f"is being written by another doa run (PID {os.getpid()}" in res.output
@@ -100,7 +102,8 @@ def test_part_file_names_are_unique_per_process(tmp_path, reference):
 
 def test_a_short_result_is_never_written_as_final(tmp_path, reference):
     est = resolve(tiny(tmp_path / "s.parquet"))
-    store = PartStore(est, tmp_path / "s.parquet", schema(14, 2, BELIEF_COLUMNS), {"config_hash": est.config_hash}, print)
+    store = PartStore(est, tmp_path / "s.parquet", schema(14, 2, BELIEF_COLUMNS),
+                      {"config_hash": est.config_hash}, print)
     with pytest.raises(ResultsError, match="refusing to write a short result: 3 of 4"):
         store.finish(reference.iloc[:3])
     with pytest.raises(ResultsError, match="refusing to write a short result"):
@@ -192,8 +195,9 @@ def test_job_paths_are_relative_to_the_job_file(tmp_path, monkeypatch):
     jobdir = tmp_path / "jobs"
     jobdir.mkdir()
     (jobdir / "dirs.csv").write_text("1," + ",".join(["0"] * 13) + "\n")
-    (jobdir / "j.toml").write_text('[estimate]\nplant = "mimo2x5"\nfaults = ["stuck"]\ncontrollers = ["fca"]\n'
-                                   'directions = "dirs.csv"\ntol = 0.1\njobs = 1\nout = "out/r.parquet"\n')
+    (jobdir / "j.toml").write_text('[estimate]\nplant = "mimo2x5"\nfaults = ["stuck"]\n'
+                                   'controllers = ["fca"]\ndirections = "dirs.csv"\ntol = 0.1\njobs = 1\n'
+                                   'out = "out/r.parquet"\n')
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     monkeypatch.chdir(elsewhere)
@@ -211,7 +215,8 @@ def test_the_directions_error_never_echoes_the_file(tmp_path):
     secret.write_text("root:x:0:0:root:/root:/bin/bash\ndaemon:x:1:1::/usr/sbin:/usr/sbin/nologin\n")
     res = CliRunner().invoke(app, ["estimate", "--directions", str(secret), "--quiet", "--no-figure",
                                    "--out", str(tmp_path / "r.parquet")])
-    assert res.exit_code == 2 and "root" not in res.output.replace(str(tmp_path), "") and "bash" not in res.output
+    assert res.exit_code == 2 and "root" not in res.output.replace(str(tmp_path),
+                                                                   "") and "bash" not in res.output
 
 
 def test_directions_of_1e300_are_the_same_rays(tmp_path):
@@ -232,7 +237,8 @@ def test_directions_of_1e300_are_the_same_rays(tmp_path):
 def test_jobs_above_the_cpus_are_clamped_with_a_note(tmp_path):
     est = resolve(tiny(tmp_path / "j.parquet", jobs=1000))
     assert est.jobs == cpu_count()
-    assert est.notes == (f"--jobs 1000 is above the {cpu_count()} CPUs available: using {cpu_count()} workers",)
+    n = cpu_count()
+    assert est.notes == (f"--jobs 1000 is above the {n} CPUs available: using {n} workers",)
 
 
 def test_rays_are_generated_lazily(tmp_path):
@@ -267,7 +273,8 @@ def test_the_eta_weighs_the_controllers_costs(monkeypatch):
     assert plain.line(0, 10) is not None
     clock[0] = 13.0  # five standard rays in 13 s: 1 cost unit per second
     plain.work(5 * 2.6, 18.0)
-    assert plain.eta(5, 10) == pytest.approx(5.0)  # five fca rays of cost 1 left (a count rate would say 13 s)
+    assert plain.eta(5,
+                     10) == pytest.approx(5.0)  # five fca rays of cost 1 left (a count rate would say 13 s)
     assert "ETA 5 s" in plain.line(5, 10)
 
 
@@ -288,5 +295,6 @@ def test_the_resolved_estimate_reaches_the_worker_whole(tmp_path):
 def test_each_closed_loop_is_built_once_per_run(tmp_path):
     worker._LOOPS.clear()
     before = worker.BUILT["loops"]
-    estimate(tiny(tmp_path / "b.parquet", faults=("none", "tighter", "stuck"), controllers=("fca", "standard")))
+    estimate(tiny(tmp_path / "b.parquet", faults=("none", "tighter", "stuck"), controllers=("fca",
+                                                                                            "standard")))
     assert worker.BUILT["loops"] - before == 6  # validation and the in-process worker share them

@@ -1,4 +1,5 @@
-"""Crash safety: a `doa run` killed with SIGKILL leaves no corrupt file; the rerun computes only what is missing."""
+"""Crash safety: a `doa run` killed with SIGKILL leaves no corrupt file; the rerun computes only what is
+missing."""
 
 from __future__ import annotations
 
@@ -32,7 +33,8 @@ def test_kill_and_resume_equals_uninterrupted(tmp_path):
     (tmp_path / "job.toml").write_text(JOB)
     parts = tmp_path / "results" / "kill.parquet.parts"
     env = {**os.environ, "DOA_FLUSH_SECONDS": "0.1"}  # a part file every tenth of a second
-    proc = subprocess.Popen([sys.executable, "-m", "doa", "run", "job.toml", "--quiet"], cwd=tmp_path, env=env,
+    proc = subprocess.Popen([sys.executable, "-m", "doa", "run", "job.toml", "--quiet", "--no-figure"],
+                            cwd=tmp_path, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and len(list(parts.rglob("part-*.parquet"))) < 2:
@@ -46,7 +48,8 @@ def test_kill_and_resume_equals_uninterrupted(tmp_path):
     done_before = sum(pq.read_metadata(p).num_rows for p in written)  # every part file is readable
     assert 0 < done_before < 48
 
-    res = subprocess.run([sys.executable, "-m", "doa", "run", "job.toml", "--quiet"], cwd=tmp_path,
+    res = subprocess.run([sys.executable, "-m", "doa", "run", "job.toml", "--quiet", "--no-figure"],
+                         cwd=tmp_path,
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
     assert f"{48 - done_before} rays computed" in res.stdout

@@ -97,7 +97,8 @@ def test_ok_rows_of_an_estimate_are_certified_at_both_ends():
 
 
 def scaled(plant, s: float):
-    """Return the same plant with its states in other units, ``x' = s x`` (outputs, and so the MPC, unchanged)."""
+    """Return the same plant with its states in other units, ``x' = s x`` (outputs, and so the MPC,
+    unchanged)."""
     from doa.plant.model import Plant
 
     faults = {"stuck": {"stuck": [{"actuator": 2, "position": 0.5}]}}  # mimo2x5's own stuck fault

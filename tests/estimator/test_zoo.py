@@ -25,8 +25,9 @@ ZOO = [
     ("stable3", ("none", "stuck"), "stable"),
     ("oscillator", ("none",), "marginal"),       # eigenvalues on the unit circle
     ("spiral", ("none", "stuck"), "antistable"),  # anti-stable complex pair
-    ("mixed", ("none",), "antistable"),          # real + complex anti-stable, stable
-    ("many8", ("none", "stuck"), "antistable"),  # eight actuators on two virtual controls
+    # the largest anti-stable plants run in the slow set (spiral checks the same anti-stable branch)
+    pytest.param("mixed", ("none",), "antistable", marks=pytest.mark.slow),  # real + complex anti-stable
+    pytest.param("many8", ("none", "stuck"), "antistable", marks=pytest.mark.slow),  # eight actuators, d = 2
 ]
 
 
@@ -61,7 +62,7 @@ def test_zoo_plant_through_the_cli(tmp_path, name):
     """``doa estimate --plant FILE`` runs without a traceback on a complex pair and an oscillator."""
     out = tmp_path / f"{name}.parquet"
     res = CliRunner().invoke(app, ["estimate", "--plant", str(PLANTS / f"{name}.toml"), "--rays", "sphere:2",
-                                   "--max-steps", "300", "--out", str(out), "--quiet"])
+                                   "--max-steps", "300", "--out", str(out), "--quiet", "--no-figure"])
     assert res.exit_code == 0, res.output
     assert out.is_file()
 

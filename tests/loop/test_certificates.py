@@ -10,10 +10,12 @@ from doa.plant.model import load_plant
 
 def test_scalar_ncr_interval_closed_form():
     """x+ = λx + v, v in [-1, 2]: NCR = (-2/(λ-1), 1/(λ-1)); for λ < -1 the two-step formula."""
-    ncr = null_controllable_region(np.array([[1.5]]), np.array([[1.0]]), lambda c: tuple(sorted((-c[0], 2 * c[0]))))
+    ncr = null_controllable_region(np.array([[1.5]]), np.array([[1.0]]), lambda c: tuple(sorted((-c[0],
+                                                                                                 2 * c[0]))))
     lo, hi = ncr.lo[0] * np.sign(ncr.W[0, 0]), ncr.hi[0] * np.sign(ncr.W[0, 0])
     assert sorted((lo, hi)) == pytest.approx([-4.0, 2.0])
-    neg = null_controllable_region(np.array([[-2.0]]), np.array([[1.0]]), lambda c: tuple(sorted((-c[0], c[0]))))
+    neg = null_controllable_region(np.array([[-2.0]]), np.array([[1.0]]), lambda c: tuple(sorted((-c[0],
+                                                                                                  c[0]))))
     assert neg.radius(np.array([1.0])) == pytest.approx(1.0)  # (|λ| gmax - gmin)/(λ²-1) = 3/3
 
 
@@ -167,7 +169,8 @@ def test_no_antistable_mode_gives_an_empty_ncr_and_runs():
 
 
 def test_orbit_classification():
-    """Cycles and fixed points are recurrent, a quasi-periodic band trendless; decaying or growing orbits undecided."""
+    """Cycles and fixed points are recurrent, a quasi-periodic band trendless; decaying or growing orbits
+    undecided."""
     from doa.loop.orbits import BOUNDED, BOUNDED_BAND, UNDECIDED, classify_orbit, period
 
     t = np.arange(300)

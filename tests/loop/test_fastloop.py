@@ -1,4 +1,4 @@
-"""The fused loop (one mat-vec per step) against a plain step-by-step loop of the plant step and the controller.
+"""The fused loop (one mat-vec per step) against a plain step-by-step loop of plant step and controller.
 
 The reference below is written out here, from :class:`doa.plant.step.PlantStep` and ``controller.step``
 alone: NCR exit, then the terminal certificate (with the same back-off after a failed roll-out), then one
@@ -42,7 +42,7 @@ def plain_loop(ps, ctl, ncr, cert, x0, budget):
 
 
 def _starts(loop, n, count=3, seed=0):
-    """States along random directions at 0.3, 0.8 and 1.1 of the NCR radius (converging, either, diverging)."""
+    """States along random directions at 0.3, 0.8 and 1.1 of the NCR radius (in, either side, out)."""
     rng = np.random.default_rng(seed)
     out = []
     for _ in range(count):

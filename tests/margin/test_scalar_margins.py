@@ -25,7 +25,8 @@ TOL = 1e-3
 @pytest.fixture
 def scalar_job(tmp_path, scalar_plant_file):
     plant = scalar_plant_file(lam=1.5, N=5, Q=1000.0)
-    table = {"name": "scalar", "plant": str(plant), "x0": [2.0], "controllers": ["fca", "standard"], "jobs": 1,
+    table = {"name": "scalar", "plant": str(plant), "x0": [2.0], "controllers": ["fca", "standard"],
+             "jobs": 1,
              "out": str(tmp_path / "m.parquet"),
              "scan": [{"name": "x0", "scalar": "x0_scale", "tol": TOL, "conditions": [{"fault": "none"}]},
                       {"name": "limits", "scalar": "limit_scale", "seek": "smallest", "range": [0.1, 2.0],

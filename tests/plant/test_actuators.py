@@ -24,7 +24,7 @@ def test_the_condition_answers_from_its_fields():
     moving = plant.fault("none").replace(rate=rate)
     u_prev = np.full(plant.m, 0.1)
     blo, bhi = moving.bounds(u_prev, Ts=0.05)  # eq. 9: max(lo, u - r Ts) <= u+ <= min(hi, u + r Ts)
-    assert np.allclose(blo, np.maximum(moving.lo, u_prev - 0.1)) and np.allclose(bhi, np.minimum(moving.hi,
-                                                                                                 u_prev + 0.1))
+    assert np.allclose(blo, np.maximum(moving.lo, u_prev - 0.1))
+    assert np.allclose(bhi, np.minimum(moving.hi, u_prev + 0.1))
     assert np.array_equal(moving.bounds(u_prev, Ts=0.05, enforce_rates=False)[0], moving.lo)
     assert nominal_condition(plant) is plant.fault("none")

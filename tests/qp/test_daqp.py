@@ -26,7 +26,8 @@ def _copy(qp, **kw):
 
 @pytest.mark.parametrize("controller", ["fca", "standard"])
 def test_daqp_hot_started_alone_is_the_kkt_optimum(mimo, recorded, controller):
-    """DAQP, hot-started from its previous solve, against the dense KKT solve of its set and piqp at eps 1e-12."""
+    """DAQP, hot-started from its previous solve, against the dense KKT solve of its set and piqp at eps
+    1e-12."""
     qp = ClosedLoop(mimo, "stuck", controller).ctl.qp
     X = recorded[controller][::5]
     d, p = make_backend("daqp"), make_backend("piqp", 1e-12)

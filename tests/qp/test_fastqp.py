@@ -1,4 +1,5 @@
-"""The active-set cache (doa.qp.fastqp) and the fused closed loop (doa.loop.fastloop) against piqp and the plain loop."""
+"""The active-set cache (doa.qp.fastqp) and the fused closed loop (doa.loop.fastloop) against piqp and the
+plain loop."""
 
 import numpy as np
 import pytest
@@ -63,7 +64,7 @@ def test_first_move_equals_piqp_along_trajectories(mimo, controller, fault):
     for y0 in ([30.0, 20.0], [-25.0, 35.0]):
         x0 = np.linalg.pinv(mimo.C) @ np.array(y0)
         sets, worst = _trajectory_vs_piqp(ctl, mimo, f, x0, 60)
-        changes += sum(a != b for a, b in zip(sets, sets[1:]))
+        changes += sum(a != b for a, b in zip(sets, sets[1:], strict=False))
     assert changes >= 3, "the trajectories must cross active-set changes"
     st = ctl.qp.cache.stats()
     assert st["hits"] + st["succ"] + st["pdas"] > 0, st

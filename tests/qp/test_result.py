@@ -1,8 +1,9 @@
 """What a QP backend returns (doa.qp.result): every field of a solve against a dense KKT solve.
 
-For each backend, QPs with rows ``lo <= G z <= hi``, a box and an equality ``A z = b`` are solved; the reported
-active set (``sides``, ``box_sides``) is taken as the working set of a dense KKT system, whose solution must be
-``x``, whose multipliers must have the signs of the reported sides, and whose inactive constraints must hold.
+For each backend, QPs with rows ``lo <= G z <= hi``, a box and an equality ``A z = b`` are solved; the
+reported active set (``sides``, ``box_sides``) is taken as the working set of a dense KKT system, whose
+solution must be ``x``, whose multipliers must have the signs of the reported sides, and whose inactive
+constraints must hold.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from doa.qp.result import QPResult, sides_from_multipliers
 
 
 def kkt(P, c, rows, targets, A, b):
-    """Return ``(z, multipliers of rows, multipliers of A)`` of ``min ½z'Pz + c'z, rows z = targets, A z = b``."""
+    """Return ``(z, row multipliers, A multipliers)`` of ``min ½z'Pz + c'z, rows z = targets, A z = b``."""
     n = P.shape[0]
     M = np.vstack([rows, A])
     k = M.shape[0]
@@ -30,7 +31,8 @@ def problem(rng, n=5, q=7):
     M = rng.normal(size=(n, n))
     P = M @ M.T + 0.3 * np.eye(n)
     return dict(P=P, c=4 * rng.normal(size=n), G=rng.normal(size=(q, n)), lo=-rng.uniform(0.2, 1.0, q),
-                hi=rng.uniform(0.2, 1.0, q), box_lo=-rng.uniform(0.3, 1.0, n), box_hi=rng.uniform(0.3, 1.0, n),
+                hi=rng.uniform(0.2, 1.0, q), box_lo=-rng.uniform(0.3, 1.0, n),
+                box_hi=rng.uniform(0.3, 1.0, n),
                 A=rng.normal(size=(1, n)), b=0.1 * rng.normal(size=1))
 
 
@@ -41,7 +43,8 @@ def test_solve_fields_agree_with_the_dense_kkt_solve(name):
     for _ in range(8):
         qp = problem(rng)
         s = make_backend(name, 1e-12)
-        s.setup(qp["P"], qp["c"], G=qp["G"], lo=qp["lo"], hi=qp["hi"], box_lo=qp["box_lo"], box_hi=qp["box_hi"],
+        s.setup(qp["P"], qp["c"], G=qp["G"], lo=qp["lo"], hi=qp["hi"], box_lo=qp["box_lo"],
+                box_hi=qp["box_hi"],
                 A=qp["A"], b=qp["b"])
         r = s.solve()
         assert isinstance(r, QPResult) and r._fields == ("x", "status", "sides", "box_sides", "limit")

@@ -41,7 +41,8 @@ def test_merged_rows_keep_the_feasible_set_and_the_optimum():
 
 
 def test_identical_actuators_give_the_same_fca_moves_with_usable_active_sets():
-    """box6 (two identical actuators per mode): merged rows give the moves of the unmerged QP, from the cache."""
+    """box6 (two identical actuators per mode): merged rows give the moves of the unmerged QP, from the
+    cache."""
     plant = load_plant(REPO / "tests" / "plants" / "box6.toml")
     loop = ClosedLoop(plant, "stuck", "fca")
     ctl = loop.ctl

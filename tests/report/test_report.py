@@ -135,6 +135,9 @@ def _shorten(src, dst, duration, subs=()):
     return dst
 
 
+# fast counterpart: test_claims_follow_the_measurements_and_their_factor2_neighbours,
+# test_margin_text_reads_the_rows, tests/report/test_report_parts.py, tests/report/test_report_knowledge.py
+@pytest.mark.slow
 def test_report_end_to_end_on_short_runs(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     from ..conftest import EXAMPLE1_IN_3S
@@ -148,7 +151,8 @@ def test_report_end_to_end_on_short_runs(tmp_path, monkeypatch):
         _shorten(REPO / "jobs" / "example1-admire-stuck5.toml", tmp_path / "e4.toml", 3.0, ex1),
     )
     monkeypatch.setattr(report, "SCENARIO_JOBS", tuple(str(j) for j in jobs))
-    (tmp_path / "smoke.toml").write_text((REPO / "jobs" / "smoke.toml").read_text().replace('"../results/', '"results/'))
+    (tmp_path / "smoke.toml").write_text((REPO / "jobs" / "smoke.toml").read_text().replace('"../results/',
+                                                                                            '"results/'))
     monkeypatch.setattr(report, "DOA_JOB", str(tmp_path / "smoke.toml"))
     sweep = (REPO / "jobs" / "horizon-sweep.toml").read_text()
     sweep = sweep.replace('"../results/', '"results/')
@@ -164,7 +168,8 @@ def test_report_end_to_end_on_short_runs(tmp_path, monkeypatch):
     monkeypatch.setattr(report, "KNOWLEDGE_JOBS", {"delay-sweep": str(tmp_path / "delay-sweep.toml")})
     figs = {}
     for key, job in report.FIG_JOBS.items():
-        t = (REPO / job).read_text().replace('rays = "grid:64"', 'rays = "grid:4"').replace('"../results/', '"results/')
+        t = (REPO / job).read_text().replace('rays = "grid:64"', 'rays = "grid:4"').replace('"../results/',
+                                                                                            '"results/')
         t = t.replace('rays = "sphere:64"', 'rays = "sphere:4"').replace("tol = 1e-3", "tol = 1e-2")
         (tmp_path / f"{key}.toml").write_text(t)
         figs[key] = str(tmp_path / f"{key}.toml")

@@ -14,13 +14,13 @@ import pandas as pd
 import pytest
 
 from doa import EstimateConfig, estimate
+from doa.core.errors import DoaError
 from doa.estimator.batch import BELIEF_COLUMNS, estimate_metadata
 from doa.estimator.config import resolve
-from doa.core.errors import DoaError
-from doa.results.schema import read_results, schema
 from doa.estimator.store import PartStore
+from doa.results.schema import read_results, schema
 
-TRIALS = 100
+TRIALS = 200
 TINY = dict(plant="mimo2x5", faults=("stuck",), controllers=("fca",), rays="grid:4", tol=0.1, jobs=1)
 
 
@@ -53,11 +53,13 @@ def _one_line_naming(exc: Exception, *paths: Path) -> bool:
     return "\n" not in text and any(str(p) in text for p in paths)
 
 
-def test_random_corruption_never_gives_a_wrong_number(tmp_path, pristine):
+# 24 trials in the default run, 200 more (other corruptions: another seed) in the slow set
+@pytest.mark.parametrize("trials, seed", [(24, 13), pytest.param(TRIALS, 14, marks=pytest.mark.slow)])
+def test_random_corruption_never_gives_a_wrong_number(tmp_path, pristine, trials, seed):
     ref, final_bytes, part_bytes, part_name = pristine
-    rng = np.random.default_rng(13)
+    rng = np.random.default_rng(seed)
     seen = {"error": 0, "recomputed": 0, "intact": 0}
-    for trial in range(TRIALS):
+    for trial in range(trials):
         out = tmp_path / f"c{trial}.parquet"
         cfg = EstimateConfig(**TINY, out=str(out))
         if trial % 2 == 0:  # a damaged part file left by a killed run
@@ -73,8 +75,10 @@ def test_random_corruption_never_gives_a_wrong_number(tmp_path, pristine):
             except DoaError as exc:
                 assert _one_line_naming(exc, out), exc
             else:  # the damage hit bytes no reader uses: every value and every attribute is intact
-                pd.testing.assert_frame_equal(df, ref.drop(columns=[]).reset_index(drop=True), check_like=False)
-                assert {k: df.attrs[k] for k in ("config", "config_hash", "names", "units", "output_matrix")} == \
+                pd.testing.assert_frame_equal(df, ref.drop(columns=[]).reset_index(drop=True),
+                                              check_like=False)
+                assert {k: df.attrs[k] for k in ("config", "config_hash", "names", "units",
+                                                 "output_matrix")} == \
                        {k: ref.attrs[k] for k in ("config", "config_hash", "names", "units", "output_matrix")}
         notes = []
         try:
@@ -88,5 +92,5 @@ def test_random_corruption_never_gives_a_wrong_number(tmp_path, pristine):
         if notes:
             assert all(_one_line_naming(n, damaged) for n in notes), notes
         seen["recomputed" if df.attrs["computed"] else "intact"] += 1
-    assert sum(seen.values()) == TRIALS
+    assert sum(seen.values()) == trials
     assert seen["recomputed"] > 0  # the property really exercised the recovery path

@@ -1,4 +1,5 @@
-"""Results natural in pandas: attrs after a plain read_parquet, theta's unit, columns named after the plant."""
+"""Results natural in pandas: attrs after a plain read_parquet, theta's unit, columns named after the
+plant."""
 
 from __future__ import annotations
 

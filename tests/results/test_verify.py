@@ -72,7 +72,8 @@ CORRUPTIONS = [
     ("counters out of range", _set("n_bisect", lambda r: r.n_sims + 1)),
     ("wall_s is not a finite time >= 0", _set("wall_s", lambda r: np.inf)),
     ("theta outside [0, 2 pi)", _set("theta", lambda r: 7.0)),
-    ("d is not a unit vector", _many(**{f"d_{i}": (lambda r, i=i: r[f"d_{i}"] * (1 + 1e-6)) for i in range(14)})),
+    ("d is not a unit vector", _many(**{f"d_{i}": (lambda r,
+                                                   i=i: r[f"d_{i}"] * (1 + 1e-6)) for i in range(14)})),
     ("x is not r_lo d", _set("x_3", lambda r: r.x_3 * (1 + 1e-12) + 1e-300)),
     ("y is not C x", _set("y_1", lambda r: r.y_1 + 1e-6 * max(1.0, abs(r.y_1)))),
     ("yncr is not r_ncr C d", _set("yncr_0", lambda r: r.yncr_0 * (1 + 1e-6) + 1e-9)),
@@ -97,7 +98,7 @@ def test_each_rule_fails_on_its_corruption(real, rule, corrupt):
     problems = row_problems(bad, 14, 2, tol=TOL, r_cap=r_cap, C=C)
     assert problems[1] == rule
     assert list(problems.drop(index=1)) == [""] * (len(df) - 1)  # the other rows are untouched
-    with pytest.raises(ResultsError, match=rf"^v\.parquet: row 1 is inconsistent: .* \(1 bad rows in all\)$"):
+    with pytest.raises(ResultsError, match=r"^v\.parquet: row 1 is inconsistent: .* \(1 bad rows in all\)$"):
         check_rows(bad, "v.parquet", 14, 2, tol=TOL, r_cap=r_cap, C=C)
 
 

@@ -34,6 +34,8 @@ def test_every_example_is_tested():
     assert {p.name for p in EXAMPLES.glob("*.py")} == tested
 
 
+# fast counterpart: tests/plant/test_plant_python.py (from_control, a Python plant's estimate)
+@pytest.mark.slow
 def test_custom_plant_from_python_control(tmp_path):
     """Plant.from_control, an estimate of both faults and its figures."""
     pytest.importorskip("control")
@@ -45,6 +47,8 @@ def test_custom_plant_from_python_control(tmp_path):
     assert (out / "doa-unstable2x3-stuck.png").stat().st_size > 0
 
 
+# fast counterpart: tests/sweep/test_sweeps.py (sweep jobs), tests/sweep/test_figures.py
+@pytest.mark.slow
 def test_sweep_analysed_with_pandas(tmp_path):
     """A [sweep] job, a groupby table and a matplotlib figure from the results file."""
     res = _run("sweep_pandas.py", tmp_path)
@@ -55,6 +59,8 @@ def test_sweep_analysed_with_pandas(tmp_path):
     assert "area" in res.stdout and "stuck_position" in res.stdout
 
 
+# fast counterpart: tests/estimator/test_dask.py::test_smoke_job_on_a_local_dask_cluster_equals_local
+@pytest.mark.slow
 def test_dask_local_cluster_equals_local(tmp_path):
     """An estimate on a two-worker LocalCluster gives the rows of a local run."""
     pytest.importorskip("distributed")
@@ -66,9 +72,11 @@ def test_dask_local_cluster_equals_local(tmp_path):
     assert "identical rows on Dask" in res.stdout
 
 
+# fast counterpart: test_sweep_job_reports_through_its_callback_and_prints_nothing (job-relative out)
+@pytest.mark.slow
 def test_sweep_example_with_its_default_relative_output(tmp_path):
-    """As CI runs it: no DOA_EXAMPLES_OUT, output under results/examples/ of the working directory (the sweep's
-    job-relative `out` must still land there)."""
+    """As CI runs it: no DOA_EXAMPLES_OUT, output under results/examples/ of the working directory (the
+    sweep's job-relative `out` must still land there)."""
     env = {k: v for k, v in os.environ.items() if k not in ("DOA_EXAMPLES_OUT", "DOA_PLANTS")}
     res = subprocess.run([sys.executable, str(EXAMPLES / "sweep_pandas.py")], cwd=tmp_path, env=env,
                          capture_output=True, text=True, timeout=600)

@@ -25,9 +25,11 @@ def _short_admire():
     t = _job("example1-admire")
     t["duration_s"] = 4.0
     t["events"] = [{"t_s": 1.0, "kind": "fault", "fault": "tighter"}, {"t_s": 1.5, "kind": "reset"},
-                   {"t_s": 2.5, "kind": "fault", "fault": "none"}, {"t_s": 2.5, "kind": "stick", "actuator": 2},
+                   {"t_s": 2.5, "kind": "fault", "fault": "none"},
+                   {"t_s": 2.5, "kind": "stick", "actuator": 2},
                    {"t_s": 3.0, "kind": "reset"}]
-    t["segment"] = [dict(s, from_s=a, to_s=b) for s, (a, b) in zip(t["segment"], [(0, 1), (1, 2.5), (2.5, 4)])]
+    spans = [(0, 1), (1, 2.5), (2.5, 4)]
+    t["segment"] = [dict(s, from_s=a, to_s=b) for s, (a, b) in zip(t["segment"], spans, strict=True)]
     return t
 
 
@@ -114,7 +116,8 @@ def test_fig9_regions_contain_the_chosen_virtual_control():
     (lambda t: t.update(colour="red"), r"unknown field\(s\) \['colour'\] in \[scenario\]"),
     (lambda t: t["events"].append({"t_s": 1.0, "kind": "stick", "actuator": 9}),
      r"field 'scenario.events\[5\].actuator': got 9, expected an actuator in 1..4"),
-    (lambda t: t["events"].append({"t_s": 1.0, "kind": "explode"}), "got 'explode', expected fault, stick or reset"),
+    (lambda t: t["events"].append({"t_s": 1.0, "kind": "explode"}),
+     "got 'explode', expected fault, stick or reset"),
     (lambda t: t["method"][0].update(controller="lqr"), "field 'scenario.method.controller': got 'lqr'"),
     (lambda t: t["method"][0].update(fault="broken"), "unknown fault of plant 'admire': 'broken'"),
     (lambda t: t["segment"][0].update(to_s=99.0), r"got \[0.0, 99.0\], expected 0 <= from_s < to_s <= 75.0"),
@@ -129,7 +132,8 @@ def test_bad_scenario_is_one_named_error(edit, message):
 
 def test_doa_run_scenario_job(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    text = (REPO / "jobs" / "example1-admire.toml").read_text().replace("duration_s = 75.0", "duration_s = 2.0")
+    text = (REPO / "jobs" / "example1-admire.toml").read_text().replace("duration_s = 75.0",
+                                                                        "duration_s = 2.0")
     text = text.replace('"../results/', '"results/')  # beside the copy (outputs stay under its folder)
     text = "\n".join(ln for ln in text.splitlines() if "t_s = " not in ln or "t_s = 25.0" in ln)
     text = text.replace("{ t_s = 25.0, kind = \"fault\", fault = \"tighter\" },",
@@ -157,11 +161,13 @@ def test_scenario_job_reports_through_its_callback_and_prints_nothing(tmp_path, 
     t["out"], t["figures"] = str(tmp_path / "ex1.parquet"), str(tmp_path / "figs")
     monkeypatch.chdir(tmp_path)  # a job's outputs stay under its folder or the working folder
     events = []
-    res = run_scenario_job(t, REPO / "jobs" / "example1-admire.toml", on_event=lambda k, ev: events.append((k, ev)))
+    res = run_scenario_job(t, REPO / "jobs" / "example1-admire.toml",
+                           on_event=lambda k, ev: events.append((k, ev)))
     assert capsys.readouterr() == ("", "")  # the library never prints
     assert [(k, ev["key"], ev["index"], ev["total"], ev["samples"]) for k, ev in events] == [
         ("method", key, i, 3, 20) for i, key in enumerate(["standard", "fca", "qp"])]
-    assert res.path.resolve() == (tmp_path / "ex1.parquet").resolve() and len(read_records(res.path)) == 3 * 20 == len(res.records)
+    assert res.path.resolve() == (tmp_path / "ex1.parquet").resolve()
+    assert len(read_records(res.path)) == 3 * 20 == len(res.records)
     assert list(res.tables) == ["1"] and list(res.tables["1"].key) == ["standard", "fca", "qp"]
     assert {p.name for p in res.figures} == {"fig2-standard.png", "fig3-fca.png", "fig4-qp.png",
                                              "overlay-example1-admire.png"}

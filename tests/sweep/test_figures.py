@@ -27,7 +27,8 @@ def sweep_rows(tmp_path_factory):
     plant = tmp / "scalar.toml"
     plant.write_text(SCALAR_PLANT.format(lam=1.5, N=5, Q=10.0))
     (tmp / "dirs.csv").write_text("1\n-1\n")
-    table = {"plant": str(plant), "faults": ["none", "stuck"], "directions": str(tmp / "dirs.csv"), "tol": 1e-3,
+    table = {"plant": str(plant), "faults": ["none", "stuck"], "directions": str(tmp / "dirs.csv"),
+             "tol": 1e-3,
              "jobs": 1, "out": str(tmp / "sweep.parquet"), "grid": {"N": [2, 4, 8]}}
     return run_sweep(sweep_from_table(table, tmp / "job.toml")[0]), tmp
 

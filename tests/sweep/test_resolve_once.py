@@ -51,7 +51,8 @@ def test_a_sweep_loads_checks_and_builds_each_thing_once(tmp_path, scalar_plant_
     plant = scalar_plant_file(lam=1.5, N=5, Q=10.0)
     dirs = tmp_path / "dirs.csv"
     dirs.write_text("1\n-1\n")
-    table = {"plant": str(plant), "faults": ["none", "stuck"], "directions": str(dirs), "tol": 1e-2, "jobs": 1,
+    table = {"plant": str(plant), "faults": ["none", "stuck"], "directions": str(dirs), "tol": 1e-2,
+             "jobs": 1,
              "out": str(tmp_path / "out" / "lim.parquet"), "grid": {"limit_scale": [1.0, 0.2]}}
     res = sweep_job(table, tmp_path / "job.toml")
     assert calls["load_plant"] == 1  # sweep_from_table's load serves the plan, the runs and the metadata
@@ -64,7 +65,8 @@ def test_a_sweep_loads_checks_and_builds_each_thing_once(tmp_path, scalar_plant_
     # the rows are those of plain estimates of the same points (resolved the ordinary way)
     from doa.estimator.batch import estimate
 
-    ref = estimate(EstimateConfig(plant=str(plant), faults=("none", "stuck"), directions=str(dirs), rays="file",
+    ref = estimate(EstimateConfig(plant=str(plant), faults=("none", "stuck"), directions=str(dirs),
+                                  rays="file",
                                   tol=1e-2, jobs=1, out=str(tmp_path / "ref.parquet")))
     mine = res.rows[res.rows.limit_scale == 1.0].sort_values(["fault", "controller", "ray"])
     ref = ref.sort_values(["fault", "controller", "ray"])

@@ -113,7 +113,8 @@ def test_w_p_reaches_fca_only_and_standard_rows_are_shared(scalar_sweep):
     assert df.attrs["computed"] == 2 * 2 + 2  # fca twice, standard once (W_p does not reach it)
     std = df[df.controller == "standard"]
     assert std.W_p.nunique() == 2
-    np.testing.assert_array_equal(std[std.W_p == "[1, 1, 1]"].r_lo.to_numpy(), std[std.W_p == "[1, 1, 4]"].r_lo)
+    np.testing.assert_array_equal(std[std.W_p == "[1, 1, 1]"].r_lo.to_numpy(),
+                                  std[std.W_p == "[1, 1, 4]"].r_lo)
 
 
 def test_infeasible_points_are_recorded_not_simulated(scalar_sweep):
@@ -139,8 +140,9 @@ def test_cli_run_summarize_and_plot_a_sweep(tmp_path, scalar_plant_file):
     dirs.write_text("1\n-1\n")
     out = tmp_path / "s.parquet"
     job = tmp_path / "sweep.toml"
-    job.write_text(f'[sweep]\nplant = "{plant}"\nfaults = ["none", "stuck"]\ndirections = "{dirs}"\njobs = 1\n'
-                   f'tol = 1e-2\nout = "{out}"\n[sweep.grid]\nN = [2, 4]\nlimit_scale = [1.0, 0.2]\n')
+    job.write_text(f'[sweep]\nplant = "{plant}"\nfaults = ["none", "stuck"]\ndirections = "{dirs}"\n'
+                   f'jobs = 1\ntol = 1e-2\nout = "{out}"\n[sweep.grid]\nN = [2, 4]\n'
+                   'limit_scale = [1.0, 0.2]\n')
     runner = CliRunner()
     res = runner.invoke(app, ["run", str(job)])
     assert res.exit_code == 0, res.output
@@ -187,7 +189,8 @@ def test_sweep_job_reports_through_its_callback_and_prints_nothing(tmp_path, sca
     plant = scalar_plant_file(lam=1.5, N=5, Q=10.0)
     dirs = tmp_path / "dirs.csv"
     dirs.write_text("1\n-1\n")
-    table = {"plant": str(plant), "faults": ["none", "stuck"], "directions": str(dirs), "tol": 1e-2, "jobs": 1,
+    table = {"plant": str(plant), "faults": ["none", "stuck"], "directions": str(dirs), "tol": 1e-2,
+             "jobs": 1,
              "out": str(tmp_path / "out" / "lim.parquet"), "grid": {"limit_scale": [1.0, 0.2]}}
     events = []
     res = sweep_job(table, tmp_path / "job.toml", on_event=lambda kind, ev: events.append((kind, ev)))
@@ -195,8 +198,10 @@ def test_sweep_job_reports_through_its_callback_and_prints_nothing(tmp_path, sca
     assert [k for k, _ in events] == ["run"] * 4 and [ev["index"] for _, ev in events] == [0, 1, 2, 3]
     # stuck actuator 3 at +0.5 with the others in [-0.2, 0.2] cannot hold the origin: infeasible, not run
     assert [ev["infeasible"] for _, ev in events] == [[], [], ["stuck"], ["stuck"]]
-    assert sum(ev["computed"] for _, ev in events) == res.rows.attrs["computed"] == len(res.rows) == 2 * 2 * 2 + 2 * 2
-    assert {p.name for p in res.figures} == {"lim-vs-limit_scale.png", "lim-vs-limit_scale.svg", "lim-summary.md"}
+    computed = sum(ev["computed"] for _, ev in events)
+    assert computed == res.rows.attrs["computed"] == len(res.rows) == 2 * 2 * 2 + 2 * 2
+    assert {p.name for p in res.figures} == {"lim-vs-limit_scale.png", "lim-vs-limit_scale.svg",
+                                             "lim-summary.md"}
     assert all(p.parent == tmp_path / "out" for p in res.figures)  # beside the results file
     assert list(res.summary.columns[:3]) == ["limit_scale", "fault", "controller"]
 
@@ -245,7 +250,8 @@ def test_each_sweep_point_equals_a_plain_estimate_with_its_settings(knowing):
     assert df.attrs["sweep_params"] == ["detection_delay", "max_iter", "believed", "effectiveness"]
     same = [(df.detection_delay == 3, plain("d", faults=("weak",), detection_delay=3)),
             (df.max_iter == "4", plain("b", faults=("weak",), params={"max_iter": 4})),
-            ((df.believed == "none") & df.effectiveness.isna(), plain("w", faults=("weak",), believed="none")),
+            ((df.believed == "none") & df.effectiveness.isna(), plain("w", faults=("weak",),
+                                                                      believed="none")),
             (df.effectiveness == 0.25, plain("e", faults=("weak",), believed="none",
                                              fault_params={"effectiveness": 0.25})),
             (df.max_iter == "exact", plain("x", faults=("weak",)))]
@@ -269,7 +275,8 @@ def test_detection_delay_zero_is_no_delay_with_the_same_hash(knowing):
     ref = plain(faults=("stuck",))
     assert _rows(df[df.detection_delay == 0]).equals(_rows(ref))
     for c in ("fca", "standard"):  # each run of K = 0 is the plain estimate of its controller, same hash
-        assert plain(c, faults=("stuck",), controllers=(c,)).attrs["config_hash"] in df.attrs["config"]["runs"]
+        assert plain(c, faults=("stuck",), controllers=(c,
+                                                        )).attrs["config_hash"] in df.attrs["config"]["runs"]
     late = df[df.detection_delay == 2]
     assert (late.n_steps.to_numpy() != ref.n_steps.to_numpy()).any()  # the delay changes the runs
 
