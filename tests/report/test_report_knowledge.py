@@ -57,9 +57,21 @@ def write_sweep(path, param, values, radius, rays="grid:8", n=2, extra=None):
     return path
 
 
-def section(tmp_path, key, path):
-    """Return the knowledge section built from one results file, as one string."""
-    return "\n".join(knowledge_section({key: path}, tmp_path / "fig", lambda p: p.name))
+def section(tmp_path, key, path, sweep_figures=False):
+    """Return the knowledge section built from one results file, as one string.
+
+    The sweep's own figures (:func:`doa.sweep.figures.write_sweep_figures`, most of the time of a section)
+    are drawn only where a test checks them (``sweep_figures``); the relative-size figure always is.
+    """
+    from unittest import mock
+
+    def build():
+        return "\n".join(knowledge_section({key: path}, tmp_path / "fig", lambda p: p.name))
+
+    if sweep_figures:
+        return build()
+    with mock.patch("doa.report.knowledge._figures", lambda df, figdir, rel: [""]):
+        return build()
 
 
 DELAYS = [0, 1, 5, 20]
@@ -73,7 +85,10 @@ def test_delay_verdict_both_ways_from_grid_areas(tmp_path, shrinks, word):
         return (2.0 + np.cos(i)) * (1 - 0.02 * K if ctl == shrinks else 1.0)
 
     path = write_sweep(tmp_path / "delay-sweep.parquet", "detection_delay", DELAYS, radius)
-    text = section(tmp_path, "delay-sweep", path)
+    text = section(tmp_path, "delay-sweep", path, sweep_figures=shrinks == "fca")
+    if shrinks == "fca":  # the sweep's figures follow the section, named after the results file
+        assert "![delay-sweep-vs-detection_delay](delay-sweep-vs-detection_delay.png)" in text
+        assert (tmp_path / "fig" / "delay-sweep-vs-detection_delay.png").is_file()
     assert f"FCA-MPC's domain degrades {word} standard MPC's" in text
     f, s = (0.6 ** 2, 1.0) if shrinks == "fca" else (1.0, 0.6 ** 2) if shrinks == "standard" else (1.0, 1.0)
     assert (f"at K = 20 samples FCA-MPC's domain is {f:.3g} times its size at K = 0 and standard MPC's "
