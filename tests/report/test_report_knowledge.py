@@ -38,7 +38,8 @@ def write_sweep(path, param, values, radius, rays="grid:8", n=2, extra=None):
                            "r_lo": r, "r_hi": r * 1.0005, "r_ncr": 2 * r, "status": status, "n_sims": 1,
                            "n_steps": 1, "n_bisect": 1, "wall_s": 0.0, "r_undecided": np.nan,
                            "r_bounded": np.nan,
-                           "decided_by": ("simulated" if status == "ok_simulated" else "terminal_set") + "/ncr_exit",
+                           "decided_by": ("simulated" if status == "ok_simulated" else "terminal_set")
+                           + "/ncr_exit",
                            "believed": belief or fault, "detection_delay": 0,
                            param: value}
                     row.update({f"d_{j}": D[i, j] for j in range(D.shape[1])})
