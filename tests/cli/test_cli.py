@@ -34,7 +34,7 @@ def test_simulate_writes_a_trajectory(tmp_path):
 
     out = tmp_path / "sim.parquet"
     res = runner.invoke(app, ["simulate", "--fault", "stuck", "--controller", "standard", "--steps", "50",
-                              "--out", str(out)])
+                              "--no-figure", "--out", str(out)])
     assert res.exit_code == 0, res.output
     df = pd.read_parquet(out)
     assert len(df) == 50 and (df.u_2 == 0.5).all()  # actuator 2 (1-based, as in the plant file)
