@@ -27,8 +27,9 @@ def _with_rates(plant, rate):
     return dataclasses.replace(plant, faults=faults)
 
 
-@pytest.mark.parametrize("fault", ["none", "stuck"])
-@pytest.mark.parametrize("controller", ["fca", "standard"])
+# standard MPC stuck runs in the slow set: the other three cases check the same equality
+@pytest.mark.parametrize("controller, fault", [("fca", "none"), ("fca", "stuck"), ("standard", "none"),
+                                               pytest.param("standard", "stuck", marks=pytest.mark.slow)])
 def test_huge_rate_limits_equal_the_static_loop(admire, fault, controller):
     """Rates that never bind: every ray search is the static step-by-step loop's, counters included."""
     huge = _with_rates(admire, 1e9)

@@ -57,7 +57,9 @@ def test_zoo_plant(tmp_path, name, faults, kind):
             assert row.r_lo >= 0.5 * r_true  # an aggressive MPC gets close to the bound
 
 
-@pytest.mark.parametrize("name", ["spiral", "oscillator"])
+# spiral through the CLI runs in the slow set: test_zoo_plant[spiral] estimates it, oscillator takes the
+# CLI path
+@pytest.mark.parametrize("name", [pytest.param("spiral", marks=pytest.mark.slow), "oscillator"])
 def test_zoo_plant_through_the_cli(tmp_path, name):
     """``doa estimate --plant FILE`` runs without a traceback on a complex pair and an oscillator."""
     out = tmp_path / f"{name}.parquet"

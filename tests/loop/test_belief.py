@@ -229,8 +229,13 @@ def follows_linear_law(plant, loop, controller, fault, believed, x0, steps=40, *
     return err, np.abs(ucmd - u).max()
 
 
-@pytest.mark.parametrize("fault, believed", [("tighter", "none"), ("none", "stuck"), ("none", "tighter")])
-@pytest.mark.parametrize("controller", ["fca", "standard"])
+# standard MPC with a healthy plant believed faulty runs in the slow set: fca checks the same theorem on those
+# beliefs, standard MPC on the believed-healthy case
+@pytest.mark.parametrize("controller, fault, believed", [
+    ("fca", "tighter", "none"), ("fca", "none", "stuck"), ("fca", "none", "tighter"),
+    ("standard", "tighter", "none"),
+    pytest.param("standard", "none", "stuck", marks=pytest.mark.slow),
+    pytest.param("standard", "none", "tighter", marks=pytest.mark.slow)])
 def test_certified_states_follow_the_true_linear_law(mimo, fault, believed, controller):
     """The theorem behind the wrong-belief terminal set, against the independent simulator.
 
