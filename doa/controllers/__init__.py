@@ -4,12 +4,14 @@ The protocols (:class:`Controller`, :class:`Estimable`), the registry and its lo
 :mod:`doa.controllers.protocols`.  Importing this package imports every controller module, and each
 registers its controllers with what they are (``@register(name, label=, color=, ray_cost=, sweep=)``):
 ``fca``, ``standard`` (:mod:`~doa.controllers.mpc`), ``unconstrained`` and ``dynamic-fca``
-(:mod:`~doa.controllers.comparators`).  A new controller is its own module plus one line below.
+(:mod:`~doa.controllers.comparators`), ``fca-terminal`` and ``standard-terminal``
+(:mod:`~doa.controllers.terminal`).  A new controller is its own module plus one line below.
 """
 
 from doa.controllers import (
     comparators,  # noqa: F401  (registers unconstrained, dynamic-fca)
     mpc,  # noqa: F401  (registers fca, standard)
+    terminal,  # noqa: F401  (registers fca-terminal, standard-terminal)
 )
 from doa.controllers.protocols import (
     COLORS,

@@ -1,9 +1,9 @@
 """What an estimate computes: :class:`EstimateConfig` (as given) and :class:`ResolvedEstimate` (checked).
 
 :func:`resolve` validates a configuration once, loads its plant once, checks its rays and builds each
-(fault, controller) closed loop once (into this process's cache, :func:`doa.estimator.worker.closed_loop`, which
-the in-process worker of ``jobs = 1`` reuses); the resulting :class:`ResolvedEstimate` is what travels to
-the workers, whole.  It pickles without the rows of a directions file (each task carries its direction).
+(fault, controller) closed loop once (into this process's cache, :func:`doa.estimator.worker.closed_loop`,
+which the in-process worker of ``jobs = 1`` reuses); the resulting :class:`ResolvedEstimate` is what travels
+to the workers, whole.  It pickles without the rows of a directions file (each task carries its direction).
 
 Kept free of pandas, pyarrow and joblib: a worker process unpickling a :class:`ResolvedEstimate` imports
 only this module, the plant and the closed loop.
@@ -33,7 +33,7 @@ TOL_MIN = 1e-12  # below this the bracket r_hi - r_lo <= tol r_hi may never clos
 MAX_STEPS_MAX = 10**7  # step budget of one run (retried once with 4x)
 R_CAP_MAX = 1e15  # doubling cap of rays with no NCR bound (larger initial states lose every digit)
 SEED_MAX = 2**63 - 1
-PATH_FIELDS = ("plant", "directions", "out")  # EstimateConfig fields that validate() does not read
+PATH_FIELDS = ("plant", "true_plant", "directions", "out")  # EstimateConfig fields validate() does not read
 _VALIDATED: weakref.WeakValueDictionary = weakref.WeakValueDictionary()  # id -> a configuration checked
 
 
@@ -42,8 +42,8 @@ class EstimateConfig:
     """Everything that determines the rows of an estimate (the configuration hash covers it).
 
     ``jobs``, ``out``, ``backend``, ``scheduler`` and ``force`` only say where and how to run, not what.
-    ``force`` allows ray counts above :data:`doa.estimator.rays.RAY_LIMIT` and replacing an output that is not a doa
-    results file of the same kind.
+    ``force`` allows ray counts above :data:`doa.estimator.rays.RAY_LIMIT` and replacing an output that is not
+    a doa results file of the same kind.
     """
 
     plant: str | Plant  # a name, a path to a plant file or a Plant (doa.plant.model.resolve_plant)
@@ -57,10 +57,14 @@ class EstimateConfig:
     max_steps: int = 2000
     r_cap: float = 1e6
     params: dict = field(default_factory=dict)
-    fault_params: dict = field(default_factory=dict)  # doa.plant.faultparams: stuck actuator/position, limit scale
+    # doa.plant.faultparams: stuck actuator/position, limit scale
+    fault_params: dict = field(default_factory=dict)
     believed: str | None = None  # the fault the controllers are designed for (None: each true fault)
     detection_delay: int = 0  # samples of the `none` design before the believed one (doa.loop.closedloop)
     rates: bool = False  # apply the faults' rate limits in the closed loop (eq. 9)
+    disturbances: tuple[str, ...] = ()  # the plant's disturbance sets acting together (robust domain, §14)
+    disturbance_scale: float = 1.0  # the sets scaled about the origin (a sweep knob)
+    true_plant: str | Plant | None = None  # the plant the loop runs on (default: `plant`, the design model)
     jobs: int = 2
     out: str | None = None
     backend: str = "loky"
@@ -94,7 +98,7 @@ class EstimateConfig:
         return new
 
     def check(self) -> None:
-        """The checks of :meth:`validate` (every call runs them)."""
+        """Run the checks of :meth:`validate` (every call runs them)."""
         if not (_number(self.tol) and TOL_MIN <= self.tol < 1):
             raise JobError(f"tol: got {self.tol!r}, expected a relative tolerance in [{TOL_MIN:g}, 1)")
         if not _integer(self.max_steps) or not 1 <= self.max_steps <= MAX_STEPS_MAX:
@@ -126,6 +130,14 @@ class EstimateConfig:
                            "number of samples")
         if not isinstance(self.rates, bool):
             raise JobError(f"rates: got {self.rates!r}, expected true or false")
+        names = self.disturbances
+        if not (isinstance(names, (tuple, list)) and all(isinstance(n, str) for n in names)):
+            raise JobError(f"disturbances: got {self.disturbances!r}, expected a list of disturbance names")
+        dup = [n for i, n in enumerate(self.disturbances) if n in self.disturbances[:i]]
+        if dup:
+            raise JobError(f"disturbances: {dup[0]!r} is listed twice, expected each disturbance once")
+        if not (_number(self.disturbance_scale) and self.disturbance_scale >= 0):
+            raise JobError(f"disturbance_scale: got {self.disturbance_scale!r}, expected a number >= 0")
         if self.backend not in ("loky", "dask"):
             raise JobError(f"backend: got {self.backend!r}, expected one of loky, dask")
         if self.backend == "dask" and not self.scheduler:
@@ -181,10 +193,11 @@ class ResolvedEstimate:
     config_hash: str
     notes: tuple[str, ...] = ()
     parent_pid: int = field(default_factory=os.getpid)  # the process that dispatches (and writes)
+    robust: dict = field(default_factory=dict)  # the loops' disturbance and true_plant, when set
 
     @property
     def jobs(self) -> int:
-        """The workers to use: ``config.jobs``, clamped to the CPUs for the local backend by :func:`resolve`."""
+        """Workers to use: ``config.jobs``, clamped to the CPUs for the local backend by :func:`resolve`."""
         return self.config.jobs
 
     @property
@@ -227,6 +240,34 @@ class ResolvedEstimate:
                     for j in range(len(D)):
                         if (f, c, start + j) not in skip:
                             yield Task(f, c, start + j, D[j], float(theta[j]))
+
+
+def _robust(config: EstimateConfig, plant: Plant) -> tuple[dict, dict]:
+    """``(loop keywords, hash record)`` of the disturbance and the true plant (empty when not set)."""
+    from doa.core.errors import PlantError
+    from doa.plant.disturbances import combine
+    from doa.plant.faultparams import apply_fault_params
+    from doa.plant.model import resolve_plant
+
+    kw, rec = {}, {}
+    if config.disturbances:
+        dist = combine(plant.disturbance(n) for n in config.disturbances)
+        if config.disturbance_scale != 1.0:
+            dist = dist.scaled(float(config.disturbance_scale))
+        if np.any(dist.lo > 0) or np.any(dist.hi < 0):
+            raise JobError(f"disturbances {list(config.disturbances)}: the box must contain 0 (the origin is "
+                           "then the equilibrium the robust domain is of)")
+        kw["disturbance"] = None if dist.zero else dist
+        rec["disturbance"] = {**dist.to_dict(), "scale": config.disturbance_scale}
+    if config.true_plant is not None:
+        true = apply_fault_params(resolve_plant(config.true_plant), config.fault_params, config.faults)
+        for what in ("n", "d", "m", "k"):
+            if getattr(true, what) != getattr(plant, what):
+                raise PlantError(f"true_plant: {true.name!r} has {what} = {getattr(true, what)}, the design "
+                                 f"plant {plant.name!r} {getattr(plant, what)}: expected the same dimensions")
+        rec["true_plant"] = {"name": true.name, "hash": true.content_hash}
+        kw["true_plant"] = None if true.content_hash == plant.content_hash else true
+    return {k: v for k, v in kw.items() if v is not None}, rec
 
 
 def belief_args(config: EstimateConfig, only_set: bool = False) -> dict:
@@ -296,8 +337,8 @@ def resolve(config: EstimateConfig, plant: Plant | None = None) -> ResolvedEstim
 def resolve_checked(config: EstimateConfig, plant: Plant, rays=None) -> ResolvedEstimate:
     """Resolve a configuration already validated, on its plant with ``config.fault_params`` already applied.
 
-    What a sweep does for each of its runs (:func:`doa.sweep.sweeps.plan`): the base configuration is validated
-    once, the plant loaded once and derived once per point, the faults checked once, and ``rays`` (a
+    What a sweep does for each of its runs (:func:`doa.sweep.sweeps.plan`): the base configuration is
+    validated once, the plant loaded once and derived once per point, the faults checked once, and ``rays`` (a
     :class:`~doa.estimator.rays.RaySource`, default: made from the configuration) shared by every run.
     The closed loops are built here, once, into this process's cache.
     """
@@ -309,9 +350,11 @@ def resolve_checked(config: EstimateConfig, plant: Plant, rays=None) -> Resolved
         rays = ray_source(config.rays, plant.C, config.seed, tuple(config.outputs), config.directions,
                           config.force)
     check_params(config.controllers, config.params, plant)
+    robust, robust_record = _robust(config, plant)
     for f in faults:  # a fault that cannot be realised fails here; the loops stay in this process's cache
         for c in config.controllers:
-            closed_loop(plant, f, c, params_for(c, config.params), config.max_steps, **belief_args(config))
+            closed_loop(plant, f, c, params_for(c, config.params), config.max_steps, **belief_args(config),
+                        **robust)
     record = {
         "plant": plant.name, "plant_hash": plant.content_hash, "faults": list(faults),
         "controllers": list(config.controllers), "rays": rays.spec, "outputs": list(config.outputs),
@@ -320,6 +363,7 @@ def resolve_checked(config: EstimateConfig, plant: Plant, rays=None) -> Resolved
         "params": config.params,
         **({"fault_params": config.fault_params} if config.fault_params else {}),
         **belief_args(config, only_set=True),  # in the hash only when set: older hashes stay valid
+        **robust_record,
     }
     digest = hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()[:16]
     notes = []
@@ -327,4 +371,4 @@ def resolve_checked(config: EstimateConfig, plant: Plant, rays=None) -> Resolved
         notes.append(f"--jobs {config.jobs} is above the {cpu_count()} CPUs available: using {cpu_count()} "
                      "workers")
         config = replace(config, jobs=cpu_count())  # one value from here on: est.jobs is config.jobs
-    return ResolvedEstimate(config, plant, rays, tuple(faults), record, digest, tuple(notes))
+    return ResolvedEstimate(config, plant, rays, tuple(faults), record, digest, tuple(notes), robust=robust)

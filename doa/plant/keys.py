@@ -2,9 +2,9 @@
 
 A plant definition (a plant file, or the dictionary :meth:`doa.plant.model.Plant.from_state_space` builds) is
 strict: a key that is not listed here for its table is an error naming the valid keys of that table, with a
-"did you mean" for near misses (the reader, :class:`doa.core.fields.FieldReader`, is the one of every job table too).  The tables of this module are the reference that ``docs/plant-format.md``
-is tested against; the keys of each model and effectiveness kind are declared with its builder
-(:mod:`doa.plant.reader`).
+"did you mean" for near misses (the reader, :class:`doa.core.fields.FieldReader`, is the one of every job
+table too).  The tables of this module are the reference that ``docs/plant-format.md`` is tested against; the
+keys of each model and effectiveness kind are declared with its builder (:mod:`doa.plant.reader`).
 
 Sizes that could make the tool allocate absurd memory are bounded (:data:`MAX_HORIZON`,
 :data:`MAX_DELAY`, :data:`MAX_STATES`, :data:`MAX_NAME`).
@@ -37,6 +37,7 @@ TOP_KEYS = {
     "limits": "table: the nominal actuator limits",
     "faults": "table of tables: the named actuator conditions (default: one fault `none`)",
     "controller": "table: MPC horizon and weights (optional)",
+    "disturbances": "table of tables: named bounded additive disturbance sets (optional, default none)",
 }
 
 LIMITS_KEYS = {
@@ -58,6 +59,13 @@ FAULT_KEYS = {
     "rate_deg": "`rate` in degrees per second",
     "stuck": "list of stuck actuators, each `{actuator = i, position = p}`",
     "effectiveness": "m gains k in [0, 1]: the plant applies `B diag(k) u` (k = 0: a lost actuator)",
+}
+
+DISTURBANCE_KEYS = {
+    "description": "one line describing the disturbance",
+    "lo": "q lower bounds of w",
+    "hi": "q upper bounds of w (lo <= hi)",
+    "E": "n×q input matrix: the plant is `x+ = A x + B_v v + E w` (default the identity, q = n)",
 }
 
 STUCK_KEYS = {
