@@ -23,7 +23,6 @@ from scipy.linalg import solve_discrete_lyapunov
 
 from doa.controllers.protocols import near_origin_law
 from doa.core.outcomes import CONVERGED, DIVERGED, NO_CERTIFICATE, SOLVED, UNDECIDED
-from doa.loop.belief import true_attainable_range
 from doa.loop.ncr import null_controllable_region
 
 RANDOM_SEQUENCES = 2  # random-vertex sequences per run (seeded: the same for every run)
@@ -119,7 +118,7 @@ class RobustLoop:
         plant, ctl = base.plant, base.ctl
         self.max_steps = base.max_steps
         self.plant, self.ctl = plant, ctl
-        v_range = ctl.v_range if base.knows else true_attainable_range(base.fault, plant.B)
+        v_range = ctl.v_range if base.knows else base.plant_step.v_range
         self.ncr = null_controllable_region(plant.A, plant.Bv, v_range, dist=dist)
         self.status, self.reason = base.status, base.reason
         self.cert = None
@@ -185,9 +184,8 @@ class RobustLoop:
         return verdict, total
 
     def _run_one(self, x0, policy, budget) -> tuple[str, int]:
-        base, ctl, ncr, cert = self.base, self.ctl, self.ncr, self.cert
-        A, ABv, E = self.plant.A, base.ABv, self.dist.E
-        lo, hi = base.lo, base.hi
+        ctl, ncr, cert = self.ctl, self.ncr, self.cert
+        ps, E = self.base.plant_step, self.dist.E
         x = np.array(x0, dtype=float)
         next_try, wait = 0, 1
         for t in range(budget):
@@ -200,7 +198,7 @@ class RobustLoop:
             mv = ctl.step(x)
             if mv.status != SOLVED:
                 return mv.status, t + 1
-            xn = A @ x + ABv @ np.minimum(np.maximum(mv.u, lo), hi)
+            xn = ps.next(x, ps.clip(mv.u))
             x = xn + E @ policy(t, x, xn)
         self.x_end = x
         return (DIVERGED if ncr.left(x) else UNDECIDED), budget
