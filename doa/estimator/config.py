@@ -25,6 +25,7 @@ import numpy as np
 from doa.controllers import RAY_COST, check_estimable
 from doa.core.errors import JobError
 from doa.estimator.pool import cpu_count
+from doa.estimator.robust import check_robust, robust_setup
 from doa.plant.model import Plant, plant_label
 
 CONTROLLER_CHOICES = ("fca", "standard")
@@ -64,6 +65,9 @@ class EstimateConfig:
     disturbances: tuple[str, ...] = ()  # the plant's disturbance sets acting together (robust domain, §14)
     disturbance_scale: float = 1.0  # the sets scaled about the origin (a sweep knob)
     true_plant: str | Plant | None = None  # the plant the loop runs on (default: `plant`, the design model)
+    mismatch_A: float = 1.0  # the true plant's A scaled (doa.plant.mismatch; a sweep knob)
+    mismatch_B: float = 1.0  # the true plant's B scaled
+    stuck_error: float = 0.0  # the controller believes each stuck position off by this much
     jobs: int = 2
     out: str | None = None
     backend: str = "loky"
@@ -129,14 +133,7 @@ class EstimateConfig:
                            "number of samples")
         if not isinstance(self.rates, bool):
             raise JobError(f"rates: got {self.rates!r}, expected true or false")
-        names = self.disturbances
-        if not (isinstance(names, (tuple, list)) and all(isinstance(n, str) for n in names)):
-            raise JobError(f"disturbances: got {self.disturbances!r}, expected a list of disturbance names")
-        dup = [n for i, n in enumerate(self.disturbances) if n in self.disturbances[:i]]
-        if dup:
-            raise JobError(f"disturbances: {dup[0]!r} is listed twice, expected each disturbance once")
-        if not (_number(self.disturbance_scale) and self.disturbance_scale >= 0):
-            raise JobError(f"disturbance_scale: got {self.disturbance_scale!r}, expected a number >= 0")
+        check_robust(self)
         if self.backend not in ("loky", "dask"):
             raise JobError(f"backend: got {self.backend!r}, expected one of loky, dask")
         if self.backend == "dask" and not self.scheduler:
@@ -241,34 +238,6 @@ class ResolvedEstimate:
                             yield Task(f, c, start + j, D[j], float(theta[j]))
 
 
-def _robust(config: EstimateConfig, plant: Plant) -> tuple[dict, dict]:
-    """``(loop keywords, hash record)`` of the disturbance and the true plant (empty when not set)."""
-    from doa.core.errors import PlantError
-    from doa.plant.disturbances import combine
-    from doa.plant.faultparams import apply_fault_params
-    from doa.plant.model import resolve_plant
-
-    kw, rec = {}, {}
-    if config.disturbances:
-        dist = combine(plant.disturbance(n) for n in config.disturbances)
-        if config.disturbance_scale != 1.0:
-            dist = dist.scaled(float(config.disturbance_scale))
-        if np.any(dist.lo > 0) or np.any(dist.hi < 0):
-            raise JobError(f"disturbances {list(config.disturbances)}: the box must contain 0 (the origin is "
-                           "then the equilibrium the robust domain is of)")
-        kw["disturbance"] = None if dist.zero else dist
-        rec["disturbance"] = {**dist.to_dict(), "scale": config.disturbance_scale}
-    if config.true_plant is not None:
-        true = apply_fault_params(resolve_plant(config.true_plant), config.fault_params, config.faults)
-        for what in ("n", "d", "m", "k"):
-            if getattr(true, what) != getattr(plant, what):
-                raise PlantError(f"true_plant: {true.name!r} has {what} = {getattr(true, what)}, the design "
-                                 f"plant {plant.name!r} {getattr(plant, what)}: expected the same dimensions")
-        rec["true_plant"] = {"name": true.name, "hash": true.content_hash}
-        kw["true_plant"] = None if true.content_hash == plant.content_hash else true
-    return {k: v for k, v in kw.items() if v is not None}, rec
-
-
 def belief_args(config: EstimateConfig, only_set: bool = False) -> dict:
     """Return the closed loop's ``believed``, ``detection_delay``, ``rates`` (``only_set``: if set)."""
     args = {"believed": config.believed, "detection_delay": config.detection_delay, "rates": config.rates}
@@ -349,7 +318,7 @@ def resolve_checked(config: EstimateConfig, plant: Plant, rays=None) -> Resolved
         rays = ray_source(config.rays, plant.C, config.seed, tuple(config.outputs), config.directions,
                           config.force)
     check_params(config.controllers, config.params, plant)
-    robust, robust_record = _robust(config, plant)
+    plant, robust, robust_record = robust_setup(config, plant)
     for f in faults:  # a fault that cannot be realised fails here; the loops stay in this process's cache
         for c in config.controllers:
             closed_loop(plant, f, c, params_for(c, config.params), config.max_steps, **belief_args(config),

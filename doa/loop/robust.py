@@ -1,19 +1,25 @@
 """Robust domains: the closed loop under a bounded additive disturbance ``x+ = A x + B_v v + E w`` (§14).
 
-The robust domain is the set of states from which the loop stays bounded and enters the robust positively
-invariant (RPI) ellipsoid of the near-origin law for EVERY admissible disturbance sequence.
+The robust domain is the set of states from which the loop stays bounded, stays on its near-origin law from
+some time on and converges to the minimal robust invariant set of that law, for EVERY admissible disturbance
+sequence.
 
 * divergence — :func:`~doa.loop.ncr.null_controllable_region` with the disturbance: outside the robust NCR
   some admissible sequence makes every controller diverge (a state reached under any sequence may be
   continued by that one, so the initial state is not in the robust domain);
 * convergence — :class:`RobustTerminalCertificate`: the nominal roll-out of ``x+ = A_cl x`` meets the
   constraints of ``X_free`` tightened by the reachable disturbance set ``F_t = sum_{j<t} A_cl^j E W`` until it
-  is inside the RPI ellipsoid shrunk by the largest ``|d_t|_P``: then every sequence keeps the loop on its
-  linear law and takes it into the ellipsoid (certified);
+  is inside the P-ball that the whole ``F_inf`` leaves room for: then every sequence keeps the loop on its
+  linear law forever (certified);
 * in between, :class:`RobustLoop` simulates a set of disturbance sequences (per anti-stable mode the one
   pushing that mode outwards, the one maximising the terminal Lyapunov function, constant vertices, random
-  vertices).  One diverging run proves divergence; convergence of all of them is a simulation verdict
-  (``certified`` False: the rays are ``ok_simulated``).
+  vertices).  One diverging run proves divergence; convergence of all of them is a simulation verdict.
+
+What the bisection records (issue 17's ``decided_by``): the search reads ``certified`` once, after a ray.  It is
+True only when every run of that ray that converged did so because the robust certificate held at its
+initial state (lower end ``terminal_set``, status ``ok``); a convergence seen only by simulating the
+sequences makes it False (lower end ``simulated``, status ``ok_simulated``).  The loop tells the rays apart by
+the direction of the initial states (a new direction starts a new record).
 """
 
 from __future__ import annotations
@@ -111,10 +117,11 @@ class RobustTerminalCertificate:
 class RobustLoop:
     """A :class:`~doa.loop.closedloop.ClosedLoop` under the disturbance ``dist`` (what the bisection asks)."""
 
-    certified = False  # convergence between the certificate and the robust NCR is simulated
-
     def __init__(self, base, dist, seed: int = 0):
         self.base, self.dist, self.seed = base, dist, seed
+        self._ray: np.ndarray | None = None  # unit direction of the ray being searched
+        self._ray_certified = False  # every converging run of that ray certified at x0 (none yet: False)
+        self._ray_converged = 0
         plant, ctl = base.plant, base.ctl
         self.max_steps = base.max_steps
         self.plant, self.ctl = plant, ctl
@@ -135,6 +142,21 @@ class RobustLoop:
         self.lterm = base.cert  # the nominal terminal certificate's P (the adversary's Lyapunov function)
         self.x_end = None
         self.policies = self._policies()
+
+    @property
+    def certified(self) -> bool:
+        """Whether every converging run of the current ray was certified at its initial state (module doc)."""
+        return self._ray_converged > 0 and self._ray_certified
+
+    def _record(self, x0: np.ndarray, converged: bool, at_x0: bool) -> None:
+        """Keep the ray's record: a new direction resets it; a converged run updates it."""
+        norm = float(np.linalg.norm(x0))
+        d = x0 / norm if norm > 0 else x0
+        if self._ray is None or d.shape != self._ray.shape or float(np.abs(d - self._ray).max()) > 1e-9:
+            self._ray, self._ray_certified, self._ray_converged = d, True, 0
+        if converged:
+            self._ray_converged += 1
+            self._ray_certified = self._ray_certified and at_x0
 
     def sequences(self):
         """Return the disturbance policies of one run: ``(name, policy(t, x, x_next_nominal) -> w)``."""
@@ -169,18 +191,23 @@ class RobustLoop:
     def run(self, x0: np.ndarray, budget: int | None = None) -> tuple[str, int]:
         """Return ``(outcome, steps)``: converged only when every sequence converged (or x0 is certified)."""
         budget = self.max_steps if budget is None else budget
+        x0 = np.asarray(x0, dtype=float)
         if self.ncr.left(x0):
+            self._record(x0, False, False)
             return DIVERGED, 0
-        if self.cert is not None and self.cert.certifies(np.asarray(x0, dtype=float)):
+        if self.cert is not None and self.cert.certifies(x0):
+            self._record(x0, True, True)
             return CONVERGED, 0
         total, verdict = 0, CONVERGED
         for _, policy in self.sequences():
             out, steps = self._run_one(x0, policy, budget)
             total += steps
             if out == DIVERGED or (out != CONVERGED and out != UNDECIDED):
+                self._record(x0, False, False)
                 return out, total
             if out == UNDECIDED:
                 verdict = UNDECIDED
+        self._record(x0, verdict == CONVERGED, False)
         return verdict, total
 
     def _run_one(self, x0, policy, budget) -> tuple[str, int]:

@@ -234,12 +234,17 @@ def read_plant(data: dict, where: str) -> dict:
            if key in data},
         "limits": nominal, "faults": faults, "controller": _read_controller(rd, data, k, d, m),
         "motors": motors, "position_states": pos_states, "notes": model.notes,
-        **({"disturbances": _read_disturbances(rd, data, n)} if "disturbances" in data else {}),
+        **({"disturbances": _read_disturbances(rd, data, model.Bv)} if "disturbances" in data else {}),
     }
 
 
-def _read_disturbances(rd: FieldReader, data: dict, n: int) -> dict[str, DisturbanceSet]:
-    """``[disturbances.NAME]`` tables: ``lo``, ``hi`` (q), ``E`` (n×q, default I), ``description``."""
+def _read_disturbances(rd: FieldReader, data: dict, Bv: np.ndarray) -> dict[str, DisturbanceSet]:
+    """``[disturbances.NAME]`` tables: ``lo``, ``hi`` (q), ``E`` (n×q, default I; ``"Bv"``), ``description``.
+
+    ``E = "Bv"`` is a disturbance on the virtual controls (``q = d``): ``x+ = A x + B_v (v + w)``, what a
+    plant given as a transfer matrix (whose states the file does not name) can say.
+    """
+    n = Bv.shape[0]
     table = rd.table(data, "disturbances", "")
     out = {}
     for name, dt in table.items():
@@ -248,7 +253,12 @@ def _read_disturbances(rd: FieldReader, data: dict, n: int) -> dict[str, Disturb
         if not isinstance(dt, dict):
             rd.fail(prefix[:-1], dt, "a table")
         check_keys(dt, DISTURBANCE_KEYS, rd.where, prefix, f"[disturbances.{name}]")
-        E = np.eye(n) if "E" not in dt else rd.matrix(dt["E"], prefix + "E")
+        if dt.get("E") == "Bv":
+            E = Bv.copy()
+        elif isinstance(dt.get("E"), str):
+            rd.fail(prefix + "E", dt["E"], 'an n×q matrix or "Bv" (a disturbance on the virtual controls)')
+        else:
+            E = np.eye(n) if "E" not in dt else rd.matrix(dt["E"], prefix + "E")
         if E.ndim != 2 or E.shape[0] != n or E.shape[1] < 1:
             rd.fail(prefix + "E", list(E.shape), f"a matrix of {n} rows (one per state) and q columns")
         q = E.shape[1]
