@@ -217,6 +217,7 @@ def estimate_cmd(
     rates: bool = typer.Option(False, "--rates", help="Apply the faults' rate limits in the closed loop."),
     disturbance: Optional[list[str]] = typer.Option(
         None, help="Disturbance set of the plant; repeatable (the sets act together)."),
+    disturbance_scale: float = typer.Option(1.0, help="Scale of the --disturbance sets about the origin."),
     true_plant: Optional[str] = typer.Option(None, help="Plant the loop runs on; controllers designed on --plant."),
 ):
     """Estimate domains of attraction by bisection over rays; write Parquet, figures and a summary."""
@@ -230,7 +231,8 @@ def estimate_cmd(
                          tol=tol, seed=seed, max_steps=max_steps, jobs=jobs,
                          out=str(out) if out else None, backend=backend, scheduler=scheduler, force=force,
                          believed=believed_fault, detection_delay=detection_delay, rates=rates,
-                         disturbances=tuple(disturbance or ()), true_plant=true_plant)
+                         disturbances=tuple(disturbance or ()), disturbance_scale=disturbance_scale,
+                         true_plant=true_plant)
     if "all" in (controller or ()):  # a controller refused for this plant and fault is skipped, with a note
         from doa.estimator.config import without_refused
 

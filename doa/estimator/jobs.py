@@ -19,6 +19,12 @@ A job file holds one top-level table naming its kind.  ``[estimate]`` keys mirro
     believed = "none"                         # optional: the fault the controllers are designed for
     detection_delay = 0                       # optional: samples of the none design first
     rates = false                             # optional: apply the rate limits (eq. 9)
+    disturbances = ["gust"]                   # optional: the plant's disturbance sets (robust domain)
+    disturbance_scale = 1.0                   # optional: the sets scaled about the origin
+    true_plant = "admire"                     # optional: the plant the loop runs on (same dimensions)
+    mismatch_A = 1.0                          # optional: the true plant's A scaled (doa.plant.mismatch)
+    mismatch_B = 1.0                          # optional: the true plant's B scaled
+    stuck_error = 0.0                         # optional: believed stuck position minus the true one
 
 Paths in a job file (``out``, ``figures``, ``directions``, a ``plant`` ending in ``.toml``) are resolved
 relative to the job file and must stay under the job file's folder or the working directory: a job file
@@ -40,7 +46,8 @@ from doa.estimator.batch import CONTROLLER_CHOICES, EstimateConfig
 
 ESTIMATE_KEYS = {"plant", "faults", "controllers", "rays", "outputs", "directions", "tol", "seed",
                  "max_steps", "r_cap", "params", "jobs", "out", "figures", "backend", "scheduler",
-                 "believed", "detection_delay", "rates", "disturbances", "disturbance_scale", "true_plant"}
+                 "believed", "detection_delay", "rates", "disturbances", "disturbance_scale", "true_plant",
+                 "mismatch_A", "mismatch_B", "stuck_error"}
 
 
 def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, str | None]:
@@ -85,6 +92,9 @@ def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, 
         disturbances=tuple(field("disturbances", list, "a list of disturbance names", [])),
         disturbance_scale=field("disturbance_scale", (int, float), "a non-negative number", 1.0),
         true_plant=field("true_plant", str, "a plant name or path", None),
+        mismatch_A=field("mismatch_A", (int, float), "a positive scale of the true plant's A", 1.0),
+        mismatch_B=field("mismatch_B", (int, float), "a positive scale of the true plant's B", 1.0),
+        stuck_error=field("stuck_error", (int, float), "the error of the stuck-position estimate", 0.0),
     )
     given = {k: v for k, v in overrides.items() if v is not None}
     kw.update(given)

@@ -20,8 +20,13 @@ from doa.controllers import sweep_params, sweep_type
 from doa.core.errors import JobError
 from doa.estimator.batch import BELIEF_COLUMNS
 from doa.plant.faultparams import FAULT_PARAM_TYPES, FAULT_PARAMS, check_fault_params
+from doa.plant.mismatch import MISMATCH_PARAM_TYPES, check_mismatch
 
 BELIEF_PARAMS = ("believed", "detection_delay")  # EstimateConfig fields; the rows carry them as columns
+# EstimateConfig fields of the robust domain (docs/theory.md §14): the disturbance sets' scale, the true plant's
+# A and B scales and the error of the stuck-position estimate (doa.plant.mismatch); a column each in a sweep
+ROBUST_PARAM_TYPES = {"disturbance_scale": float, **MISMATCH_PARAM_TYPES}
+ROBUST_PARAMS = tuple(ROBUST_PARAM_TYPES)
 EXACT = "exact"  # the max_iter value of exact solves (no budget)
 # a column per declared type: max_iter is a str parameter so that "exact" has a place among the budgets,
 # W_p a "json" one (a list or matrix); believed and detection_delay have the types of the results' belief
@@ -35,14 +40,15 @@ def controller_params() -> dict[str, tuple[str, ...]]:
 
 
 def sweep_param_names() -> tuple[str, ...]:
-    """Return every parameter a sweep can vary: the controllers', the faults', the beliefs'."""
-    return (*sweep_params(), *FAULT_PARAMS, *BELIEF_PARAMS)
+    """Return every parameter a sweep can vary: the controllers', the faults', the beliefs', the robust ones."""
+    return (*sweep_params(), *FAULT_PARAMS, *BELIEF_PARAMS, *ROBUST_PARAMS)
 
 
 def column_types() -> dict[str, pa.DataType]:
     """Return the results column type of every sweep parameter."""
     return {**{k: ARROW_TYPES[sweep_type(k)] for k in sweep_params()},
-            **{k: ARROW_TYPES[t] for k, t in FAULT_PARAM_TYPES.items()}, **BELIEF_COLUMNS}
+            **{k: ARROW_TYPES[t] for k, t in FAULT_PARAM_TYPES.items()}, **BELIEF_COLUMNS,
+            **{k: ARROW_TYPES[t] for k, t in ROBUST_PARAM_TYPES.items()}}
 
 
 def column_value(name: str, value):
@@ -91,9 +97,16 @@ def check_value(name: str, value, m: int, fault_names: tuple[str, ...] | None = 
         if not ok:
             raise JobError(f"sweep parameter W_p: got {value!r}, expected {m} positive diagonal weights "
                            f"or a symmetric positive definite {m}x{m} matrix")
+    if name == "disturbance_scale" and not (_positive(value) or value == 0):
+        raise JobError(f"sweep parameter disturbance_scale: got {value!r}, expected a finite number >= 0")
+    if name in MISMATCH_PARAM_TYPES:
+        try:
+            check_mismatch(name, value)
+        except JobError as exc:
+            raise JobError(f"sweep parameter {exc}") from None
     if name in FAULT_PARAMS:
         check_fault_params({name: value}, m)
-    elif name not in BELIEF_PARAMS and name not in CHECKED:  # declared by a controller: its type only
+    elif name not in BELIEF_PARAMS and name not in ROBUST_PARAMS and name not in CHECKED:  # declared by a controller: its type only
         kind = sweep_type(name)
         number = isinstance(value, (int, float)) and not isinstance(value, bool)
         ok = {int: number and isinstance(value, int), float: number and math.isfinite(value),

@@ -21,7 +21,10 @@ solves), ``W_p`` (FCA-MPC's allocator weight: m positive diagonal entries, or an
 :mod:`doa.plant.faultparams` (``stuck_actuator``, ``stuck_position``, ``limit_scale``,
 ``effectiveness_actuator``, ``effectiveness``); what the controller knows (:data:`BELIEF_PARAMS`:
 ``believed``, a fault of the plant, derived by the point's fault parameters when it is one of the job's
-faults, and ``detection_delay``, samples; the :class:`~doa.estimator.batch.EstimateConfig` fields of those names).
+faults, and ``detection_delay``, samples; the :class:`~doa.estimator.batch.EstimateConfig` fields of those names);
+the robust knobs (:data:`~doa.sweep.points.ROBUST_PARAMS`: ``disturbance_scale`` of the job's
+``disturbances``, ``mismatch_A`` / ``mismatch_B`` scaling the true plant's ``A`` / ``B`` and ``stuck_error``,
+the believed stuck position minus the true one; :mod:`doa.plant.mismatch`).
 A parameter enters a run's configuration hash only when it is set, so sweeps that do not use the newer
 parameters keep their hashes (and their stored rows).
 
@@ -62,6 +65,7 @@ from doa.results.schema import read_results, schema, to_table, write_atomic
 from doa.sweep.points import (  # noqa: F401  (re-exported: the sweep parameters live there)
     BELIEF_PARAMS,
     EXACT,
+    ROBUST_PARAMS,
     check_value,
     column_types,
     column_value,
@@ -145,9 +149,10 @@ def plan(sweep: Sweep, plant: Plant | None = None) -> list[Run]:
         fp = {k: v for k, v in point.items() if k in FAULT_PARAMS}
         plant = derive_plant(plant0, fp, faults)  # the values were checked by expand (doa.sweep.points)
         belief = {k: v for k, v in point.items() if k in BELIEF_PARAMS}
+        robust = {k: float(v) for k, v in point.items() if k in ROBUST_PARAMS}
         for c in base.controllers:
             params = _controller_params(point, base.params, c)
-            cfg = replace(base, controllers=(c,), params=params, fault_params=fp, **belief)
+            cfg = replace(base, controllers=(c,), params=params, fault_params=fp, **belief, **robust)
             feasible, bad = [], []
             for f in faults:
                 try:
@@ -159,6 +164,8 @@ def plan(sweep: Sweep, plant: Plant | None = None) -> list[Run]:
             set_belief = belief_args(cfg, only_set=True)
             if set_belief:  # only when set: the run files of sweeps without it keep their names
                 key["belief"] = set_belief
+            if robust:  # likewise: a robust knob names the run only when the sweep sets it
+                key["robust"] = robust
             digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
             cfg = replace(cfg, faults=tuple(feasible),
                           out=str(out.parent / f"{out.name}.runs" / f"{c}-{digest}.parquet"))

@@ -36,12 +36,16 @@ def truth(d, a, ranges, w):
     return r
 
 
-def check_rows(df, a, w, faults):
-    """No r_lo above the truth; within 2 % of it on at least 90 % of the rays (per controller and fault)."""
+def check_rows(df, a, w, faults, ranges=None):
+    """No r_lo above the truth; within 2 % of it on at least 90 % of the rays (per controller and fault).
+
+    ``ranges``: the modes' input ranges per fault (default :data:`RANGES`, the model's).
+    """
+    ranges = RANGES if ranges is None else ranges
     for (fault, ctl), g in df.groupby(["fault", "controller"]):
         assert fault in faults
         D = g[["d_0", "d_1"]].to_numpy()
-        t = np.array([truth(d, a, RANGES[fault], w) for d in D])
+        t = np.array([truth(d, a, ranges[fault], w) for d in D])
         r = g.r_lo.to_numpy()
         assert np.all(r <= t * (1 + 1e-9)), (fault, ctl, r / t)
         assert np.mean(r >= 0.98 * t) >= 0.9, (fault, ctl, r / t)
@@ -61,17 +65,40 @@ def test_model_mismatch_decoupled_modes_exact(tmp_path):
 
 
 def test_disturbance_decoupled_modes_fast(tmp_path):
-    """Fault-free FCA-MPC on 4 rays under the gust: exact to the bisection tolerance, never above."""
-    df = run(tmp_path, "gust", faults=("none",), controllers=("fca",), rays="grid:4", disturbances=("gust",))
-    assert set(df.status) == {"ok_simulated"}  # convergence between the certificate and the NCR is simulated
+    """Both controllers, fault-free and stuck, 8 rays under the gust: never above the truth, within 2 %."""
+    df = run(tmp_path, "gust", disturbances=("gust",))
+    assert len(df) == 32 and set(df.controller) == {"fca", "standard"}
+    # convergence between the robust certificate and the robust NCR is seen by simulation only
+    assert set(df.status) == {"ok_simulated"} and set(df.decided_by) == {"simulated/ncr_bound"}
     check_rows(df, (1.05, 1.1), (0.2, 0.1), RANGES)
+
+
+def test_half_scale_disturbance_is_the_half_box(tmp_path):
+    """``disturbance_scale = 0.5``: the truth of the box (0.1, 0.05), fault-free and stuck."""
+    df = run(tmp_path, "half", disturbances=("gust",), disturbance_scale=0.5, controllers=("fca",))
+    check_rows(df, (1.05, 1.1), (0.1, 0.05), RANGES)
 
 
 @pytest.mark.slow
 def test_disturbance_decoupled_modes_exact(tmp_path):
-    """Both controllers, fault-free and stuck, 16 rays each, under the gust."""
-    df = run(tmp_path, "gust", disturbances=("gust",), rays="grid:16")
+    """Both controllers, fault-free and stuck, 32 rays each, under the gust."""
+    df = run(tmp_path, "gust", disturbances=("gust",), rays="grid:32")
     check_rows(df, (1.05, 1.1), (0.2, 0.1), RANGES)
+
+
+def test_ray_is_certified_only_when_every_converging_run_was_certified_at_x0():
+    """``certified`` (read by the bisection) follows the runs of the current ray: terminal_set vs simulated."""
+    plant = load_plant(PLANT)
+    loop = RobustLoop(ClosedLoop(plant, "none", "fca"), plant.disturbance("gust"))
+    e1, e2 = np.array([1.0, 0.0]), np.array([0.0, 1.0])
+    small = 0.01 * e1
+    assert loop.cert.certifies(small) and not loop.cert.certifies(30 * e1)
+    assert loop.run(small) == ("converged", 0) and loop.certified  # by the robust terminal set at x0
+    out, steps = loop.run(30 * e1)  # inside the robust NCR (36), outside the certificate: simulated
+    assert out == "converged" and steps > 0 and not loop.certified
+    assert loop.run(0.5 * small)[0] == "converged" and not loop.certified  # the ray keeps its record
+    assert loop.run(0.01 * e2)[0] == "converged" and loop.certified  # a new ray, a new record
+    assert loop.run(40 * e2) == ("diverged", 0) and loop.certified  # outside the robust NCR: no change
 
 
 def _rows(df):
@@ -80,11 +107,17 @@ def _rows(df):
 
 
 def test_zero_disturbance_and_same_true_plant_give_todays_rows(tmp_path):
-    """``--disturbance`` with the zero set and ``--true-plant`` equal to ``--plant``: the same rows, bit for bit."""
+    """``--disturbance`` with the zero set and ``--true-plant`` equal to ``--plant``: the same rows, bit for bit.
+
+    Also the knobs at their defaults written out (scale 0 of the gust, ``mismatch_A = mismatch_B = 1``,
+    ``stuck_error = 0``).
+    """
     base = _rows(run(tmp_path, "base"))
     zero = _rows(run(tmp_path, "zero", disturbances=("zero",)))
     same = _rows(run(tmp_path, "same", true_plant=PLANT))
-    for other in (zero, same):
+    scaled = _rows(run(tmp_path, "scaled", disturbances=("gust",), disturbance_scale=0.0))
+    knobs = _rows(run(tmp_path, "knobs", true_plant=PLANT, mismatch_A=1.0, mismatch_B=1.0, stuck_error=0.0))
+    for other in (zero, same, scaled, knobs):
         assert list(other.columns) == list(base.columns)
         for c in base.columns:
             assert base[c].equals(other[c]), c

@@ -25,7 +25,8 @@ def test_cartesian_product_in_the_order_written():
 @pytest.mark.parametrize("grid, points, match", [
     ({"horizon": [3]}, None, r"unknown sweep parameter 'horizon'; valid: N, Q_scale, R_scale, W_p, max_iter, "
                              r"target, stuck_actuator, stuck_position, limit_scale, effectiveness_actuator, "
-                             r"effectiveness, believed, detection_delay$"),
+                             r"effectiveness, believed, detection_delay, disturbance_scale, mismatch_A, "
+                             r"mismatch_B, stuck_error$"),
     ({}, None, "empty sweep.*valid: N, Q_scale"),
     ({"N": []}, None, "empty sweep: parameter 'N'"),
     (None, [], "empty sweep.*valid: N"),
