@@ -54,7 +54,9 @@ def robust_setup(config, plant) -> tuple[object, dict, dict]:
                 raise PlantError(f"true_plant: {true.name!r} has {what} = {getattr(true, what)}, the design "
                                  f"plant {plant.name!r} {getattr(plant, what)}: expected the same dimensions")
         for f in config.faults or tuple(plant.faults):
-            true.fault(f)  # the true condition of each fault, by name
+            if f not in true.faults:  # the true condition of each fault, by name
+                raise PlantError(f"true_plant: {true.name!r} has no fault {f!r} (the true condition of the "
+                                 f"design plant's fault); its faults: {', '.join(true.faults)}")
     knobs = {k: getattr(config, k) for k, v in MISMATCH_DEFAULTS.items() if getattr(config, k) != v}
     true = scaled_plant(true, config.mismatch_A, config.mismatch_B)
     design = believed_stuck(plant, config.stuck_error, config.faults or tuple(plant.faults))

@@ -199,6 +199,46 @@ CASES = {
                                             "cannot read directions (row 1, column 1): expected comma-separated numbers"),
     "output is a text file": (lambda t: EST + ["--out", text_file(t, "precious notes\n", "notes.parquet")],
                               "refusing to replace"),
+    # issue 21: disturbance sets, the true plant and the mismatch knobs
+    "disturbance bounds of the wrong size": (
+        lambda t: EST + ["--disturbance", "load", "--plant", plant_variant(t, "lo = [-0.4, -0.25]",
+                                                                            "lo = [-0.4, -0.25, -0.1]")],
+        "field 'disturbances.load.lo': got 'shape (3,)', expected shape (2,)"),
+    "disturbance matrix of the wrong size": (
+        lambda t: EST + ["--disturbance", "load", "--plant", plant_variant(t, 'E = "Bv"', "E = [[1.0, 0.0]]")],
+        "field 'disturbances.load.E': got [1, 2], expected a matrix of 14 rows (one per state) and q columns"),
+    "disturbance matrix named wrongly": (
+        lambda t: EST + ["--plant", plant_variant(t, 'E = "Bv"', 'E = "B"')],
+        "field 'disturbances.load.E': got 'B', expected an n×q matrix or \"Bv\""),
+    "disturbance lo above hi": (
+        lambda t: EST + ["--disturbance", "load", "--plant", plant_variant(t, "lo = [-0.4, -0.25]",
+                                                                            "lo = [-0.4, 0.5]")],
+        "field 'disturbances.load.lo': got 0.5, expected lo <= hi for disturbance input 2 (hi = 0.25)"),
+    "disturbance box without the origin": (
+        lambda t: EST + ["--disturbance", "load", "--plant", plant_variant(t, "lo = [-0.4, -0.25]",
+                                                                            "lo = [0.1, -0.25]")],
+        "disturbances ['load']: the box must contain 0"),
+    "unknown disturbance": (lambda t: EST + ["--disturbance", "gale"],
+                            "unknown disturbance of plant 'mimo2x5': 'gale'; valid: load"),
+    "unknown disturbance in job": (
+        lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\nrays = "grid:4"\ndisturbances = ["gale"]\n')],
+        "unknown disturbance of plant 'mimo2x5': 'gale'; valid: load"),
+    "negative disturbance scale": (lambda t: EST + ["--disturbance", "load", "--disturbance-scale", "-1"],
+                                   "disturbance_scale: got -1.0, expected a finite number >= 0"),
+    "true plant of other dimensions": (lambda t: EST + ["--true-plant", "admire"],
+                                       "true_plant: 'admire' has n = 5, the design plant 'mimo2x5' 14: expected "
+                                       "the same dimensions"),
+    "unknown true plant": (lambda t: EST + ["--true-plant", "mimo2x6"], "unknown plant 'mimo2x6'"),
+    "true plant without the fault": (lambda t: EST + ["--fault", "weak2", "--true-plant", plant_variant(
+        t, "[faults.weak2]", "[faults.weak3]")], "true_plant: 'mimo2x5' has no fault 'weak2' (the true condition "
+                        "of the design plant's fault); its faults: none, tighter, stuck, weak, weak3"),
+    "mismatch scale in a job": (
+        lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\nrays = "grid:4"\nmismatch_A = -1.0\n')],
+        "mismatch_A: got -1.0, expected a positive scale up to 10"),
+    "stuck error on a fault without a stuck actuator": (
+        lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\nrays = "grid:4"\nfaults = ["none"]\n'
+                                      'stuck_error = -0.05\n')],
+        "stuck_error: got -0.05, but fault 'none' of plant 'mimo2x5' has no stuck actuator"),
     "output is a foreign parquet": (lambda t: EST + ["--out", not_our_parquet(t)], "not a doa results file"),
     "output is not a regular file": (lambda t: EST + ["--out", fifo(t)], "is not a regular file; refusing to replace it"),
     "short results file to summarize": (lambda t: ["summarize", short_results(t)], "holds 3 of the 4 rows"),

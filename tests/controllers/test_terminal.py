@@ -131,14 +131,19 @@ def _check_radii(plant_name, fault, controller, k):
         res = search_ray(loop, d, tol=tol)
         r = lp_radius(loop.ctl, d)
         assert res.status == "ok"
+        lower, upper = res.decided_by.split("/")
+        assert lower == "terminal_set" and upper in ("infeasible", "ncr_bound", "ncr_exit"), res.decided_by
         # the LP radius is inside the final bracket, widened by the bisection tolerance
         assert res.r_lo <= r * (1 + 1e-7) and r <= res.r_hi * (1 + 1e-7), (res, r)
         assert res.r_hi - res.r_lo <= tol * res.r_hi
 
 
-def test_bisection_finds_the_feasibility_radius_admire():
-    """The bisection's bracket holds the LP feasibility radius (ADMIRE, fault-free, fca-terminal)."""
-    _check_radii("admire", "none", "fca-terminal", 4)
+@pytest.mark.parametrize("plant_name, fault, controller, k", [
+    ("admire", "none", "fca-terminal", 3), ("admire", "stuck", "standard-terminal", 2),
+    ("mimo2x5", "none", "fca-terminal", 2), ("mimo2x5", "stuck", "standard-terminal", 2)])
+def test_bisection_finds_the_feasibility_radius_fast(plant_name, fault, controller, k):
+    """The bisection's bracket holds the LP feasibility radius: a few rays on ADMIRE and mimo2x5."""
+    _check_radii(plant_name, fault, controller, k)
 
 
 @pytest.mark.slow
