@@ -24,6 +24,7 @@ from doa.core.atomic import write_text
 from doa.report.claims import Evidence
 from doa.report.claims_table import claims, summary
 from doa.report.knowledge import KNOWLEDGE_JOBS, knowledge_section
+from doa.report.robustness import ROBUSTNESS_JOBS, robustness_section
 from doa.report.sections import assumptions_table, volume_ratios
 
 __all__ = ["assumptions_table", "build_report", "claims", "ensure_results", "gather", "volume_ratios"]
@@ -106,7 +107,7 @@ def ensure_results(jobs: int = 2, on_event: Callable[[str, dict], None] | None =
     for key, job in {"figs10-12": DOA_JOB, **FIG_JOBS}.items():
         cfg, _ = estimate_config(*read_job(find_job(job))[1:], jobs=jobs)
         todo.append((key, job, Path(cfg.out), lambda cfg=cfg: estimate(cfg)))
-    for job in (*SWEEP_JOBS, *KNOWLEDGE_JOBS.values()):
+    for job in (*SWEEP_JOBS, *KNOWLEDGE_JOBS.values(), *ROBUSTNESS_JOBS.values()):
         sweep, _ = sweep_from_table(*read_job(find_job(job))[1:], jobs=jobs)
         todo.append((Path(job).stem, job, Path(sweep.base.out), lambda sweep=sweep: run_sweep(sweep)))
     for job in MARGIN_JOBS:
@@ -255,5 +256,6 @@ def build_report(
     L += rd.validation_section(jobs)
     L += rd.sweep_section(paths, figdir, rel)
     L += knowledge_section(paths, figdir, rel)
+    L += robustness_section(paths, figdir, rel)
     L += rd.closing_sections()
     return write_text(out, "\n".join(L) + "\n")
