@@ -13,7 +13,9 @@ sequence.
   linear law forever (certified);
 * in between, :class:`RobustLoop` simulates a set of disturbance sequences (per anti-stable mode the one
   pushing that mode outwards, the one maximising the terminal Lyapunov function, constant vertices, random
-  vertices).  One diverging run proves divergence; convergence of all of them is a simulation verdict.
+  vertices).  One diverging run proves divergence; convergence of all of them is a simulation verdict; an
+  autonomous sequence that settles on a cycle away from the origin (:meth:`RobustLoop.classify`, a recurrence
+  test) is a bounded non-convergence (heuristic, like the nominal one).
 
 What the bisection records (issue 17's ``decided_by``): the search reads ``certified`` once, after a ray.  It is
 True only when every run of that ray that converged did so because the robust certificate held at its
@@ -30,8 +32,10 @@ from scipy.linalg import solve_discrete_lyapunov
 from doa.controllers.protocols import near_origin_law
 from doa.core.outcomes import CONVERGED, DIVERGED, NO_CERTIFICATE, SOLVED, UNDECIDED
 from doa.loop.ncr import null_controllable_region
+from doa.loop.orbits import ORBIT_WINDOW, classify_orbit
 
 RANDOM_SEQUENCES = 2  # random-vertex sequences per run (seeded: the same for every run)
+AUTONOMOUS = ("mode", "lyapunov", "hi", "lo")  # policies of the state alone: the loop under them is autonomous
 CHUNK = 32  # roll-out states per matrix product in RobustTerminalCertificate.certifies
 
 
@@ -141,6 +145,7 @@ class RobustLoop:
                     self.status, self.reason = NO_CERTIFICATE, self.cert.reason
         self.lterm = base.cert  # the nominal terminal certificate's P (the adversary's Lyapunov function)
         self.x_end = None
+        self._pending = None
         self.policies = self._policies()
 
     @property
@@ -199,14 +204,18 @@ class RobustLoop:
             self._record(x0, True, True)
             return CONVERGED, 0
         total, verdict = 0, CONVERGED
-        for _, policy in self.sequences():
+        self._pending = None  # (x_end, policy) of the first undecided run under an autonomous policy
+        for name, policy in self.sequences():
             out, steps = self._run_one(x0, policy, budget)
             total += steps
             if out == DIVERGED or (out != CONVERGED and out != UNDECIDED):
                 self._record(x0, False, False)
+                self._pending = None
                 return out, total
             if out == UNDECIDED:
                 verdict = UNDECIDED
+                if self._pending is None and name.startswith(AUTONOMOUS):
+                    self._pending = (self.x_end, policy)
         self._record(x0, verdict == CONVERGED, False)
         return verdict, total
 
@@ -230,9 +239,35 @@ class RobustLoop:
         self.x_end = x
         return (DIVERGED if ncr.left(x) else UNDECIDED), budget
 
-    def classify(self, band: bool = True, steps: int = 0) -> tuple[str, int]:
-        """No orbit classification under a disturbance: an undecided run stays undecided."""
-        return UNDECIDED, 0
+    def classify(self, band: bool = True, steps: int = ORBIT_WINDOW) -> tuple[str, int]:
+        """Continue the last run's first undecided autonomous sequence and test it for recurrence.
+
+        Under a policy of the state alone (``mode*``, ``lyapunov``, ``hi``, ``lo``) the disturbed loop is
+        autonomous and deterministic, so a state revisited to :data:`~doa.loop.orbits.RECURRENCE_TOL` is a
+        cycle (``p = 1``: an equilibrium away from the origin, e.g. the offset a constant disturbance leaves
+        a controller without integral action) that never reaches the robust terminal set: ``bounded``, a
+        tolerance test like the nominal one (the ray is ``orbit_heuristic``).  Leaving the robust NCR on the
+        way is a certified divergence.  The band test is not applied (``band`` is ignored): under a
+        disturbance a trendless Lyapunov level says nothing.  Otherwise ``undecided``.
+        """
+        if self._pending is None:
+            return UNDECIDED, 0
+        x, policy = self._pending
+        self._pending = None
+        ps, E, ncr, ctl = self.base.plant_step, self.dist.E, self.ncr, self.ctl
+        X = np.empty((steps, x.size))
+        for t in range(steps):
+            if ncr.left(x):
+                return DIVERGED, t
+            X[t] = x
+            mv = ctl.step(x)
+            if mv.status != SOLVED:
+                return mv.status, t + 1
+            xn = ps.next(x, ps.clip(mv.u))
+            x = xn + E @ policy(t, x, xn)
+        V = np.einsum("ij,ij->i", X, X) if self.lterm is None else \
+            np.einsum("ij,jk,ik->i", X, self.lterm.P, X) / self.lterm.gamma
+        return classify_orbit(X, V, band=False), steps
 
 
 __all__ = ["RobustLoop", "RobustTerminalCertificate"]

@@ -13,8 +13,9 @@ terminal variants, ``sphere:K`` rays) at the points
 few dozen rays is dominated by one ray; the mean radius is what each direction keeps).  Its interval covers
 both the bisection brackets and the sampling of directions, as the volumes of :mod:`doa.results.volume` do:
 from the lower 97.5 % bound of the mean of the lower ends ``a`` to the upper 97.5 % bound of the mean of the
-upper ends ``b`` (:func:`doa.results.volume.ray_brackets`), Student-t across the RQMC replicates of the
-rays.  **Relative size** is a controller's per-ray ratio ``r_s(d) / r_0(d)`` to its own nominal radius on
+upper ends ``b`` (:func:`doa.results.volume.ray_brackets`; a ray whose upper end a cycle test judged has
+``b = r_ncr``, whatever its status), Student-t across the RQMC replicates of the rays (or the plain Monte
+Carlo error, whichever is larger).  **Relative size** is a controller's per-ray ratio ``r_s(d) / r_0(d)`` to its own nominal radius on
 the same ray, averaged; its interval pairs ``a_s / b_0`` (below) with ``b_s / a_0`` (above) the same way.
 **Loses least**: the design with the largest relative size at a setting; *clearly* when its interval lies
 above every other design's, else *not distinguishable* from those it overlaps (the margin printed is the
@@ -38,6 +39,7 @@ import numpy as np
 import pandas as pd
 
 from doa.controllers import LABELS
+from doa.core.outcomes import CERTIFIED_UPPER
 from doa.results.tables import markdown_table
 from doa.results.volume import LEVEL, ray_brackets, replicate_of, replicates
 
@@ -101,7 +103,10 @@ def robustness_table(df: pd.DataFrame) -> pd.DataFrame:
     df["_rep"] = rep_all
     a, b = ray_brackets(df.status.to_numpy(), df.r_lo.to_numpy(float), df.r_hi.to_numpy(float),
                         df.r_ncr.to_numpy(float))
-    df["_a"], df["_b"] = a, b
+    upper = df.decided_by.astype(str).str.partition("/")[2].to_numpy()
+    # an ok_simulated ray whose r_hi a cycle test judged: only r_ncr bounds it (ray_brackets trusts r_hi)
+    heuristic = df.status.isin(("ok", "ok_simulated")).to_numpy() & ~np.isin(upper, CERTIFIED_UPPER)
+    df["_a"], df["_b"] = a, np.where(heuristic, np.maximum(a, df.r_ncr.to_numpy(float)), b)
     keys = list(dict.fromkeys(zip(*(df[k] for k in KNOBS), strict=True)))  # the job's point order
     rows = []
     for (fault, ctl), g in df.groupby(["fault", "controller"], sort=False):

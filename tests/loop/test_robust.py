@@ -167,3 +167,25 @@ def test_bad_robust_options_are_one_line(tmp_path, kw, fragment):
     with pytest.raises(DoaError) as exc:
         run(tmp_path, "bad", **kw)
     assert fragment in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_a_constant_gust_holding_the_loop_off_the_origin_is_a_bounded_orbit():
+    """ADMIRE, elevon stuck, the constant gust ``hi``: the loop settles on an equilibrium outside the region
+    where its law holds (never the origin's neighbourhood); the continued run is classified ``bounded``."""
+    plant = load_plant("admire")
+    loop = RobustLoop(ClosedLoop(plant, "stuck", "fca"), plant.disturbance("gust"))
+    ps, w = loop.base.plant_step, loop.dist.E @ loop.dist.hi
+    x = 1.9 * np.array([0.47930037, 0.68555955, -0.16202191, -0.15976986, -0.4984995])
+
+    def step(x):
+        return ps.next(x, ps.clip(loop.ctl.step(x).u)) + w
+
+    for _ in range(3000):
+        x = step(x)
+    cert = loop.cert
+    assert np.abs(step(x) - x).max() <= 1e-12 * np.abs(x).max()  # a fixed point of the disturbed loop
+    g = cert.Gx @ x
+    assert np.any((g > cert.hi) | (g < cert.lo)) and not cert.certifies(x)  # outside X_free: not converging
+    assert loop.run(x)[0] == "undecided"
+    assert loop.classify(band=False)[0] == "bounded"
+    assert loop.classify(band=False) == ("undecided", 0)  # the continuation is used once
