@@ -112,7 +112,8 @@ def robustness_table(df: pd.DataFrame) -> pd.DataFrame:
     for (fault, ctl), g in df.groupby(["fault", "controller"], sort=False):
         nom = g[np.all([g[k] == v for k, v in NOMINAL.items()], axis=0)].set_index("ray")
         for key, s in g.groupby(list(KNOBS), sort=False):
-            s = s.set_index("ray").loc[nom.index.intersection(s.ray if "ray" in s else s.index)]
+            s = s.set_index("ray")
+            s = s.loc[s.index.intersection(nom.index)]  # the rays this design has at both settings
             n0 = nom.loc[s.index]
             rep = s["_rep"].to_numpy()
             lo, hi = _mean_bounds(s["_a"].to_numpy(), s["_b"].to_numpy(), rep, R)

@@ -138,3 +138,18 @@ def test_bad_robust_sweep_values(grid, match):
     with pytest.raises(JobError, match=match) as exc:
         expand(grid, None, m=3, fault_names=("none", "stuck"))
     assert "\n" not in str(exc.value)
+
+
+def test_knobs_at_their_defaults_enter_neither_the_hash_nor_the_loop():
+    """robust_setup: defaults give the plant itself, no loop keyword, no record; a knob set gives all three."""
+    from doa.estimator.robust import robust_setup
+
+    plant = load_plant(PLANT)
+    design, kw, rec = robust_setup(EstimateConfig(plant=PLANT, mismatch_A=1.0, stuck_error=0.0), plant)
+    assert design is plant and kw == {} and rec == {}
+    design, kw, rec = robust_setup(EstimateConfig(plant=PLANT, mismatch_A=1.03), plant)
+    assert design is plant and rec["mismatch"] == {"mismatch_A": 1.03}
+    np.testing.assert_array_equal(kw["true_plant"].A, 1.03 * plant.A)
+    assert kw["true_plant"].content_hash not in (plant.content_hash, "")
+    design, kw, rec = robust_setup(EstimateConfig(plant=PLANT, faults=("stuck",), stuck_error=-0.05), plant)
+    assert design.fault("stuck").stuck == ((2, 0.25),) and kw["true_plant"] is plant
