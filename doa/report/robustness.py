@@ -140,7 +140,7 @@ def robustness_table(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def least_loss(table: pd.DataFrame) -> pd.DataFrame:
-    """Per non-nominal setting: the design whose relative size is largest, and by what margin."""
+    """Per non-nominal setting: the design whose relative size is largest, by what margin; FCA vs standard."""
     rows = []
     for setting, g in table.groupby("setting", sort=False):
         if setting == "nominal" or g.relative.isna().all():
@@ -151,11 +151,17 @@ def least_loss(table: pd.DataFrame) -> pd.DataFrame:
         overlap = [LABELS.get(c, c) for c, h in zip(rest.controller, rest.relative_hi, strict=True)
                    if h >= best.relative_lo]
         verdict = "clearly" if not overlap else "not distinguishable from " + ", ".join(overlap)
-        rows.append({"setting": setting, "loses least": LABELS.get(best.controller, best.controller),
-                     "relative size": f"{best.relative:.3f} [{best.relative_lo:.3f}, {best.relative_hi:.3f}]",
-                     "runner-up": LABELS.get(rest.iloc[0].controller, rest.iloc[0].controller) if len(rest)
-                     else "–", "runner-up size": f"{rest.iloc[0].relative:.3f}" if len(rest) else "–",
-                     "margin (lower − best other upper)": f"{gap:+.3f}", "verdict": verdict})
+        row = {"setting": setting, "loses least": LABELS.get(best.controller, best.controller),
+               "relative size": f"{best.relative:.3f} [{best.relative_lo:.3f}, {best.relative_hi:.3f}]",
+               "margin (its lower − best other upper)": f"{gap:+.3f}", "verdict": verdict}
+        by = g.set_index("controller")
+        if {"fca", "standard"} <= set(by.index):
+            f, s_ = by.loc["fca"], by.loc["standard"]
+            row["FCA-MPC vs standard MPC"] = f"{f.relative:.3f} vs {s_.relative:.3f}"
+            row["FCA vs standard"] = ("FCA-MPC loses less" if f.relative_lo > s_.relative_hi else
+                                      "standard MPC loses less" if s_.relative_lo > f.relative_hi else
+                                      "not distinguishable")
+        rows.append(row)
     return pd.DataFrame(rows)
 
 

@@ -58,6 +58,7 @@ from doa.core.jobfiles import JOB_KINDS, check_sweep_size
 from doa.estimator.batch import BELIEF_COLUMNS, EstimateConfig, ResolvedEstimate, belief_args, estimate
 from doa.estimator.config import resolve_checked
 from doa.estimator.jobs import ESTIMATE_KEYS, estimate_config
+from doa.estimator.robust import robust_setup
 from doa.estimator.worker import closed_loop, params_for, reserve_loops
 from doa.plant.faultparams import FAULT_PARAMS, derive_plant
 from doa.plant.model import Plant, resolve_plant
@@ -154,9 +155,11 @@ def plan(sweep: Sweep, plant: Plant | None = None) -> list[Run]:
             params = _controller_params(point, base.params, c)
             cfg = replace(base, controllers=(c,), params=params, fault_params=fp, **belief, **robust)
             feasible, bad = [], []
+            # the loop the run will use (disturbance, true plant, mismatch: built once, into the cache)
+            design, robust_kw, _ = robust_setup(cfg, plant)
             for f in faults:
                 try:
-                    closed_loop(plant, f, c, params, base.max_steps, **belief_args(cfg))
+                    closed_loop(design, f, c, params, base.max_steps, **belief_args(cfg), **robust_kw)
                     feasible.append(f)
                 except FaultError as exc:
                     bad.append((f, str(exc)))

@@ -189,3 +189,25 @@ def test_a_constant_gust_holding_the_loop_off_the_origin_is_a_bounded_orbit():
     assert loop.run(x)[0] == "undecided"
     assert loop.classify(band=False)[0] == "bounded"
     assert loop.classify(band=False) == ("undecided", 0)  # the continuation is used once
+
+
+def test_cli_zero_disturbance_and_same_true_plant_give_todays_rows(tmp_path):
+    """Through ``doa estimate``: ``--disturbance zero`` and ``--true-plant`` = ``--plant``, the same rows."""
+    import pandas as pd
+    from typer.testing import CliRunner
+
+    from doa.cli.app import app
+
+    def cli(name, *extra):
+        out = tmp_path / f"cli-{name}.parquet"
+        res = CliRunner().invoke(app, ["estimate", "--plant", PLANT, "--rays", "grid:8", "--jobs", "1",
+                                       "--no-figure", "--quiet", "--out", str(out), *extra])
+        assert res.exit_code == 0, res.output
+        return _rows(pd.read_parquet(out))
+
+    base = cli("base")
+    for other in (cli("zero", "--disturbance", "zero"), cli("same", "--true-plant", PLANT),
+                  cli("scaled", "--disturbance", "gust", "--disturbance-scale", "0")):
+        assert list(other.columns) == list(base.columns)
+        for c in base.columns:
+            assert base[c].equals(other[c]), c

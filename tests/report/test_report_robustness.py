@@ -66,6 +66,7 @@ def test_least_loss_names_equal_designs_not_distinguishable(sweep):
     loss = least_loss(robustness_table(sweep))
     assert list(loss.setting) == ["disturbance × 0.5", "A_true = 1.03 A", "B_true = 0.9 B"]
     assert loss.verdict.str.startswith("not distinguishable from").all()
+    assert (loss["FCA vs standard"] == "not distinguishable").all()
 
 
 def test_section_text_says_what_is_certified(sweep):
