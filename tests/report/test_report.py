@@ -162,6 +162,14 @@ def test_report_end_to_end_on_short_runs(tmp_path, monkeypatch):
     delay = delay.replace("detection_delay = [0, 1, 2, 5, 10, 20]", "detection_delay = [0, 5]")
     (tmp_path / "delay-sweep.toml").write_text(delay)
     monkeypatch.setattr(report, "KNOWLEDGE_JOBS", {"delay-sweep": str(tmp_path / "delay-sweep.toml")})
+    robust = (REPO / "jobs" / "robustness-mimo2x5.toml").read_text().replace('"../results/', '"results/')
+    robust = robust.replace('rays = "sphere:8"', 'rays = "sphere:2"')
+    robust = robust.replace('controllers = ["fca", "standard", "fca-terminal", "standard-terminal"]',
+                            'controllers = ["fca", "fca-terminal"]')
+    robust = robust.split("points = [")[0] + ('points = [{ disturbance_scale = 0.0, mismatch_A = 1.0, mismatch_B = 1.0 },'
+                                              ' { disturbance_scale = 1.0, mismatch_A = 1.0, mismatch_B = 1.0 }]\n')
+    (tmp_path / "robustness-mimo2x5.toml").write_text(robust)
+    monkeypatch.setattr(report, "ROBUSTNESS_JOBS", {"robustness-mimo2x5": str(tmp_path / "robustness-mimo2x5.toml")})
     figs = {}
     for key, job in report.FIG_JOBS.items():
         t = (REPO / job).read_text().replace('rays = "grid:64"', 'rays = "grid:4"').replace('"../results/', '"results/')
@@ -211,6 +219,8 @@ def test_report_end_to_end_on_short_runs(tmp_path, monkeypatch):
         "margin (stable while)",
         "**Summary.** Of the paper's",
         "late or wrong fault information",
+        "robust domains (disturbance, model mismatch, terminal ingredients)",
+        "### mimo2x5",
     ):
         assert needle in text, needle
     for img in re.findall(r"!\[[^]]*\]\(([^)]+)\)", text):
