@@ -65,7 +65,9 @@ DISTURBANCE_KEYS = {
     "description": "one line describing the disturbance",
     "lo": "q lower bounds of w",
     "hi": "q upper bounds of w (lo <= hi)",
-    "E": "n×q input matrix: the plant is `x+ = A x + B_v v + E w` (default the identity, q = n)",
+    "E": "n×q input matrix: the plant is `x+ = A x + B_v v + E w` (default the identity, q = n); or "
+         "`\"Bv\"`: a disturbance on the virtual controls, `x+ = A x + B_v (v + w)` (q = d), what a plant "
+         "given as a transfer matrix can say",
 }
 
 STUCK_KEYS = {
