@@ -80,7 +80,20 @@ class TerminalQP:
         self.solver.update(h_l=self.lo_all - s, h_u=hu + s)
         status = status_of(self.solver.solve())
         self.solver.update(h_l=self.lo_all)
-        return self.solver.result.x.copy(), status
+        if status == SOLVED:
+            return self.solver.result.x.copy(), status
+        # piqp ran out of iterations on a state this close to the boundary of X_N (its feasible moves form a
+        # sliver: ADMIRE, elevon stuck, 2e-5 below the LP radius): the active-set solver DAQP answers exactly
+        return self._active_set(x, self.lo_all - s, hu + s)
+
+    def _active_set(self, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, str]:
+        """Solve the QP at ``x`` with the row bounds ``lo``, ``hi`` by DAQP (exact on its working set)."""
+        from doa.qp.daqp_backend import DaqpBackend
+
+        qp = DaqpBackend(max_iter=10 * self.H.shape[0] + 1000)
+        qp.setup(self.H, self.Lx @ x, G=self.Gall, lo=lo, hi=hi)
+        res = qp.solve()
+        return res.x, res.status
 
     def violation(self, x: np.ndarray) -> float:
         """Smallest uniform violation ``t >= 0`` of the constraints at ``x`` (phase-one LP, HiGHS)."""

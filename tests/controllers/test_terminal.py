@@ -151,5 +151,25 @@ def test_bisection_finds_the_feasibility_radius_fast(plant_name, fault, controll
 @pytest.mark.parametrize("fault", ["none", "stuck"])
 @pytest.mark.parametrize("controller", ["fca-terminal", "standard-terminal"])
 def test_bisection_finds_the_feasibility_radius(plant_name, fault, controller):
-    """The bracket holds the LP feasibility radius: mimo2x5 and ADMIRE, none and stuck, both variants."""
-    _check_radii(plant_name, fault, controller, 6)
+    """The bracket holds the LP feasibility radius: mimo2x5 and ADMIRE, none and stuck, both variants, 16 rays."""
+    _check_radii(plant_name, fault, controller, 16)
+
+
+def test_states_just_inside_the_feasible_set_are_solved():
+    """ADMIRE, elevon stuck, fca-terminal: just below the LP radius the moves form a sliver where piqp ran out
+    of iterations (a ray once ended solver_failed); every such state is solved and its plan meets the
+    constraints (DAQP answers when piqp cannot)."""
+    plant = resolve_plant("admire")
+    ctl = make_controller("fca-terminal", plant, plant.fault("stuck"))
+    d = directions(plant, 16)[15]
+    r = lp_radius(ctl, d)
+    qp = ctl.qp
+    for frac in (1 - 1e-4, 1 - 2e-5, 1 - 1e-6):
+        x = frac * r * d
+        z, status = qp.solve(x)
+        assert status == SOLVED, (frac, status)
+        g, t = qp.G @ z, qp.Gt @ z + qp.Tx @ x
+        scale = 1 + float(np.abs(qp.ht).max())
+        assert np.all(g <= qp.hi + 1e-9 * scale) and np.all(g >= qp.lo - 1e-9 * scale)
+        assert np.all(t <= qp.ht + 1e-9 * scale)
+    assert qp.solve(1.001 * r * d)[1] == INFEASIBLE
