@@ -17,6 +17,8 @@ from doa.core.errors import DoaError
 
 REDUNDANT_TOL = 1e-9  # a row is redundant when its maximum over the others is within this of its bound
 MAX_DETERMINATION = 2000  # Gilbert-Tan steps before giving up (the loop is too slow for a finite O_inf)
+MEMO_SIZE = 32  # maximal admissible sets kept per process (a sweep builds the same controller at every point)
+_MEMO: dict = {}
 
 
 def lq_terminal(A: np.ndarray, B: np.ndarray, Qx: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -64,7 +66,22 @@ def maximal_admissible_set(A_K: np.ndarray, H: np.ndarray, lo: np.ndarray, hi: n
     A_K : (n, n) Schur; H : (q, n); lo, hi : (q,) with ``lo < 0 < hi`` (the origin interior)
 
     Returns ``(Hf, hf, t*)`` with ``t*`` the determination index (the constraints of steps ``0..t*``).
+    Computed once per process for the same inputs (bit for bit): a sweep builds the same controller at
+    every point of a disturbance or mismatch knob.
     """
+    key = tuple(np.ascontiguousarray(a, dtype=float).tobytes() + str(np.shape(a)).encode()
+                for a in (A_K, H, lo, hi)) + (int(max_steps),)
+    if key in _MEMO:  # the same inputs give the same set: the arrays are returned as copies
+        Hm, hm, t = _MEMO[key]
+        return Hm.copy(), hm.copy(), t
+    out = _maximal_admissible_set(A_K, H, lo, hi, max_steps)
+    if len(_MEMO) >= MEMO_SIZE:
+        _MEMO.pop(next(iter(_MEMO)))
+    _MEMO[key] = (out[0].copy(), out[1].copy(), out[2])
+    return out
+
+
+def _maximal_admissible_set(A_K, H, lo, hi, max_steps):
     rho = float(np.abs(np.linalg.eigvals(A_K)).max())
     if rho >= 1.0:
         raise DoaError(f"maximal admissible set: the LQ loop is not stable (spectral radius {rho:.6g})")
