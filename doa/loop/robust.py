@@ -1,19 +1,27 @@
 """Robust domains: the closed loop under a bounded additive disturbance ``x+ = A x + B_v v + E w`` (§14).
 
-The robust domain is the set of states from which the loop stays bounded and enters the robust positively
-invariant (RPI) ellipsoid of the near-origin law for EVERY admissible disturbance sequence.
+The robust domain is the set of states from which the loop stays bounded, stays on its near-origin law from
+some time on and converges to the minimal robust invariant set of that law, for EVERY admissible disturbance
+sequence.
 
 * divergence — :func:`~doa.loop.ncr.null_controllable_region` with the disturbance: outside the robust NCR
   some admissible sequence makes every controller diverge (a state reached under any sequence may be
   continued by that one, so the initial state is not in the robust domain);
 * convergence — :class:`RobustTerminalCertificate`: the nominal roll-out of ``x+ = A_cl x`` meets the
   constraints of ``X_free`` tightened by the reachable disturbance set ``F_t = sum_{j<t} A_cl^j E W`` until it
-  is inside the RPI ellipsoid shrunk by the largest ``|d_t|_P``: then every sequence keeps the loop on its
-  linear law and takes it into the ellipsoid (certified);
+  is inside the P-ball that the whole ``F_inf`` leaves room for: then every sequence keeps the loop on its
+  linear law forever (certified);
 * in between, :class:`RobustLoop` simulates a set of disturbance sequences (per anti-stable mode the one
   pushing that mode outwards, the one maximising the terminal Lyapunov function, constant vertices, random
-  vertices).  One diverging run proves divergence; convergence of all of them is a simulation verdict
-  (``certified`` False: the rays are ``ok_simulated``).
+  vertices).  One diverging run proves divergence; convergence of all of them is a simulation verdict; an
+  autonomous sequence that settles on a cycle away from the origin (:meth:`RobustLoop.classify`, a recurrence
+  test) is a bounded non-convergence (heuristic, like the nominal one).
+
+What the bisection records (issue 17's ``decided_by``): the search reads ``certified`` once, after a ray.  It is
+True only when every run of that ray that converged did so because the robust certificate held at its
+initial state (lower end ``terminal_set``, status ``ok``); a convergence seen only by simulating the
+sequences makes it False (lower end ``simulated``, status ``ok_simulated``).  The loop tells the rays apart by
+the direction of the initial states (a new direction starts a new record).
 """
 
 from __future__ import annotations
@@ -23,10 +31,11 @@ from scipy.linalg import solve_discrete_lyapunov
 
 from doa.controllers.protocols import near_origin_law
 from doa.core.outcomes import CONVERGED, DIVERGED, NO_CERTIFICATE, SOLVED, UNDECIDED
-from doa.loop.belief import true_attainable_range
 from doa.loop.ncr import null_controllable_region
+from doa.loop.orbits import ORBIT_WINDOW, classify_orbit
 
 RANDOM_SEQUENCES = 2  # random-vertex sequences per run (seeded: the same for every run)
+AUTONOMOUS = ("mode", "lyapunov", "hi", "lo")  # policies of the state alone: the loop under them is autonomous
 CHUNK = 32  # roll-out states per matrix product in RobustTerminalCertificate.certifies
 
 
@@ -112,14 +121,15 @@ class RobustTerminalCertificate:
 class RobustLoop:
     """A :class:`~doa.loop.closedloop.ClosedLoop` under the disturbance ``dist`` (what the bisection asks)."""
 
-    certified = False  # convergence between the certificate and the robust NCR is simulated
-
     def __init__(self, base, dist, seed: int = 0):
         self.base, self.dist, self.seed = base, dist, seed
+        self._ray: np.ndarray | None = None  # unit direction of the ray being searched
+        self._ray_certified = False  # every converging run of that ray certified at x0 (none yet: False)
+        self._ray_converged = 0
         plant, ctl = base.plant, base.ctl
         self.max_steps = base.max_steps
         self.plant, self.ctl = plant, ctl
-        v_range = ctl.v_range if base.knows else true_attainable_range(base.fault, plant.B)
+        v_range = ctl.v_range if base.knows else base.plant_step.v_range
         self.ncr = null_controllable_region(plant.A, plant.Bv, v_range, dist=dist)
         self.status, self.reason = base.status, base.reason
         self.cert = None
@@ -135,7 +145,23 @@ class RobustLoop:
                     self.status, self.reason = NO_CERTIFICATE, self.cert.reason
         self.lterm = base.cert  # the nominal terminal certificate's P (the adversary's Lyapunov function)
         self.x_end = None
+        self._pending = None
         self.policies = self._policies()
+
+    @property
+    def certified(self) -> bool:
+        """Whether every converging run of the current ray was certified at its initial state (module doc)."""
+        return self._ray_converged > 0 and self._ray_certified
+
+    def _record(self, x0: np.ndarray, converged: bool, at_x0: bool) -> None:
+        """Keep the ray's record: a new direction resets it; a converged run updates it."""
+        norm = float(np.linalg.norm(x0))
+        d = x0 / norm if norm > 0 else x0
+        if self._ray is None or d.shape != self._ray.shape or float(np.abs(d - self._ray).max()) > 1e-9:
+            self._ray, self._ray_certified, self._ray_converged = d, True, 0
+        if converged:
+            self._ray_converged += 1
+            self._ray_certified = self._ray_certified and at_x0
 
     def sequences(self):
         """Return the disturbance policies of one run: ``(name, policy(t, x, x_next_nominal) -> w)``."""
@@ -170,24 +196,32 @@ class RobustLoop:
     def run(self, x0: np.ndarray, budget: int | None = None) -> tuple[str, int]:
         """Return ``(outcome, steps)``: converged only when every sequence converged (or x0 is certified)."""
         budget = self.max_steps if budget is None else budget
+        x0 = np.asarray(x0, dtype=float)
         if self.ncr.left(x0):
+            self._record(x0, False, False)
             return DIVERGED, 0
-        if self.cert is not None and self.cert.certifies(np.asarray(x0, dtype=float)):
+        if self.cert is not None and self.cert.certifies(x0):
+            self._record(x0, True, True)
             return CONVERGED, 0
         total, verdict = 0, CONVERGED
-        for _, policy in self.sequences():
+        self._pending = None  # (x_end, policy) of the first undecided run under an autonomous policy
+        for name, policy in self.sequences():
             out, steps = self._run_one(x0, policy, budget)
             total += steps
             if out == DIVERGED or (out != CONVERGED and out != UNDECIDED):
+                self._record(x0, False, False)
+                self._pending = None
                 return out, total
             if out == UNDECIDED:
                 verdict = UNDECIDED
+                if self._pending is None and name.startswith(AUTONOMOUS):
+                    self._pending = (self.x_end, policy)
+        self._record(x0, verdict == CONVERGED, False)
         return verdict, total
 
     def _run_one(self, x0, policy, budget) -> tuple[str, int]:
-        base, ctl, ncr, cert = self.base, self.ctl, self.ncr, self.cert
-        A, ABv, E = self.plant.A, base.ABv, self.dist.E
-        lo, hi = base.lo, base.hi
+        ctl, ncr, cert = self.ctl, self.ncr, self.cert
+        ps, E = self.base.plant_step, self.dist.E
         x = np.array(x0, dtype=float)
         next_try, wait = 0, 1
         for t in range(budget):
@@ -200,14 +234,40 @@ class RobustLoop:
             mv = ctl.step(x)
             if mv.status != SOLVED:
                 return mv.status, t + 1
-            xn = A @ x + ABv @ np.minimum(np.maximum(mv.u, lo), hi)
+            xn = ps.next(x, ps.clip(mv.u))
             x = xn + E @ policy(t, x, xn)
         self.x_end = x
         return (DIVERGED if ncr.left(x) else UNDECIDED), budget
 
-    def classify(self, band: bool = True, steps: int = 0) -> tuple[str, int]:
-        """No orbit classification under a disturbance: an undecided run stays undecided."""
-        return UNDECIDED, 0
+    def classify(self, band: bool = True, steps: int = ORBIT_WINDOW) -> tuple[str, int]:
+        """Continue the last run's first undecided autonomous sequence and test it for recurrence.
+
+        Under a policy of the state alone (``mode*``, ``lyapunov``, ``hi``, ``lo``) the disturbed loop is
+        autonomous and deterministic, so a state revisited to :data:`~doa.loop.orbits.RECURRENCE_TOL` is a
+        cycle (``p = 1``: an equilibrium away from the origin, e.g. the offset a constant disturbance leaves
+        a controller without integral action) that never reaches the robust terminal set: ``bounded``, a
+        tolerance test like the nominal one (the ray is ``orbit_heuristic``).  Leaving the robust NCR on the
+        way is a certified divergence.  The band test is not applied (``band`` is ignored): under a
+        disturbance a trendless Lyapunov level says nothing.  Otherwise ``undecided``.
+        """
+        if self._pending is None:
+            return UNDECIDED, 0
+        x, policy = self._pending
+        self._pending = None
+        ps, E, ncr, ctl = self.base.plant_step, self.dist.E, self.ncr, self.ctl
+        X = np.empty((steps, x.size))
+        for t in range(steps):
+            if ncr.left(x):
+                return DIVERGED, t
+            X[t] = x
+            mv = ctl.step(x)
+            if mv.status != SOLVED:
+                return mv.status, t + 1
+            xn = ps.next(x, ps.clip(mv.u))
+            x = xn + E @ policy(t, x, xn)
+        V = np.einsum("ij,ij->i", X, X) if self.lterm is None else \
+            np.einsum("ij,jk,ik->i", X, self.lterm.P, X) / self.lterm.gamma
+        return classify_orbit(X, V, band=False), steps
 
 
 __all__ = ["RobustLoop", "RobustTerminalCertificate"]

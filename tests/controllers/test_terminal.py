@@ -131,14 +131,19 @@ def _check_radii(plant_name, fault, controller, k):
         res = search_ray(loop, d, tol=tol)
         r = lp_radius(loop.ctl, d)
         assert res.status == "ok"
+        lower, upper = res.decided_by.split("/")
+        assert lower == "terminal_set" and upper in ("infeasible", "ncr_bound", "ncr_exit"), res.decided_by
         # the LP radius is inside the final bracket, widened by the bisection tolerance
         assert res.r_lo <= r * (1 + 1e-7) and r <= res.r_hi * (1 + 1e-7), (res, r)
         assert res.r_hi - res.r_lo <= tol * res.r_hi
 
 
-def test_bisection_finds_the_feasibility_radius_admire():
-    """The bisection's bracket holds the LP feasibility radius (ADMIRE, fault-free, fca-terminal)."""
-    _check_radii("admire", "none", "fca-terminal", 4)
+@pytest.mark.parametrize("plant_name, fault, controller, k", [
+    ("admire", "none", "fca-terminal", 3), ("admire", "stuck", "standard-terminal", 2),
+    ("mimo2x5", "none", "fca-terminal", 2), ("mimo2x5", "stuck", "standard-terminal", 2)])
+def test_bisection_finds_the_feasibility_radius_fast(plant_name, fault, controller, k):
+    """The bisection's bracket holds the LP feasibility radius: a few rays on ADMIRE and mimo2x5."""
+    _check_radii(plant_name, fault, controller, k)
 
 
 @pytest.mark.slow
@@ -146,5 +151,25 @@ def test_bisection_finds_the_feasibility_radius_admire():
 @pytest.mark.parametrize("fault", ["none", "stuck"])
 @pytest.mark.parametrize("controller", ["fca-terminal", "standard-terminal"])
 def test_bisection_finds_the_feasibility_radius(plant_name, fault, controller):
-    """The bracket holds the LP feasibility radius: mimo2x5 and ADMIRE, none and stuck, both variants."""
-    _check_radii(plant_name, fault, controller, 6)
+    """The bracket holds the LP feasibility radius: mimo2x5 and ADMIRE, none and stuck, both variants, 16 rays."""
+    _check_radii(plant_name, fault, controller, 16)
+
+
+def test_states_just_inside_the_feasible_set_are_solved():
+    """ADMIRE, elevon stuck, fca-terminal: just below the LP radius the moves form a sliver where piqp ran out
+    of iterations (a ray once ended solver_failed); every such state is solved and its plan meets the
+    constraints (DAQP answers when piqp cannot)."""
+    plant = resolve_plant("admire")
+    ctl = make_controller("fca-terminal", plant, plant.fault("stuck"))
+    d = directions(plant, 16)[15]
+    r = lp_radius(ctl, d)
+    qp = ctl.qp
+    for frac in (1 - 1e-4, 1 - 2e-5, 1 - 1e-6):
+        x = frac * r * d
+        z, status = qp.solve(x)
+        assert status == SOLVED, (frac, status)
+        g, t = qp.G @ z, qp.Gt @ z + qp.Tx @ x
+        scale = 1 + float(np.abs(qp.ht).max())
+        assert np.all(g <= qp.hi + 1e-9 * scale) and np.all(g >= qp.lo - 1e-9 * scale)
+        assert np.all(t <= qp.ht + 1e-9 * scale)
+    assert qp.solve(1.001 * r * d)[1] == INFEASIBLE
