@@ -202,13 +202,15 @@ METRIC_COLUMNS = ["rays", "ok", "capped", "heuristic", "undecided", "other", "vo
                   "rays_for_10pct", "log10_volume", "vol_over_ncr",
                   "vol_over_ncr_lo",
                   "vol_over_ncr_hi", "n_inf_vol", "area", "area_lower_bound", "area_common", "area_over_ncr",
+                  "projection_area", "projection_area_outer", "projection_points", "projection_searches",
+                  "projection_sims",
                   "mean_r_over_ncr", "min_r_over_ncr", "n_inf_ncr", "fca_over_standard",
                   "fca_over_standard_lo", "fca_over_standard_hi", "n_inf_pair", "area_fca_over_standard",
                   "frac_fca_gt_standard", "frac_lo", "frac_hi", "frac_certified", "n_sims", "n_steps", "note"]
 # printed after a run: the point estimates without their intervals, counts of left-out rays and costs
 BRIEF_COLUMNS = ["rays", "ok", "capped", "heuristic", "undecided", "other", "volume", "log10_volume",
                  "vol_over_ncr",
-                 "area", "area_common",
+                 "area", "area_common", "projection_area", "projection_area_outer",
                  "area_over_ncr", "fca_over_standard", "area_fca_over_standard", "mean_r_over_ncr",
                  "min_r_over_ncr", "frac_fca_gt_standard", "frac_certified", "note"]
 
@@ -316,7 +318,8 @@ def _comparison(fca: pd.DataFrame, std: pd.DataFrame, kind: str, n: int, outputs
     return rec
 
 
-def summarize(df: pd.DataFrame, infeasible: list[dict] | None = None, seed: int = 0) -> pd.DataFrame:
+def summarize(df: pd.DataFrame, infeasible: list[dict] | None = None, seed: int = 0,
+              projection: pd.DataFrame | None = None) -> pd.DataFrame:
     """One row per (swept parameters..., fault, controller) with the metrics of :data:`METRIC_COLUMNS`.
 
     ``vol_*`` for sphere rays, ``area*`` for grid rays; the FCA-versus-standard columns sit on the
@@ -324,6 +327,8 @@ def summarize(df: pd.DataFrame, infeasible: list[dict] | None = None, seed: int 
     ``r_lo`` exceeds standard MPC's by more than the bisection tolerance, ``frac_certified`` rays where
     FCA-MPC's ``r_lo`` exceeds standard MPC's ``r_hi`` (certain despite the brackets).  ``infeasible``
     entries (points whose fault cannot be realised) become rows with ``note`` set and no metrics.
+    ``projection``: the support-search table of the estimate (:mod:`doa.estimator.projection`), whose
+    ``projection_*`` columns (:func:`doa.results.support.projection_summary`) join each row.
     """
     params = sweep_params(df)
     if isinstance(infeasible, str):
@@ -351,6 +356,13 @@ def summarize(df: pd.DataFrame, infeasible: list[dict] | None = None, seed: int 
         rec.update(controller=bad.get("controller"), rays=0, note=f"infeasible: {bad.get('reason', '')}")
         recs.append(rec)
     out = pd.DataFrame(recs, columns=keys + ["controller"] + METRIC_COLUMNS)
+    if projection is not None and len(projection) and not params:
+        from doa.results.support import SUMMARY_COLUMNS, projection_summary
+
+        proj = projection_summary(projection, df, outputs).set_index(["fault", "controller"])
+        idx = pd.MultiIndex.from_frame(out[["fault", "controller"]])
+        for c in SUMMARY_COLUMNS:
+            out[c] = proj[c].reindex(idx).to_numpy()
     empty = [c for c in METRIC_COLUMNS if out[c].isna().all()]
     return out.drop(columns=empty)
 
@@ -374,6 +386,7 @@ def summary_records(table: pd.DataFrame) -> list[dict]:
 def summarize_file(path) -> pd.DataFrame:
     """Read a results file (sweep or plain estimate) and return its :func:`summarize` table."""
     from doa.results.schema import read_results
+    from doa.results.support import read_projection
 
     df = read_results(path)
-    return summarize(df, df.attrs.get("infeasible"))
+    return summarize(df, df.attrs.get("infeasible"), projection=read_projection(path, df.attrs.get("config_hash")))
