@@ -161,7 +161,8 @@ def _json_out(data) -> None:
     typer.echo(json.dumps(data, indent=2, allow_nan=False))
 
 
-def _run_estimate(cfg, figures: Optional[Path], quiet: bool, as_json: bool = False):
+def _run_estimate(cfg, figures: Optional[Path], quiet: bool, as_json: bool = False, svg: bool = False,
+                  projection: int = 0):
     from doa.estimator.batch import estimate
 
     cb, work, prog = _progress_runner(quiet)
@@ -171,9 +172,11 @@ def _run_estimate(cfg, figures: Optional[Path], quiet: bool, as_json: bool = Fal
     finally:
         if prog is not None:
             prog.stop()
-    from doa.cli.plot import estimate_outputs  # pandas and matplotlib: after the search, not before it
+    from doa.cli.plot import estimate_outputs, projection_for  # pandas, matplotlib: after the search
 
-    res = estimate_outputs(df, figures, time.perf_counter() - t0)
+    points = projection_for(cfg, df, projection, None if quiet else lambda t: typer.echo(t, err=True))
+
+    res = estimate_outputs(df, figures, time.perf_counter() - t0, svg=svg, projection=points)
     for note in res.notes:
         typer.echo(f"note: {note}", err=True)
     if as_json:
@@ -218,6 +221,8 @@ def estimate_cmd(
     disturbance: Optional[list[str]] = typer.Option(
         None, help="Disturbance set of the plant; repeatable (the sets act together)."),
     true_plant: Optional[str] = typer.Option(None, help="Plant the loop runs on; controllers designed on --plant."),
+    projection: int = typer.Option(0, help="True 2-D projection: support search along K output directions."),
+    svg: bool = typer.Option(False, "--svg", help="Write an SVG beside each PNG figure."),
 ):
     """Estimate domains of attraction by bisection over rays; write Parquet, figures and a summary."""
     from doa.controllers import resolve_controllers
@@ -237,8 +242,10 @@ def estimate_cmd(
         cfg, skipped = without_refused(cfg)
         for text in skipped:
             typer.echo(f"note: {text}", err=True)
+    if projection:  # a bad count is refused before the search
+        __import__("doa.estimator.projection").estimator.projection.check_angles(projection, "--projection")
     folder = Path(cfg.out).parent if cfg.out else Path("results")  # default results paths are in results/
-    _run_estimate(cfg, folder if figure else None, quiet or as_json, as_json)
+    _run_estimate(cfg, folder if figure else None, quiet or as_json, as_json, svg=svg, projection=projection)
 
 
 def _job_events(quiet: bool) -> Callable[[str, dict], None]:
@@ -294,7 +301,8 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file, or the name of a shi
         cfg, figures = jobmod.estimate_config(table, path, jobs=jobs, out=str(out) if out else None,
                                               backend=backend, scheduler=scheduler, force=force or None)
         folder = Path(figures) if figures else (Path(cfg.out).parent if cfg.out else Path("results"))
-        _run_estimate(cfg, folder if figure else None, quiet)  # figures by default, as doa estimate
+        opts = jobmod.estimate_options(table, path)
+        _run_estimate(cfg, folder if figure else None, quiet, **opts)  # figures by default, as doa estimate
         return
     overrides = {k: v for k, v in (("out", str(out) if out else None), ("backend", backend),
                                    ("scheduler", scheduler)) if v is not None}
@@ -308,14 +316,15 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file, or the name of a shi
 @handles_errors
 def plot_cmd(results: Path = typer.Argument(..., help="Parquet written by doa estimate, run or simulate."),
              out_dir: Optional[Path] = typer.Option(None, help="Folder for the figures (default: beside the "
-                                                              "results file).")):
+                                                              "results file)."),
+             svg: bool = typer.Option(False, "--svg", help="Write an SVG beside each PNG.")):
     """Figs. 10-12 (one figure per fault, NCR bounds dashed), a sweep's metrics, or a simulation's trajectory.
 
     The files are named after the results file, so two results files never overwrite each other's figures.
     """
     from doa.cli.plot import plot_file
 
-    for pth in plot_file(results, out_dir):
+    for pth in plot_file(results, out_dir, svg=svg):
         typer.echo(f"wrote {pth}")
 
 

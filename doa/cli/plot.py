@@ -20,12 +20,16 @@ class EstimateOutputs:
     notes: list[str] = field(default_factory=list)
 
 
-def estimate_outputs(df: pd.DataFrame, figures: Path | None, wall_s: float) -> EstimateOutputs:
-    """Summarise an estimate; draw its figures into ``figures`` (None: none), named after its file."""
+def estimate_outputs(df: pd.DataFrame, figures: Path | None, wall_s: float, svg: bool = False,
+                     projection: pd.DataFrame | None = None) -> EstimateOutputs:
+    """Summarise an estimate; draw its figures into ``figures`` (None: none), named after its file.
+
+    ``svg``: an SVG beside each PNG; ``projection``: the support-search table (summary and figures).
+    """
     from doa.figures.domain import figure_stem, write_figures
     from doa.results.metrics import brief, summarize, summary_records
 
-    table = brief(summarize(df))
+    table = brief(summarize(df, projection=projection))
     notes = lower_bound_notes(df) + belief_notes(df)
     if df.attrs.get("replaced"):
         notes.append(f"{df.attrs['path']} held results of another configuration ({df.attrs['replaced']}); "
@@ -36,14 +40,30 @@ def estimate_outputs(df: pd.DataFrame, figures: Path | None, wall_s: float) -> E
                      "(the figures of Figs. 10-12 need two)")
         figures = None
     if figures is not None:  # named after the results file: estimates sharing a folder keep their figures
-        written = [p for p in write_figures(df, figures, stem=figure_stem(df.attrs["path"]))
-                   if p.suffix == ".png"]
+        written = [p for p in write_figures(df, figures, stem=figure_stem(df.attrs["path"]), svg=svg,
+                                            projection=projection) if p.suffix in (".png", ".svg")]
     record = {"path": df.attrs["path"], "rows": len(df), "computed": df.attrs.get("computed", 0),
               "wall_s": round(wall_s, 3), "config_hash": df.attrs["config_hash"],
               "figures": [str(p) for p in written], "summary": summary_records(table)}
     lines = [f"wrote {df.attrs['path']} ({len(df)} rows, {df.attrs.get('computed', 0)} rays computed, "
              f"{wall_s:.1f} s)"] + [f"wrote {p}" for p in written]
     return EstimateOutputs(table, record, lines, notes)
+
+
+def projection_for(cfg, df: pd.DataFrame, angles: int, say=None) -> pd.DataFrame | None:
+    """The support-search table of an estimate (computed, or reused from beside its file); None for 0."""
+    if not angles:
+        return None
+    import time
+
+    from doa.estimator.projection import project_estimate
+
+    t0 = time.perf_counter()
+    points = project_estimate(cfg, df, angles=angles)
+    if say is not None:
+        say(f"projection: {int((points.kind == 'member').sum())} ray searches ({int(points.n_sims.sum())} "
+            f"runs) along {angles} output directions, {time.perf_counter() - t0:.1f} s")
+    return points
 
 
 def lower_bound_notes(df: pd.DataFrame) -> list[str]:
@@ -81,13 +101,14 @@ def belief_notes(df: pd.DataFrame) -> list[str]:
     return [BELIEF_NOTE] if knows.any() and not knows.all() else []
 
 
-def plot_file(results: Path, out_dir: Path | None = None) -> list[Path]:
+def plot_file(results: Path, out_dir: Path | None = None, svg: bool = False) -> list[Path]:
     """Draw ``results`` and return the files written.
 
     An estimate: Figs. 10-12 style, one figure per fault; a sweep: its metrics against the swept parameters; a
     ``doa simulate`` file: its trajectory.  Files are named after the results file
     (``doa-<stem>-<fault>.png``, ``<stem>-vs-<param>.png``, ``<stem>.png``), so two results files never
-    overwrite each other's figures.
+    overwrite each other's figures.  PNG, and SVG beside it with ``svg``; an estimate's support-search table
+    (``<stem>.projection.parquet``, :mod:`doa.estimator.projection`) is drawn when it was written for it.
     """
     from doa.results.schema import read_results
     from doa.simulation.files import is_simulation_file
@@ -98,17 +119,19 @@ def plot_file(results: Path, out_dir: Path | None = None) -> list[Path]:
         from doa.simulation.figures import write_simulation_figures
         from doa.simulation.files import read_simulation
 
-        return list(write_simulation_figures(read_simulation(results), folder, stem=results.stem))
+        return list(write_simulation_figures(read_simulation(results), folder, stem=results.stem, svg=svg))
     df = read_results(results)
     if df.attrs.get("sweep_params"):
         from doa.sweep.figures import sweep_stem, write_sweep_figures
 
-        return list(write_sweep_figures(df, folder, stem=sweep_stem(results)))
+        return list(write_sweep_figures(df, folder, stem=sweep_stem(results), svg=svg))
     from doa.figures.domain import figure_stem, write_figures
+    from doa.results.support import read_projection
 
     if n_outputs(df) < 2:
         raise DoaError(f"{results}: the plant has one output; the output-plane figures need two")
-    return list(write_figures(df, folder, stem=figure_stem(results)))
+    return list(write_figures(df, folder, stem=figure_stem(results), svg=svg,
+                              projection=read_projection(results, df.attrs.get("config_hash"))))
 
 
 def n_outputs(df: pd.DataFrame) -> int:

@@ -19,6 +19,8 @@ A job file holds one top-level table naming its kind.  ``[estimate]`` keys mirro
     believed = "none"                         # optional: the fault the controllers are designed for
     detection_delay = 0                       # optional: samples of the none design first
     rates = false                             # optional: apply the rate limits (eq. 9)
+    projection = 16                           # optional: true 2-D projection, this many output directions
+    svg = false                               # optional: an SVG beside each PNG figure
 
 Paths in a job file (``out``, ``figures``, ``directions``, a ``plant`` ending in ``.toml``) are resolved
 relative to the job file and must stay under the job file's folder or the working directory: a job file
@@ -40,7 +42,27 @@ from doa.estimator.batch import CONTROLLER_CHOICES, EstimateConfig
 
 ESTIMATE_KEYS = {"plant", "faults", "controllers", "rays", "outputs", "directions", "tol", "seed",
                  "max_steps", "r_cap", "params", "jobs", "out", "figures", "backend", "scheduler",
-                 "believed", "detection_delay", "rates", "disturbances", "disturbance_scale", "true_plant"}
+                 "believed", "detection_delay", "rates", "disturbances", "disturbance_scale", "true_plant",
+                 "projection", "svg"}
+OUTPUT_KEYS = ("projection", "svg")  # what is computed or written besides the rows (not in the hash)
+
+
+def estimate_options(table: dict, p: Path, sweep: bool = False) -> dict:
+    """``{"projection": K, "svg": bool}`` of an ``[estimate]`` (or ``[sweep]``) table, checked.
+
+    ``projection``: output directions of the support search (:mod:`doa.estimator.projection`; 0: none);
+    refused in a sweep.  ``svg``: an SVG beside each PNG figure.
+    """
+    rd = FieldReader(p, JobError)
+    where = "sweep." if sweep else "estimate."
+    proj = rd.typed(table, "projection", where, int, "a number of output directions in 3..360", 0)
+    if proj and not 3 <= proj <= 360:
+        raise JobError(f"{p}: field '{where}projection': got {proj!r}, expected a number of output "
+                       "directions in 3..360 (0: none)")
+    if proj and sweep:
+        raise JobError(f"{p}: field 'sweep.projection': got {proj!r}, expected none (projections are "
+                       "computed for [estimate] jobs only)")
+    return {"projection": proj, "svg": rd.typed(table, "svg", where, bool, "true or false", False)}
 
 
 def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, str | None]:
@@ -53,6 +75,7 @@ def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, 
     """
     rd = FieldReader(p, JobError)
     rd.known(table, ESTIMATE_KEYS, "[estimate]")
+    estimate_options(table, p)
     rd.get(table, "plant", "estimate.")  # required
 
     def field(key, kind, what, default):

@@ -42,6 +42,14 @@ STEP0 = 0.5  # first rotation of the compass search, radians
 STEP_MIN = 1 / 64  # ... halved down to this
 
 
+def check_angles(angles, where: str = "projection") -> None:
+    """Refuse a number of output directions outside 3..360 (one-line error)."""
+    from doa.core.errors import JobError
+
+    if not isinstance(angles, int) or isinstance(angles, bool) or not 3 <= angles <= 360:
+        raise JobError(f"{where}: got {angles!r}, expected a number of output directions in 3..360")
+
+
 def default_evals(n: int) -> int:
     """Searches per output direction of the compass search: ``4 n`` (two passes of its ``2(n-1)+1`` moves)."""
     return 4 * n
@@ -197,10 +205,7 @@ def project(est, rays: pd.DataFrame | None = None, angles: int = ANGLES, evals: 
     r_hi, r_ncr, status, decided_by, source, best, n_sims, d_0..d_{n-1}`` (``y_a``, ``y_b``: the plane's
     outputs, stored units).
     """
-    from doa.core.errors import JobError
-
-    if not isinstance(angles, int) or isinstance(angles, bool) or not 3 <= angles <= 360:
-        raise JobError(f"projection: got {angles!r}, expected a number of output directions in 3..360")
+    check_angles(angles)
     outputs = tuple(est.config.outputs)
     C2 = np.asarray(est.plant.C, float)[list(outputs)]
     evals = default_evals(est.plant.n) if evals is None else int(evals)
@@ -215,3 +220,23 @@ def project(est, rays: pd.DataFrame | None = None, angles: int = ANGLES, evals: 
     out = pd.DataFrame([r for p in parts for r in p])
     out.attrs.update(outputs=list(outputs), angles=angles, evals=evals)
     return out
+
+
+def project_estimate(config, df: pd.DataFrame, angles: int = ANGLES, evals: int | None = None) -> pd.DataFrame:
+    """The support-search table of the estimate ``df`` of ``config``, stored beside its results file.
+
+    Reused when the file beside it was written for the same configuration, angles and budget
+    (:func:`doa.results.support.read_projection`); otherwise computed (``config.jobs`` processes) and written.
+    """
+    from doa.estimator.config import resolve
+    from doa.results.support import read_projection, write_projection
+
+    path, digest = df.attrs["path"], df.attrs["config_hash"]
+    est = resolve(config)
+    evals = default_evals(est.plant.n) if evals is None else int(evals)
+    old = read_projection(path, digest)
+    if old is not None and old.attrs.get("angles") == angles and old.attrs.get("evals") == evals:
+        return old
+    points = project(est, df, angles=angles, evals=evals, jobs=est.jobs)
+    write_projection(points, path, digest)
+    return read_projection(path, digest)

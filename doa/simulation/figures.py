@@ -95,11 +95,11 @@ def plot_simulation(df: pd.DataFrame, title: str | None = None):
     return fig
 
 
-def write_simulation_figures(df: pd.DataFrame, out_dir: str | Path, stem: str) -> list[Path]:
-    """``<stem>.png`` and ``<stem>.svg`` of :func:`plot_simulation` in ``out_dir`` (atomic writes)."""
+def write_simulation_figures(df: pd.DataFrame, out_dir: str | Path, stem: str, svg: bool = False) -> list[Path]:
+    """``<stem>.png`` (and ``<stem>.svg`` with ``svg``) of :func:`plot_simulation` in ``out_dir`` (atomic)."""
     fig = plot_simulation(df)
     try:
         return [save_figure(fig, Path(out_dir) / f"{stem}.{ext}", dpi=130, bbox_inches="tight")
-                for ext in ("png", "svg")]
+                for ext in (("png", "svg") if svg else ("png",))]
     finally:
         pyplot().close(fig)

@@ -326,7 +326,10 @@ def sweep_job(table: dict, path: Path, jobs: int | None = None,
     summary = summarize(df, df.attrs.get("infeasible"))
     out = Path(df.attrs["path"])
     folder = Path(figures) if figures else out.parent
-    written = write_sweep_figures(df, folder, stem=sweep_stem(out), table=summary)
+    from doa.estimator.jobs import estimate_options
+
+    svg = estimate_options(table, path, sweep=True)["svg"]
+    written = write_sweep_figures(df, folder, stem=sweep_stem(out), table=summary, svg=svg)
     return SweepOutcome(df, summary, tuple(written), wall)
 
 
