@@ -111,7 +111,9 @@ def _frame(sub: pd.DataFrame, cols: list[str], extra: np.ndarray | None = None) 
 
 def _capped(ax, part: pd.DataFrame, pts, capped, ext, color, label) -> None:
     if capped.any():
-        capped_arrows(ax, pts[capped], part.r_lo.to_numpy(float)[capped], ext, color, label)
+        slot = getattr(ax, "_doa_capped", 0)  # controllers with capped rays drawn so far on these axes
+        capped_arrows(ax, pts[capped], part.r_lo.to_numpy(float)[capped], ext, color, label, slot)
+        ax._doa_capped = slot + 1
 
 
 def _draw_grid(ax, part: pd.DataFrame, cols, ncols, ext, color, label, areas, factor, proj=None) -> None:
@@ -123,8 +125,8 @@ def _draw_grid(ax, part: pd.DataFrame, cols, ncols, ext, color, label, areas, fa
     a = areas.get(part.controller.iloc[0]) if areas else None
     text = f" ({area_text(a['area'], bool(capped.any()), a['area_uncapped'], factor)})" if a is not None else ""
     ok = (part.status == "ok").to_numpy()
-    style = "-" if ok.any() else ":"  # no certified ray: the curve is no boundary
-    ax.plot(loop[:, 0], loop[:, 1], style, lw=1.2, color=color, label=f"{label} slice boundary{text}")
+    what = "slice boundary" if ok.any() else "slice through r_lo (no certified ray)"
+    ax.plot(loop[:, 0], loop[:, 1], "-" if ok.any() else ":", lw=1.2, color=color, label=f"{label} {what}{text}")
     ax.plot(pts[ok, 0], pts[ok, 1], "o", ms=2.5, color=color, ls="none")
     uncertified(ax, part, pts, color, label)
     ncr = part[ncols].to_numpy(float)

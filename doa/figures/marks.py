@@ -47,14 +47,20 @@ def uncertified(ax, part, pts: np.ndarray, color: str, label: str) -> None:
                 label=f"{label}: {int(sel.sum())} of {len(st)} rays {what}")
 
 
-def capped_arrows(ax, pts: np.ndarray, r_lo: np.ndarray, ext: np.ndarray, color: str, label: str) -> None:
-    """Arrows along each capped ray towards the frame's edge (inside the axes); the bound in the legend."""
+def capped_arrows(ax, pts: np.ndarray, r_lo: np.ndarray, ext: np.ndarray, color: str, label: str,
+                  slot: int = 0) -> None:
+    """Arrows along each capped ray towards the frame's edge (inside the axes); the bound in the legend.
+
+    ``slot``: the how-many-th controller with capped rays; its arrows sit further in, so that two
+    controllers capped on the same ray do not hide each other.
+    """
     drawn = 0
+    tip = 0.97 - 0.22 * (slot % 3)
     for p in pts:
         if not np.all(np.isfinite(p)) or not np.any(p):
             continue
         edge = p / np.max(np.abs(p / ext))  # the frame's edge along the ray
-        ax.annotate("", xy=edge * 0.97, xytext=edge * 0.78, annotation_clip=True,
+        ax.annotate("", xy=edge * tip, xytext=edge * (tip - 0.19), annotation_clip=True,
                     arrowprops={"arrowstyle": "-|>", "color": color, "lw": 1.6})
         drawn += 1
     if drawn:
@@ -70,7 +76,7 @@ def area_text(area: float, lower: bool, bounded: float, factor: float = 1.0) -> 
     out = f"area {'≥ ' if lower else ''}{area * factor:.3g}"
     if lower:
         ok = bounded is not None and np.isfinite(bounded) and bounded > 0
-        out += f", {bounded * factor:.3g} without capped rays" if ok else ", every bounded ray capped"
+        out += f", {bounded * factor:.3g} without capped rays" if ok else ", every ray capped"
     return out
 
 
@@ -79,8 +85,9 @@ def no_domain(ax, part, color: str, label: str, slot: int) -> bool:
     st = set(part.status)
     if len(st) != 1 or next(iter(st)) not in NO_DOMAIN:
         return False
-    ax.text(0.5, 0.55 - 0.1 * slot, f"{label}: {NO_DOMAIN[next(iter(st))]}", transform=ax.transAxes,
-            ha="center", va="center", color=color, fontsize=9, wrap=True)
+    ax.text(0.5, 0.94 - 0.07 * slot, f"{label}: {NO_DOMAIN[next(iter(st))]}", transform=ax.transAxes,
+            ha="center", va="top", color=color, fontsize=9,
+            bbox={"fc": "white", "ec": color, "alpha": 0.9, "pad": 3})
     ax.plot([], [], color=color, ls="none", marker="o", mfc="none",
             label=f"{label}: {len(part)} rays {next(iter(st))}")
     return True

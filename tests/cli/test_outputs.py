@@ -73,16 +73,18 @@ def test_plot_writes_beside_its_results_named_after_them_never_into_reports(tmp_
         assert res.exit_code == 0, res.output
     assert not (tmp_path / "reports").exists()
     for name in ("coarse", "fine"):
-        for suffix in ("stuck.png", "stuck.svg", "summary.md"):
+        for suffix in ("stuck.png", "summary.md"):
             assert (data / f"doa-{name}-{suffix}").stat().st_size > 0
+        assert not (data / f"doa-{name}-stuck.svg").exists()  # SVG only on request
     # each file keeps its own figures: the summaries count their own rays
     rays = {name: (data / f"doa-{name}-summary.md").read_text().splitlines()[2].split("|")[3].strip()
             for name in ("coarse", "fine")}
     assert rays == {"coarse": "4", "fine": "6"}
     assert (data / "doa-coarse-stuck.png").read_bytes() != (data / "doa-fine-stuck.png").read_bytes()
     assert len(read_results(data / "fine.parquet")) == 2 * 6
-    res = runner.invoke(app, ["plot", str(data / "fine.parquet"), "--out-dir", "elsewhere"])
+    res = runner.invoke(app, ["plot", str(data / "fine.parquet"), "--out-dir", "elsewhere", "--svg"])
     assert res.exit_code == 0 and (tmp_path / "elsewhere" / "doa-fine-stuck.png").is_file()
+    assert b"<svg" in (tmp_path / "elsewhere" / "doa-fine-stuck.svg").read_bytes()[:400]
 
 
 def test_summary_columns_are_the_documented_ones():

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from doa.core.errors import PlantError
-from doa.figures.domain import axis_label, display_unit, plot_doa, pyplot
+from doa.figures.domain import FIGSIZE, axis_label, display_unit, plot_doa, pyplot, write_figures
 from doa.plant.model import load_plant
 from doa.results.projection import homogeneity, hull_area, lq_equivalent_Rv, projection_areas, slice_areas
 
@@ -116,14 +116,92 @@ def test_doa_figure_frames_the_domain_and_draws_capped_rays_as_arrows(mimo):
     ax = fig.axes[0]
     assert ax.get_xlim()[1] < 3 and ax.get_ylim()[1] < 3  # framed on the bounded rays, not on r_cap
     arrows = [t for t in ax.texts if getattr(t, "arrow_patch", None) is not None]
-    labels = [t.get_text() for t in ax.texts]
-    assert any(t.startswith("r ≥ 1e+06") for t in labels) and len(arrows) >= 1
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert len(arrows) == 1 and any("1 capped rays, no divergence up to r ≥ 1e+06" in t for t in legend)
+    assert not [t for t in ax.texts if t.get_text().startswith("r ≥")]  # no labels on the axes to collide
     leg = ax.get_legend()
     fig.canvas.draw()
     box = leg.get_window_extent().transformed(ax.transAxes.inverted())
     assert box.x0 > 1.0  # the legend is outside the data
     assert ax.get_xlabel() == "y1" and ax.get_ylabel() == "y2"
     pyplot().close(fig)
+
+
+def _legend(fig):
+    return [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+
+
+def test_uncertified_rays_are_marked_and_counted(mimo):
+    r = np.linspace(0.8, 1.2, 8)
+    a = _est(r, r).assign(status="undecided")
+    b = _est(r, r, controller="standard")
+    b.loc[b.ray == 2, "status"] = "orbit_heuristic"
+    b.loc[b.ray == 5, "status"] = "ok_simulated"
+    fig = plot_doa(pd.concat([a, b]), "none", plant=mimo)
+    legend = _legend(fig)
+    assert any("FCA-MPC: 8 of 8 rays undecided" in t for t in legend)
+    assert any("standard MPC: 1 of 8 rays orbit heuristic" in t for t in legend)
+    assert any("standard MPC: 1 of 8 rays simulated convergence only" in t for t in legend)
+    assert any(t.startswith("FCA-MPC slice through r_lo (no certified ray)") for t in legend)
+    assert any(t.startswith("standard MPC slice boundary") for t in legend)
+    pyplot().close(fig)
+
+
+def test_all_capped_arrows_stay_inside_the_axes_and_the_legend_has_no_nan(mimo):
+    r = np.full(8, 1e6)
+    df = pd.concat([_est(r, r, capped=set(range(8))), _est(r, r, capped=set(range(8)), controller="standard")])
+    df = df[df.fault == "none"]
+    areas = {row.controller: row._asdict() for row in slice_areas(df).itertuples(index=False)}
+    fig = plot_doa(df, "none", plant=mimo, areas=areas)
+    ax = fig.axes[0]
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    arrows = [t for t in ax.texts if getattr(t, "arrow_patch", None) is not None]
+    assert len(arrows) == 16
+    tips = {(round(a.xy[0], 3), round(a.xy[1], 3)) for a in arrows}
+    assert len(tips) == 16  # the two controllers' arrows do not sit on each other
+    for a in arrows:
+        for x, y in (a.xy, a.xyann):
+            assert x0 <= x <= x1 and y0 <= y <= y1
+    legend = _legend(fig)
+    assert not any("nan" in t for t in legend) and any("every ray capped" in t for t in legend)
+    pyplot().close(fig)
+
+
+def test_an_estimate_without_equilibrium_says_so(mimo):
+    df = _est(np.zeros(8), np.zeros(8)).assign(status="no_equilibrium")
+    fig = plot_doa(df, "none", plant=mimo)
+    texts = [t.get_text() for t in fig.axes[0].texts]
+    assert any("no equilibrium at the origin: the domain is empty" in t for t in texts)
+    assert not fig.axes[0].lines[0].get_xdata().size  # only the legend entry, no dot at the origin
+    pyplot().close(fig)
+
+
+def test_legend_areas_are_in_the_units_of_the_axes():
+    from types import SimpleNamespace
+
+    plant = SimpleNamespace(output_units=("rad/s", "rad/s"), output_names=("p", "q"))
+    r = np.ones(16)
+    df = _est(r, r)[lambda d: d.fault == "none"]
+    areas = {row.controller: row._asdict() for row in slice_areas(df).itertuples(index=False)}
+    fig = plot_doa(df, "none", plant=plant, areas=areas)
+    stored = areas["fca"]["area"]  # about pi in rad²/s²
+    shown = float(next(t for t in _legend(fig) if "slice boundary" in t).split("area ")[1].rstrip(")"))
+    assert shown == pytest.approx(stored * (180 / math.pi) ** 2, rel=1e-2)
+    assert fig.axes[0].get_xlabel() == "p [deg/s]"
+    pyplot().close(fig)
+
+
+def test_figures_have_a_fixed_layout_and_svg_only_on_request(mimo, tmp_path):
+    r = np.linspace(0.8, 1.2, 8)
+    df = _est(r, r)
+    df.attrs["path"] = str(tmp_path / "e.parquet")
+    names = {p.name for p in write_figures(df, tmp_path, plant=mimo)}
+    assert names == {"doa-e-none.png", "doa-e-tighter.png", "doa-e-summary.md"}
+    png = (tmp_path / "doa-e-none.png").read_bytes()
+    w, h = int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")
+    assert (w, h) == (round(FIGSIZE[0] * 130), round(FIGSIZE[1] * 130))  # the figure's size: no tight crop
+    names = {p.name for p in write_figures(df, tmp_path, plant=mimo, svg=True)}
+    assert "doa-e-none.svg" in names
 
 
 def test_scenario_figure_states_units_events_and_verdict(tmp_path):

@@ -139,13 +139,15 @@ def test_units_come_from_the_plant_when_declared():
 
 
 def test_plot_draws_a_simulate_file_beside_it(tmp_path, monkeypatch):
-    """`doa plot` on a simulate file writes <stem>.png/.svg beside it, labelled from the plant."""
+    """`doa plot` on a simulate file writes <stem>.png beside it (and .svg with --svg), labelled from the plant."""
     monkeypatch.chdir(tmp_path)
     out = _simulate_cli(tmp_path, "--plant", "thrusters3", "--fault", "stuck", "--steps", "30")
     res = runner.invoke(app, ["plot", str(out)])
     assert res.exit_code == 0, res.output
     png, svg = out.with_suffix(".png"), out.with_suffix(".svg")
-    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and svg.stat().st_size > 1000
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and not svg.exists()
+    res = runner.invoke(app, ["plot", str(out), "--svg"])
+    assert res.exit_code == 0 and svg.stat().st_size > 1000
     assert f"wrote {png}" in res.output
     assert not (tmp_path / "reports").exists()
     text = svg.read_text()
@@ -158,7 +160,7 @@ def test_simulate_writes_its_figure_by_default(tmp_path):
     out = tmp_path / "a" / "traj.parquet"
     res = runner.invoke(app, ["simulate", "--plant", "thrusters3", "--steps", "10", "--out", str(out)])
     assert res.exit_code == 0, res.output
-    assert (tmp_path / "a" / "traj.png").stat().st_size > 0 and (tmp_path / "a" / "traj.svg").is_file()
+    assert (tmp_path / "a" / "traj.png").stat().st_size > 0 and not (tmp_path / "a" / "traj.svg").exists()
 
 
 def test_plot_refuses_a_file_without_metadata(tmp_path):

@@ -196,7 +196,7 @@ def test_sweep_job_reports_through_its_callback_and_prints_nothing(tmp_path, sca
     # stuck actuator 3 at +0.5 with the others in [-0.2, 0.2] cannot hold the origin: infeasible, not run
     assert [ev["infeasible"] for _, ev in events] == [[], [], ["stuck"], ["stuck"]]
     assert sum(ev["computed"] for _, ev in events) == res.rows.attrs["computed"] == len(res.rows) == 2 * 2 * 2 + 2 * 2
-    assert {p.name for p in res.figures} == {"lim-vs-limit_scale.png", "lim-vs-limit_scale.svg", "lim-summary.md"}
+    assert {p.name for p in res.figures} == {"lim-vs-limit_scale.png", "lim-summary.md"}  # SVG on request
     assert all(p.parent == tmp_path / "out" for p in res.figures)  # beside the results file
     assert list(res.summary.columns[:3]) == ["limit_scale", "fault", "controller"]
 
