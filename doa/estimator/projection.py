@@ -222,16 +222,19 @@ def project(est, rays: pd.DataFrame | None = None, angles: int = ANGLES, evals: 
     return out
 
 
-def project_estimate(config, df: pd.DataFrame, angles: int = ANGLES, evals: int | None = None) -> pd.DataFrame:
+def project_estimate(config, df: pd.DataFrame, angles: int = ANGLES, evals: int | None = None,
+                     path=None) -> pd.DataFrame:
     """The support-search table of the estimate ``df`` of ``config``, stored beside its results file.
 
     Reused when the file beside it was written for the same configuration, angles and budget
     (:func:`doa.results.support.read_projection`); otherwise computed (``config.jobs`` processes) and written.
+    ``path``: the results file (default: ``df.attrs["path"]``, else the configuration's output path).
     """
     from doa.estimator.config import resolve
     from doa.results.support import read_projection, write_projection
 
-    path, digest = df.attrs["path"], df.attrs["config_hash"]
+    path = path or df.attrs.get("path") or config.out_path()
+    digest = df.attrs["config_hash"]
     est = resolve(config)
     evals = default_evals(est.plant.n) if evals is None else int(evals)
     old = read_projection(path, digest)

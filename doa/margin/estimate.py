@@ -84,7 +84,7 @@ def x0_rows(job: MarginJob, scan: Scan, cond: Condition, out: Path) -> list[dict
                 rows.append({**row, "direction": "x0", "d": d0.tolist()})
                 continue
             row = row_template(scan, job.plant.name, cond.label, c, c, "largest")
-            rows.append({**row, "status": status[c][0], "note": status[c][1], "decided_by": "certified",
+            rows.append({**row, "status": status[c][0], "note": status[c][1], "decided_by": decided(status[c][0]),
                          "direction": "x0", "d": d0.tolist()})
             continue
         t0 = time.perf_counter()
@@ -93,7 +93,7 @@ def x0_rows(job: MarginJob, scan: Scan, cond: Condition, out: Path) -> list[dict
         probe = CertifiedProbe(job, scan, cond, c, plant)
         row = row_template(scan, job.plant.name, cond.label, c, c, "largest")
         row.update(threshold=lo, lo=lo, hi=hi, status=str(r.status), direction="x0", d=d0.tolist(),
-                   decided_by="certified")
+                   decided_by=decided(r.status))
         row.update(factor2(scan, probe, probe.holds, lo, hi, "ok" if r.status == "ok" else str(r.status)))
         row.update(n_evals=int(r.n_sims) + len(probe.cache),
                    n_undecided=sum(v not in ("converged", "diverged") for v in probe.cache.values()),
@@ -102,6 +102,12 @@ def x0_rows(job: MarginJob, scan: Scan, cond: Condition, out: Path) -> list[dict
     if ok and scan.rays:
         rows += _ray_rows(job, scan, cond, base, plant, runs / f"{stem}-{slug(scan.rays)}.parquet", norm)
     return rows
+
+
+def decided(status: str) -> str:
+    """``decided_by`` of a margin row from its estimate: ``certified`` only for an ``ok`` ray, else
+    ``uncertified (<status>)`` (a capped, heuristic, simulated or refused ray is no certified threshold)."""
+    return "certified" if str(status) == "ok" else f"uncertified ({status})"
 
 
 def _resolved(cfg: EstimateConfig, plant) -> ResolvedEstimate:
@@ -129,7 +135,7 @@ def _ray_rows(job: MarginJob, scan: Scan, cond: Condition, base: dict, plant, pa
         if np.isfinite(r.theta):
             label += f" θ={np.degrees(r.theta):.0f}°"
         row = row_template(scan, job.plant.name, cond.label, r.controller, r.controller, "largest")
-        row.update(threshold=lo, lo=lo, hi=hi, status=str(r.status), direction=label, decided_by="certified",
+        row.update(threshold=lo, lo=lo, hi=hi, status=str(r.status), direction=label, decided_by=decided(r.status),
                    fragile=bool(lo < 2 * p and hi > p / 2), n_evals=int(r.n_sims), wall_s=float(r.wall_s),
                    d=[float(getattr(r, f"d_{i}")) for i in range(n)])
         rows.append(row)

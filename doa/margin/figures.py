@@ -160,7 +160,7 @@ def plot_margin(part: pd.DataFrame, title: str | None = None, labels: dict | Non
             g = part[(part.condition == cond) & (part.method == m)]
             _draw_method(ax, g, ci - 0.35 + step * (mi + 0.5), m, colors[m], xlim, seen)
     p = float(part.point.iloc[0])
-    ax.axvline(p, color="black", ls="--", lw=1, label="paper's point", zorder=1)
+    ax.axvline(p, color="black", ls="--", lw=1, label="the report's point (its run)", zorder=1)
     if p != 0:
         ax.axvspan(*sorted((p / 2, 2 * p)), color="0.9", zorder=0, label="factor-2 band of the point")
     ax.plot([], [], color="0.3", lw=2, label="bracket [lo, hi]; black edge: fragile")

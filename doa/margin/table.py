@@ -6,7 +6,8 @@ column             type      meaning
 margin             string    the scan's name
 scalar             string    x0_scale, stuck_position, limit_scale, event_time, ref_period, ref_radius
 unit               string    unit of threshold, lo, hi and point (``× x0``, ``deg``, ``s``, ``m``, ...)
-decided_by         string    ``certified`` (the estimator's certificates), ``simulated`` (scenario
+decided_by         string    ``certified`` (the estimator's certificates, an ``ok`` ray), ``uncertified
+                             (<status>)`` (an estimate whose ray is not ``ok``), ``simulated`` (scenario
                              classification) or ``certified+simulated`` (the fallback decided some values)
 plant              string    plant name
 condition          string    the fixed condition (fault and parameters) or the scenario segments judged

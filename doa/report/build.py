@@ -98,14 +98,22 @@ def ensure_results(jobs: int = 2, on_event: Callable[[str, dict], None] | None =
     """
     from doa.core.jobfiles import find_job, read_job
     from doa.estimator.batch import estimate
-    from doa.estimator.jobs import estimate_config
+    from doa.estimator.jobs import estimate_config, estimate_options
+    from doa.estimator.projection import project_estimate
     from doa.margin.job import parse_margin_job, run_margins
+    from doa.results.schema import read_results
+    from doa.results.support import projection_path
     from doa.sweep.sweeps import run_sweep, sweep_from_table
 
     todo = _scenario_todo(jobs)
     for key, job in {"figs10-12": DOA_JOB, **FIG_JOBS}.items():
         cfg, _ = estimate_config(*read_job(find_job(job))[1:], jobs=jobs)
         todo.append((key, job, Path(cfg.out), lambda cfg=cfg: estimate(cfg)))
+        angles = estimate_options(*read_job(find_job(job))[1:])["projection"]
+        if angles:  # the true projection's support search, beside the results (computed when missing)
+            todo.append((f"{key}.support", f"{job} (projection)", projection_path(cfg.out),
+                         lambda cfg=cfg, angles=angles: project_estimate(cfg, read_results(cfg.out), angles,
+                                                                         path=cfg.out)))
     for job in (*SWEEP_JOBS, *KNOWLEDGE_JOBS.values()):
         sweep, _ = sweep_from_table(*read_job(find_job(job))[1:], jobs=jobs)
         todo.append((Path(job).stem, job, Path(sweep.base.out), lambda sweep=sweep: run_sweep(sweep)))
@@ -114,12 +122,21 @@ def ensure_results(jobs: int = 2, on_event: Callable[[str, dict], None] | None =
         todo.append((Path(job).stem, job, Path(mj.out), lambda mj=mj: run_margins(mj)))
     paths = {}
     for key, job, out, compute in todo:
-        if not out.is_file():
+        if not out.is_file() or (key.endswith(".support") and _stale(out)):
             if on_event:
                 on_event("job", {"job": job, "out": str(out)})
             compute()
         paths[key] = out
     return paths
+
+
+def _stale(support: Path) -> bool:
+    """Whether a support-search table was written for another run of its estimate (then recomputed)."""
+    from doa.results.schema import read_metadata
+    from doa.results.support import read_projection
+
+    results = support.with_name(support.name.replace(".projection.parquet", ".parquet"))
+    return read_projection(results, read_metadata(results).get("config_hash")) is None
 
 
 def _with_matched(base: Path, matched: Path | None) -> pd.DataFrame:
@@ -133,6 +150,25 @@ def _with_matched(base: Path, matched: Path | None) -> pd.DataFrame:
     lq = lq[lq.controller == "fca"].assign(controller="fca-lq")
     out = pd.concat([df, lq], ignore_index=True)
     out.attrs = df.attrs
+    return out
+
+
+def _support(paths: dict) -> pd.DataFrame | None:
+    """The support-search tables of the projection estimates (the matched one's rows as ``fca-lq``)."""
+    from doa.results.schema import read_metadata
+    from doa.results.support import read_projection
+
+    parts = []
+    for key, rename in (("projection", None), ("projection-matched", "fca-lq")):
+        if f"{key}.support" not in paths:
+            continue
+        t = read_projection(paths[key], read_metadata(paths[key]).get("config_hash"))
+        if t is not None:
+            parts.append(t[t.controller == "fca"].assign(controller=rename) if rename else t)
+    if not parts:
+        return None
+    out = pd.concat(parts, ignore_index=True)
+    out.attrs = parts[0].attrs
     return out
 
 
@@ -179,6 +215,7 @@ def gather(paths: dict, jobs: int = 2) -> tuple[Evidence, dict]:
         stuck5=tabs[3]["3"],
         slice=slice_,
         projection=proj,
+        support=_support(paths),
         sweeps=sweeps,
         volumes=volume_ratios(),
         regions=regions,

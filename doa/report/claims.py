@@ -60,7 +60,8 @@ class Evidence:
     ``ex1`` maps an x0 scale (0.5, 1, 2) to the Example 1 tables (``scenario_tables``: keys "1", "2", "3");
     ``ex2`` a reference period (s) to the Example 2 table (key "E2"); ``stuck5`` the Table 3 of the -5° run;
     ``margins`` the rows of every margin file; ``slice``/``projection`` the Figs. 10-12 estimates with the
-    matched-weight FCA-MPC as controller ``fca-lq``; ``sweeps`` the summaries of the horizon and stuck sweeps;
+    matched-weight FCA-MPC as controller ``fca-lq``; ``support`` the projection's support-search tables
+    (:mod:`doa.estimator.projection`; ``fca-lq`` likewise), None when not computed; ``sweeps`` the summaries of the horizon and stuck sweeps;
     ``volumes`` vol(P)/vol(AMS); ``regions`` the Fig. 9 polygons.
     """
 
@@ -70,6 +71,7 @@ class Evidence:
     stuck5: pd.DataFrame | None = None
     slice: pd.DataFrame | None = None
     projection: pd.DataFrame | None = None
+    support: pd.DataFrame | None = None
     sweeps: dict = field(default_factory=dict)
     volumes: pd.DataFrame | None = None
     regions: list = field(default_factory=list)

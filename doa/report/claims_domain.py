@@ -148,14 +148,24 @@ def _sweep_ratio(ev: Evidence, key: str, col: str, param: str) -> pd.DataFrame:
     return fca[[param, "fault", col]].astype({col: float})
 
 
-def _ratios(df: pd.DataFrame | None, hull: bool) -> dict:
-    """FCA / standard (and FCA R_v matched / standard) area per fault of a slice or projection estimate."""
+def _ratios(df: pd.DataFrame | None, hull: bool, support: pd.DataFrame | None = None) -> dict:
+    """FCA / standard (and FCA R_v matched / standard) area per fault of a slice or projection estimate.
+
+    A projection with its support-search table uses the true projection's inner areas (``projection_area``),
+    without it the hull of the sampled boundary points.
+    """
     if df is None or not len(df):
         return {}
     from doa.results.projection import projection_areas, slice_areas
 
-    tab = projection_areas(df) if hull else slice_areas(df)
-    col = "hull_area" if hull else "area_uncapped"
+    if hull and support is not None and len(support):
+        from doa.results.metrics import plane_outputs
+        from doa.results.support import projection_summary
+
+        tab, col = projection_summary(support, df, plane_outputs(df)), "projection_area"
+    else:
+        tab = projection_areas(df) if hull else slice_areas(df)
+        col = "hull_area" if hull else "area_uncapped"
     out = {}
     for fault, g in tab.groupby("fault", sort=False):
         a = g.set_index("controller")[col]
@@ -166,7 +176,9 @@ def _ratios(df: pd.DataFrame | None, hull: bool) -> dict:
 
 def domain_claims(ev: Evidence) -> list[Claim]:
     """§3.3, §4.3 and the abstract's domain statement."""
-    sl, pr = _ratios(ev.slice, False), _ratios(ev.projection, True)
+    sl, pr = _ratios(ev.slice, False), _ratios(ev.projection, True, getattr(ev, "support", None))
+    pname = "projection (support search, inner areas)" if getattr(ev, "support", None) is not None else \
+        "hull of sampled points"
     hor = _sweep_ratio(ev, "horizon-sweep", "area_fca_over_standard", "N")
     stk = _sweep_ratio(ev, "stuck-sweep", "fca_over_standard", "stuck_position")
     at_point = [v["fca"] > 1 for d in (sl, pr) for v in d.values() if "fca" in v]
@@ -201,17 +213,71 @@ def domain_claims(ev: Evidence) -> list[Claim]:
             verdict,
             "area FCA / standard — slice (rays capped for nobody): "
             + ", ".join(f"{f} {fmt(v['fca'], 3)}" for f, v in sl.items())
-            + "; projection (convex hulls): "
+            + f"; {pname}: "
             + ", ".join(f"{f} {fmt(v['fca'], 3)}" for f, v in pr.items()),
             margin,
             flips,
-            "P ⊆ AMS: FCA's null-controllable region lies inside standard MPC's (docs/theory.md §4)",
+            enlarged_where(hor, stk, verdict),
         )
     ]
     out.append(_several_systems(ev))
     out.append(_lower_dimension(ev))
     out.append(_faults_reduce(ev))
     return out
+
+
+def enlarged_where(hor: pd.DataFrame, stk: pd.DataFrame, verdict: str) -> str:
+    """The settings beyond the point where FCA-MPC's domain is the larger, from the sweeps' ratios.
+
+    ``hor``: the horizon sweep's slice-area ratios (``N``, ``fault``, ``area_fca_over_standard``); ``stk``:
+    the stuck sweep's volume ratios (``stuck_position``, ``fca_over_standard`` and, when present, its interval
+    ``fca_over_standard_lo``).  The sentence states the verdict at the point and every setting against it.
+    """
+    at = {"yes": "larger", "partly": "larger in part", "no": "not larger"}.get(verdict, verdict)
+    parts = []
+    if len(hor):
+        big = hor[hor.area_fca_over_standard.astype(float) > 1]
+        parts.append(f"slice area larger at {len(big)} of {len(hor)} horizon-sweep settings"
+                     + (f" (up to {fmt(big.area_fca_over_standard.max(), 3)})" if len(big) else ""))
+    if len(stk):
+        q = stk.fca_over_standard.astype(float)
+        big = stk[q > 1]
+        sure = int((stk.fca_over_standard_lo.astype(float) > 1).sum()) if "fca_over_standard_lo" in stk else 0
+        parts.append(f"volume larger at {len(big)} of {len(stk)} stuck positions"
+                     + (f" (up to {fmt(q.max(), 3)} at {fmt(stk.stuck_position[q.idxmax()], 3)}; "
+                        f"{sure} with the interval above 1)" if len(big) else ""))
+    if not parts:
+        return f"FCA's domain {at} at the point; no sweep measured"
+    return f"FCA's domain {at} at the point; " + "; ".join(parts)
+
+
+def lower_dimension_verdict(vol_ratios, ncr_shares, win_fracs) -> tuple[str, str, str]:
+    """``(verdict, measured, margin)`` of §3.3's reason from the numbers it cites.
+
+    ``vol_ratios``: vol(P)/vol(AMS) per plant and fault; ``ncr_shares``: per estimate, the share of rays where
+    FCA-MPC's NCR bound is at most standard MPC's; ``win_fracs``: per estimate or sweep, the share of rays
+    where FCA-MPC's radius is the larger.  The v-space restriction is the reason of an enlargement only if it
+    enlarged something: ``no`` when P ⊆ AMS held everywhere and FCA's NCR bound was nowhere larger (then it
+    can only shrink the null-controllable region; it bounds that region, not the domain, so FCA's domain can
+    still be larger on some rays, for another reason); ``partly`` when FCA's NCR bound is the larger on some
+    rays or a volume ratio exceeds 1 (the restriction enlarged a bound somewhere).
+    """
+    r = pd.Series(vol_ratios, dtype=float).dropna()
+    sh = [float(x) for x in ncr_shares]
+    wf = [float(x) for x in win_fracs if np.isfinite(x)]
+    shrinks = bool(len(r)) and bool((r <= 1 + 1e-9).all()) and bool(sh) and all(x >= 1 - 1e-12 for x in sh)
+    verdict = "no" if shrinks else ("partly" if len(r) or sh else "no")
+    measured = (f"vol(P)/vol(AMS) {fmt(r.min(), 3)} … {fmt(r.max(), 3)}; rays where FCA's NCR bound ≤ "
+                f"standard's: {', '.join(f'{100 * x:.0f} %' for x in sh) or '–'}")
+    wins = f"FCA's radius is nevertheless larger on up to {100 * max(wf):.3g} % of the rays" if wf and max(wf) > 0 \
+        else "FCA's radius is larger on no ray measured"
+    if shrinks:
+        margin = ("P ⊆ AMS on every plant and fault measured, and FCA's NCR bound nowhere above standard's: the "
+                  "v-space restriction shrinks the null-controllable region (it bounds that region, not the "
+                  f"domain); {wins}")
+    else:
+        margin = f"FCA's NCR bound or vol(P)/vol(AMS) exceeds standard's somewhere measured; {wins}"
+    return verdict, measured, margin
 
 
 def _several_systems(ev: Evidence) -> Claim:
@@ -249,25 +315,29 @@ def _lower_dimension(ev: Evidence) -> Claim:
     """§3.3's reason: a lower-dimensional problem cannot enlarge the domain beyond the attainable set's."""
     vol = ev.volumes
     ratios = vol.ratio.dropna() if vol is not None else pd.Series(dtype=float)
-    share = []
+    share, wins = [], []
     for df in (ev.slice, ev.projection):
         if df is None:
             continue
-        w = df[df.controller.isin(["fca", "standard"])].pivot_table(
-            index=["fault", "ray"], columns="controller", values="r_ncr"
-        )
+        both = df[df.controller.isin(["fca", "standard"])]
+        w = both.pivot_table(index=["fault", "ray"], columns="controller", values="r_ncr")
         w = w.replace(np.inf, np.nan).dropna()
         if len(w):
             share.append(float((w.fca <= w.standard * (1 + 1e-9)).mean()))
+        r = both.pivot_table(index=["fault", "ray"], columns="controller", values="r_lo").dropna()
+        if {"fca", "standard"} <= set(r.columns) and len(r):
+            wins.append(float((r.fca > r.standard * 1.001).mean()))
+    for tab in ev.sweeps.values():
+        if "frac_fca_gt_standard" in tab:
+            wins += list(tab.frac_fca_gt_standard.dropna().astype(float))
+    verdict, measured, margin = lower_dimension_verdict(ratios, share, wins)
     return Claim(
         "§3.3",
         "The enlargement is due to solving the problem in the lower-dimensional v space with the "
         "static relation v = Bu",
-        "no",
-        f"vol(P)/vol(AMS) {fmt(ratios.min(), 3)} … {fmt(ratios.max(), 3)}; rays where FCA's NCR bound "
-        f"≤ standard's: {', '.join(f'{100 * s:.0f} %' for s in share) or '–'}",
-        "every plant, fault, horizon and weight: P ⊆ AMS, so the feasible region can only shrink the "
-        "reachable set (docs/theory.md §4)",
+        verdict,
+        measured,
+        margin,
         False,
     )
 

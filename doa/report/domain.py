@@ -1,9 +1,10 @@
 """Report sections on domains of attraction: Figs. 10-12, the dense-scan validation, the sweeps, the closing.
 
 Data in, Markdown lines out (figures through the atomic writer).  Figs. 10-12 are drawn as the paper made
-them (state-space rays projected into the output plane, their convex hull as the outer envelope) beside the
-C⁺ slice, with the matched-weight FCA-MPC; the areas are given with and without capped rays; ``tighter`` is
-checked to be ``none`` scaled by 1/2 from the radii.
+them (state-space rays projected into the output plane, the hull of the sampled boundary points, and the
+true projection from its support search when computed) beside the C⁺ slice, with the matched-weight
+FCA-MPC; the areas are given with and without capped rays; ``tighter`` is checked to be ``none`` scaled by
+1/2 from the radii.  Figures are PNG (committed with the report), in a fixed layout.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ FIG_NO = {
 
 def _area_table(ev) -> pd.DataFrame:
     from doa.results.projection import projection_areas, slice_areas
+    from doa.results.support import projection_summary
 
     sa = slice_areas(ev.slice)
     rows = sa.rename(
@@ -46,14 +48,22 @@ def _area_table(ev) -> pd.DataFrame:
     if ev.projection is not None:
         pa = projection_areas(ev.projection).rename(
             columns={
-                "hull_area": "hull area (every ray)",
-                "hull_area_bounded": "hull area (no capped ray)",
+                "hull_area": "hull of sampled points (every ray)",
+                "hull_area_bounded": "hull of sampled points (no capped ray)",
                 "capped": "sphere capped",
             }
         )
         rows = rows.merge(
             pa.drop(columns=["rays", "hull_area_lower_bound"]), on=["fault", "controller"], how="left"
         )
+    if getattr(ev, "support", None) is not None:
+        from doa.results.metrics import plane_outputs
+
+        ps = projection_summary(ev.support, ev.projection, plane_outputs(ev.projection))
+        ps = ps[["fault", "controller", "projection_area", "projection_area_outer"]].rename(
+            columns={"projection_area": "projection (inner)", "projection_area_outer": "projection (NCR outer)"}
+        )
+        rows = rows.merge(ps, on=["fault", "controller"], how="left")
     return rows.drop(columns=["rays", "rays_uncapped"])
 
 
@@ -87,10 +97,13 @@ def example3_section(ev, figdir: Path, rel) -> list[str]:
         "(`jobs/figs10-12-projection.toml`): "
         f"{proj.ray.nunique() if proj is not None else 0} quasi-uniform rays over the whole {plant.n}-D "
         "state space "
-        "of mimo2x5, each boundary point r_lo d projected to y = C r_lo d; the outer envelope is the "
-        "**convex "
-        "hull** of the projected points (it needs no ordering of the rays, which sphere rays lack; it is an "
-        "inner estimate of the projection of a convex domain).  **Slice** (`jobs/figs10-12.toml`): 64 grid "
+        "of mimo2x5, each boundary point r_lo d projected to y = C r_lo d; the dotted curve is the **hull of "
+        "the sampled boundary points** (not the projection: a few outlying rays set it).  The **true "
+        "projection** (drawn solid, when the job's `projection` key is set) comes from a support-function "
+        "search: for each of the output directions w, the state-space ray maximising wᵀy of its certified "
+        "boundary point (docs/theory.md §9); its hull of certified member points is an inner estimate, the "
+        "NCR bound's exact projection an outer bound (unbounded for mimo2x5, whose NCR is a slab).  "
+        "**Slice** (`jobs/figs10-12.toml`): 64 grid "
         "rays "
         "x = C⁺ y, every delay state zero — the view of the earlier report.  **Matched weight** "
         "(`jobs/figs10-12-slice-matched.toml`, `jobs/figs10-12-projection-matched.toml`): FCA-MPC with the "
@@ -144,11 +157,9 @@ def example3_section(ev, figdir: Path, rel) -> list[str]:
     for fault in est.fault.unique():
         no, name = FIG_NO.get(fault, ("", fault))
         if proj is not None:
-            fig = plot_figs10_12(proj, est, fault, plant=plant, title=_verdict_title(fault, sa))
-            for ext in ("png", "svg"):
-                p = save_figure(
-                    fig, figdir / f"fig{no}-{fault}-projection-slice.{ext}", dpi=110, bbox_inches="tight"
-                )
+            fig = plot_figs10_12(proj, est, fault, plant=plant, title=_verdict_title(fault, sa),
+                                 support=getattr(ev, "support", None))
+            p = save_figure(fig, figdir / f"fig{no}-{fault}-projection-slice.png", dpi=110)  # PNG: committed
             pyplot().close(fig)
             L += [
                 f"**Fig. {no}** ({name}).  Paper: FCA-MPC's domain 'significantly larger' than standard "
@@ -159,9 +170,7 @@ def example3_section(ev, figdir: Path, rel) -> list[str]:
             ]
         else:
             fig = plot_doa(est, fault, plant=plant)
-            p = save_figure(
-                fig, figdir / f"doa-{est.plant.iloc[0]}-{fault}.png", dpi=110, bbox_inches="tight"
-            )
+            p = save_figure(fig, figdir / f"doa-{est.plant.iloc[0]}-{fault}.png", dpi=110)
             pyplot().close(fig)
             L += [f"**Fig. {no}** ({name}).", "", f"![Fig. {no}]({rel(p)})", ""]
     return L
@@ -172,6 +181,20 @@ def _scan_one(plant, fault: str, controller: str, D: np.ndarray, n_radii: int):
 
     scan = radial_scan(plant, fault, controller, D, n_radii=n_radii)
     return scan.drop(columns=["outcomes"]), ncr_check(plant, fault, controller, D)
+
+
+def non_interval_headline(scans: pd.DataFrame, plant: str) -> str:
+    """The validation's headline: the share of non-interval rays, its plant and the worst (fault, controller).
+
+    ``scans``: one row per scanned ray with ``fault``, ``controller`` and ``interval`` (bool).  The worst
+    group is named so that a small overall share does not hide a group where most rays are not intervals.
+    """
+    bad = ~scans.interval.astype(bool)
+    g = bad.groupby([scans.fault, scans.controller], sort=False).agg(["sum", "size"])
+    f, c = (g["sum"] / g["size"]).idxmax()
+    k, m = int(g.loc[(f, c), "sum"]), int(g.loc[(f, c), "size"])
+    return (f"**Non-interval rays on {plant}: {100 * float(bad.mean()):.3g} % of {len(scans)}** (the most: {k} "
+            f"of {m} under `{f}`, `{c}`; this scan covers {plant} only)")
 
 
 def validation_section(jobs: int = 2, spec: dict | None = None) -> list[str]:
@@ -200,7 +223,6 @@ def validation_section(jobs: int = 2, spec: dict | None = None) -> list[str]:
         .reset_index()
     )
     worst = summ.loc[summ.largest_gap_rel.idxmax()]
-    frac = float((~scans.interval).mean())
     L = [
         "## Validation of the estimator where an exact answer exists",
         "",
@@ -212,7 +234,7 @@ def validation_section(jobs: int = 2, spec: dict | None = None) -> list[str]:
         "lies below every non-converging one (the bisection's assumption); the bracket agrees when the "
         "bisection's [r_lo, r_hi] overlaps the scan's last converging and first failing radii.",
         "",
-        f"**Non-interval rays: {100 * frac:.3g} % of {len(scans)}**; widest gap inside a converging set: "
+        f"{non_interval_headline(scans, spec['plant'])}; widest gap inside a converging set: "
         f"{fmt(worst.largest_gap_rel, 3)} of the scanned range (fault `{worst.fault}`, "
         f"`{worst.controller}`, ray "
         f"{int(worst.worst_ray)}).",

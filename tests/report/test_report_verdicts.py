@@ -1,0 +1,55 @@
+"""Report wording computed from the numbers it cites: synthetic numbers that flip each verdict."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from doa.margin.estimate import decided
+from doa.report.claims_domain import enlarged_where, lower_dimension_verdict
+from doa.report.domain import non_interval_headline
+
+
+def test_the_v_space_reason_is_refuted_only_while_every_ncr_bound_shrinks():
+    verdict, measured, margin = lower_dimension_verdict([0.56, 1.0], [1.0, 1.0], [0.03, 0.8])
+    assert verdict == "no" and "0.56 … 1" in measured and "100 %, 100 %" in measured
+    assert "bounds that region, not the domain" in margin and "larger on up to 80 % of the rays" in margin
+    verdict, _, margin = lower_dimension_verdict([0.56, 1.0], [1.0, 0.97], [0.0])
+    assert verdict == "partly" and "exceeds standard's somewhere" in margin  # an NCR bound larger: not "no"
+    verdict, _, margin = lower_dimension_verdict([1.02], [1.0], [])
+    assert verdict == "partly" and "larger on no ray measured" in margin
+    assert lower_dimension_verdict([0.9], [1.0], [0.0])[2].endswith("FCA's radius is larger on no ray measured")
+
+
+def _stk(q, lo):
+    return pd.DataFrame({"stuck_position": [-0.5, 0.0, 0.5], "fault": "stuck", "fca_over_standard": q,
+                         "fca_over_standard_lo": lo})
+
+
+def test_where_fca_is_larger_is_listed_beside_a_no_at_the_point():
+    hor = pd.DataFrame({"N": [5, 10, 20], "fault": "stuck", "area_fca_over_standard": [0.6, 0.7, 0.8]})
+    text = enlarged_where(hor, _stk([0.3, 0.9, 4.65], [0.1, 0.5, 1.2]), "no")
+    assert text.startswith("FCA's domain not larger at the point")
+    assert "slice area larger at 0 of 3 horizon-sweep settings" in text
+    assert "volume larger at 1 of 3 stuck positions (up to 4.65 at 0.5; 1 with the interval above 1)" in text
+    text = enlarged_where(hor.assign(area_fca_over_standard=[1.1, 0.7, 0.8]), _stk([0.3, 0.9, 0.95],
+                                                                                   [0.1, 0.5, 0.6]), "yes")
+    assert "FCA's domain larger at the point" in text and "larger at 1 of 3 horizon-sweep settings (up to 1.1)" in text
+    assert "volume larger at 0 of 3 stuck positions" in text
+    assert enlarged_where(hor.iloc[:0], _stk([1, 1, 1], [1, 1, 1]).iloc[:0], "no").endswith("no sweep measured")
+
+
+def test_the_validation_headline_names_the_worst_group():
+    rows = [("none", "fca", True)] * 16 + [("stuck", "standard", i >= 9) for i in range(16)]
+    scans = pd.DataFrame(rows, columns=["fault", "controller", "interval"])
+    text = non_interval_headline(scans, "admire")
+    assert "on admire: 28.1 % of 32" in text and "9 of 16 under `stuck`, `standard`" in text
+    scans["interval"] = True
+    scans.loc[20, "interval"] = False
+    assert "1 of 16 under `stuck`, `standard`" in non_interval_headline(scans, "mimo2x5")
+
+
+def test_a_margin_row_is_certified_only_from_an_ok_ray():
+    assert decided("ok") == "certified"
+    for status in ("orbit_heuristic", "ok_simulated", "capped", "no_certificate"):
+        assert decided(status) == f"uncertified ({status})"
+    assert decided("undecided").startswith("uncertified")
