@@ -74,8 +74,10 @@ def _tangent(d: np.ndarray) -> np.ndarray:
 
 
 def support_search(loop, C2: np.ndarray, w: np.ndarray, starts: list, tol: float, r_cap: float,
-                   evals: int) -> list[dict]:
-    """Maximise ``wᵀC₂ r_lo(d) d`` over unit ``d``; return every search made (and the sampled start).
+                   evals: int) -> tuple[list[dict], bool]:
+    """Maximise ``wᵀC₂ r_lo(d) d`` over unit ``d``; return every search made (and the sampled start), and
+    whether the search settled: after its last improvement a whole pass of moves found no better point
+    (locally best at that step), or its step fell below :data:`STEP_MIN`.
 
     ``starts``: ``(d, r_lo or None, source, row)``; a known ``r_lo`` (a sampled ray, certified; ``row``: its
     status, decided_by, r_hi, r_ncr) costs no run.
@@ -106,14 +108,15 @@ def support_search(loop, C2: np.ndarray, w: np.ndarray, starts: list, tol: float
     spent = sum(r["res"] is not None for r in made)
     budget = spent + evals
     s = STEP0
+    stalled = False  # a whole pass at some step found no better point since the last improvement
     while s >= STEP_MIN and spent < budget and best is not None and np.isfinite(best["value"]):
         d = best["d"]
         g = c - (c @ d) * d
         moves = ([g / np.linalg.norm(g)] if np.linalg.norm(g) > 1e-12 else [])
         T = _tangent(d)
         moves += [sgn * T[:, k] for k in range(T.shape[1]) for sgn in (1.0, -1.0)]
-        improved = False
-        for t in moves:
+        improved = whole = False
+        for i, t in enumerate(moves):
             if spent >= budget:
                 break
             rec = run(_rotate(d, t, s), "search", guess=best["r_lo"] if best["r_lo"] > 0 else None)
@@ -121,11 +124,13 @@ def support_search(loop, C2: np.ndarray, w: np.ndarray, starts: list, tol: float
             if rec["value"] > best["value"] * (1 + 1e-9) + 1e-300:
                 best, improved = rec, True
                 break
+            whole = i == len(moves) - 1
+        stalled = (stalled or whole) and not improved
         if not improved:
             s /= 2
     if best is not None:
         best["best"] = True
-    return made
+    return made, bool(stalled or s < STEP_MIN)
 
 
 def _directions(k: int, scale: np.ndarray) -> np.ndarray:
@@ -173,7 +178,8 @@ def _pair_rows(est, fault: str, ctl: str, rays, C2, outputs, angles: int, evals:
         if "min_norm" in use or not starts:
             mn = np.linalg.pinv(C2) @ w
             starts.append((mn / np.linalg.norm(mn), None, "min_norm", None))
-        for rec in support_search(loop, C2, w, starts, cfg.tol, cfg.r_cap, evals):
+        made, converged = support_search(loop, C2, w, starts, cfg.tol, cfg.r_cap, evals)
+        for rec in made:
             res, d, src = rec["res"], rec["d"], rec.get("row") or {}
             y = C2 @ (rec["r_lo"] * d)
             row = {"fault": fault, "controller": ctl, "kind": "member", "angle": k,
@@ -182,14 +188,14 @@ def _pair_rows(est, fault: str, ctl: str, rays, C2, outputs, angles: int, evals:
                    "r_ncr": res.r_ncr if res else src["r_ncr"],
                    "status": res.status if res else src["status"],
                    "decided_by": res.decided_by if res else src["decided_by"],
-                   "source": rec["source"], "best": bool(rec.get("best", False)),
+                   "source": rec["source"], "best": bool(rec.get("best", False)), "converged": converged,
                    "n_sims": res.n_sims if res else 0}
             row.update({f"d_{i}": float(v) for i, v in enumerate(d)})
             rows.append(row)
     for v in (verts if verts is not None else []):
         rows.append({"fault": fault, "controller": ctl, "kind": "ncr_vertex", "angle": -1, "theta": np.nan,
                      "y_a": v[0], "y_b": v[1], "r_lo": np.nan, "r_hi": np.nan, "r_ncr": np.nan, "status": "",
-                     "decided_by": "", "source": "ncr", "best": False, "n_sims": 0})
+                     "decided_by": "", "source": "ncr", "best": False, "converged": True, "n_sims": 0})
     return rows
 
 
@@ -202,8 +208,9 @@ def project(est, rays: pd.DataFrame | None = None, angles: int = ANGLES, evals: 
     ``evals``: compass-search budget per direction (default :func:`default_evals`); ``jobs``: processes
     (one task per (fault, controller)); ``starts``: which of :data:`STARTS` seed each search (the tests
     switch the NCR maximiser off to test the compass search alone).  Columns: ``fault, controller, kind, angle, theta, y_a, y_b, r_lo,
-    r_hi, r_ncr, status, decided_by, source, best, n_sims, d_0..d_{n-1}`` (``y_a``, ``y_b``: the plane's
-    outputs, stored units).
+    r_hi, r_ncr, status, decided_by, source, best, converged, n_sims, d_0..d_{n-1}`` (``y_a``, ``y_b``: the
+    plane's outputs, stored units; ``converged``: the direction's search settled before its budget ran out,
+    :func:`support_search`).
     """
     check_angles(angles)
     outputs = tuple(est.config.outputs)

@@ -1,6 +1,6 @@
 """Figures of estimated domains in the output plane (the paper's Figs. 10-12).
 
-Modules: ``domain``.  The names below are loaded on first use (importing the package imports none of its
+Modules: ``domain``, ``marks``.  The names below are loaded on first use (importing the package imports none of its
 modules), so a worker pays only for what it asks.
 """
 
@@ -11,6 +11,7 @@ _EXPORTS = {
     "LABELS": "domain",
     "axis_label": "domain",
     "display_unit": "domain",
+    "figure_formats": "domain",
     "figure_stem": "domain",
     "plot_doa": "domain",
     "plot_figs10_12": "domain",

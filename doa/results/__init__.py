@@ -1,6 +1,6 @@
 """Results: the declared Parquet schema and its verified reader/writer, summaries, projections, tables.
 
-Modules: ``metrics``, ``projection``, ``schema``, ``tables``, ``verify``.  The names below are loaded on first
+Modules: ``metrics``, ``projection``, ``schema``, ``support``, ``tables``, ``verify``, ``volume``.  The names below are loaded on first
 use (importing the package imports none of its modules), so a worker pays only for what it asks.
 """
 
@@ -36,6 +36,9 @@ _EXPORTS = {
     "read_verified": "schema",
     "to_table": "schema",
     "write_atomic": "schema",
+    "polytope_projection": "support",
+    "projection_summary": "support",
+    "read_projection": "support",
     "markdown_table": "tables",
     "write_markdown": "tables",
 }

@@ -32,7 +32,7 @@ LP_TOL = 1e-9  # relative: an edge whose support exceeds its offset by less than
 OUTER_MARGIN = 1e-7  # the outer polygon is scaled by 1 + this about the origin: a bound despite LP rounding
 MAX_EDGES = 400  # LPs at most per projection (a polytope's projection has finitely many vertices)
 SUMMARY_COLUMNS = ["projection_area", "projection_area_outer", "projection_points", "projection_searches",
-                   "projection_sims"]
+                   "projection_sims", "projection_unconverged"]
 
 
 def lp_max(A_ub: np.ndarray, b_ub: np.ndarray, c: np.ndarray) -> np.ndarray | None:
@@ -156,7 +156,10 @@ def projection_summary(points: pd.DataFrame, rays: pd.DataFrame | None = None,
     search evaluated; kind ``ncr_vertex``: the NCR projection's vertices, none when it is unbounded).
     ``rays``: the estimate's rows, whose certified points (:func:`member`) join the hull.  Areas are in the
     units of the stored outputs.  ``projection_points`` counts the certified points of the hull's input,
-    ``projection_searches`` the ray searches of the support search and ``projection_sims`` their runs.
+    ``projection_searches`` the ray searches of the support search and ``projection_sims`` their runs;
+    ``projection_unconverged`` the output directions whose search ended on its budget, still improving (the
+    inner area is then further from the projection; a large count on a plant with an unbounded NCR suggests
+    the projection itself is very large or unbounded).
     """
     i, j = outputs
     rows = []
@@ -173,7 +176,9 @@ def projection_summary(points: pd.DataFrame, rays: pd.DataFrame | None = None,
         rows.append({"fault": fault, "controller": ctl, "projection_area": polygon_area(inner),
                      "projection_area_outer": polygon_area(verts) if len(verts) else np.inf,
                      "projection_points": int(len(inner)), "projection_searches": int(len(pts)),
-                     "projection_sims": int(pts.n_sims.sum())})
+                     "projection_sims": int(pts.n_sims.sum()),
+                     "projection_unconverged": int((~pts[pts.best].converged.astype(bool)).sum())
+                     if "converged" in pts and "best" in pts else 0})
     return pd.DataFrame(rows, columns=["fault", "controller", *SUMMARY_COLUMNS])
 
 

@@ -43,6 +43,7 @@ def test_projection_area_of_the_box_is_within_3_percent_and_the_outer_bound_hold
     ok = member(mem.decided_by, mem.r_lo)
     assert ok.all() and _inside_box(mem).all()  # every point a certified member, inside the true domain
     assert (pts.kind == "ncr_vertex").sum() == 4
+    assert s.projection_unconverged == 0  # from the NCR corner no move improves: every search settles
     assert s.projection_searches == len(mem) and s.projection_sims == mem.n_sims.sum() > 0
 
 
@@ -56,6 +57,8 @@ def test_the_compass_search_alone_finds_the_corners(box):
     assert start.projection_area < 0.97 * TRUTH  # the starts alone fall short: the search did the work
     per_angle = pts[pts.kind == "member"].groupby("angle").size()
     assert (per_angle <= 1 + 4 * 6).all()  # the budget: starts + 4 n searches per direction
+    short = projection_summary(project(resolve(cfg), None, angles=8, evals=3, starts=("min_norm",))).iloc[0]
+    assert short.projection_unconverged == 8 and short.projection_area < s.projection_area  # cut short: said
 
 
 def test_summarize_json_carries_the_projection(box, tmp_path):

@@ -74,6 +74,7 @@ def test_only_certified_points_make_the_inner_area():
     s = projection_summary(_points(m + far + ncr)).iloc[0]
     assert s.projection_area == pytest.approx(4.0) and s.projection_area_outer == pytest.approx(36.0)
     assert s.projection_points == 4 and s.projection_searches == 6 and s.projection_sims == 18
+    assert s.projection_unconverged == 0  # no "best"/"converged" columns: nothing to count
     s = projection_summary(_points(m)).iloc[0]
     assert s.projection_area_outer == np.inf  # no NCR vertex: the NCR's projection is unbounded
     lower = member(pd.Series(["terminal_set/cap", "simulated/ncr_bound", "terminal_set/band_test"]),
