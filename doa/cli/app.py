@@ -162,7 +162,7 @@ def _json_out(data) -> None:
 
 
 def _run_estimate(cfg, figures: Optional[Path], quiet: bool, as_json: bool = False, svg: bool = False,
-                  projection: int = 0):
+                  projection: int = 0, projection_evals: Optional[int] = None):
     from doa.estimator.batch import estimate
 
     cb, work, prog = _progress_runner(quiet)
@@ -174,8 +174,8 @@ def _run_estimate(cfg, figures: Optional[Path], quiet: bool, as_json: bool = Fal
             prog.stop()
     from doa.cli.plot import estimate_outputs, projection_for  # pandas, matplotlib: after the search
 
-    points = projection_for(cfg, df, projection, None if quiet else lambda t: typer.echo(t, err=True))
-
+    say = None if quiet else lambda t: typer.echo(t, err=True)
+    points = projection_for(cfg, df, projection, say, projection_evals)
     res = estimate_outputs(df, figures, time.perf_counter() - t0, svg=svg, projection=points)
     for note in res.notes:
         typer.echo(f"note: {note}", err=True)

@@ -50,7 +50,7 @@ def estimate_outputs(df: pd.DataFrame, figures: Path | None, wall_s: float, svg:
     return EstimateOutputs(table, record, lines, notes)
 
 
-def projection_for(cfg, df: pd.DataFrame, angles: int, say=None) -> pd.DataFrame | None:
+def projection_for(cfg, df: pd.DataFrame, angles: int, say=None, evals: int | None = None) -> pd.DataFrame | None:
     """The support-search table of an estimate (computed, or reused from beside its file); None for 0."""
     if not angles:
         return None
@@ -59,7 +59,7 @@ def projection_for(cfg, df: pd.DataFrame, angles: int, say=None) -> pd.DataFrame
     from doa.estimator.projection import project_estimate
 
     t0 = time.perf_counter()
-    points = project_estimate(cfg, df, angles=angles)
+    points = project_estimate(cfg, df, angles=angles, evals=evals)
     if say is not None:
         say(f"projection: {int((points.kind == 'member').sum())} ray searches ({int(points.n_sims.sum())} "
             f"runs) along {angles} output directions, {time.perf_counter() - t0:.1f} s")

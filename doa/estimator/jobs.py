@@ -20,6 +20,7 @@ A job file holds one top-level table naming its kind.  ``[estimate]`` keys mirro
     detection_delay = 0                       # optional: samples of the none design first
     rates = false                             # optional: apply the rate limits (eq. 9)
     projection = 16                           # optional: true 2-D projection, this many output directions
+    projection_evals = 24                     # optional: its search budget per direction (default 4 n)
     svg = false                               # optional: an SVG beside each PNG figure
 
 Paths in a job file (``out``, ``figures``, ``directions``, a ``plant`` ending in ``.toml``) are resolved
@@ -43,15 +44,16 @@ from doa.estimator.batch import CONTROLLER_CHOICES, EstimateConfig
 ESTIMATE_KEYS = {"plant", "faults", "controllers", "rays", "outputs", "directions", "tol", "seed",
                  "max_steps", "r_cap", "params", "jobs", "out", "figures", "backend", "scheduler",
                  "believed", "detection_delay", "rates", "disturbances", "disturbance_scale", "true_plant",
-                 "projection", "svg"}
-OUTPUT_KEYS = ("projection", "svg")  # what is computed or written besides the rows (not in the hash)
+                 "projection", "projection_evals", "svg"}
+OUTPUT_KEYS = ("projection", "projection_evals", "svg")  # computed or written besides the rows (not hashed)
 
 
 def estimate_options(table: dict, p: Path, sweep: bool = False) -> dict:
-    """``{"projection": K, "svg": bool}`` of an ``[estimate]`` (or ``[sweep]``) table, checked.
+    """``{"projection": K, "projection_evals": E, "svg": bool}`` of an ``[estimate]`` (or ``[sweep]``) table.
 
     ``projection``: output directions of the support search (:mod:`doa.estimator.projection`; 0: none);
-    refused in a sweep.  ``svg``: an SVG beside each PNG figure.
+    refused in a sweep; ``projection_evals``: its ray searches per direction (None: ``4 n``).  ``svg``: an
+    SVG beside each PNG figure.
     """
     rd = FieldReader(p, JobError)
     where = "sweep." if sweep else "estimate."
@@ -62,7 +64,12 @@ def estimate_options(table: dict, p: Path, sweep: bool = False) -> dict:
     if proj and sweep:
         raise JobError(f"{p}: field 'sweep.projection': got {proj!r}, expected none (projections are "
                        "computed for [estimate] jobs only)")
-    return {"projection": proj, "svg": rd.typed(table, "svg", where, bool, "true or false", False)}
+    evals = rd.typed(table, "projection_evals", where, int, "a positive number of searches", None)
+    if evals is not None and evals < 1:
+        raise JobError(f"{p}: field '{where}projection_evals': got {evals!r}, expected a positive number of "
+                       "searches")
+    return {"projection": proj, "projection_evals": evals,
+            "svg": rd.typed(table, "svg", where, bool, "true or false", False)}
 
 
 def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, str | None]:

@@ -23,6 +23,7 @@ journal's):
 from __future__ import annotations
 
 import math
+import textwrap
 from collections import ChainMap
 from pathlib import Path
 
@@ -234,7 +235,7 @@ def plot_doa(
     ax.set_ylabel(yl)
     ax.set_title(
         title or f"{sub.plant.iloc[0] if len(sub) else ''}: domain of attraction, fault '{fault}'",
-        fontsize=10,
+        fontsize=10 if title is None else 8.5,
     )
     ax.grid(True, alpha=0.3)
     if legend:
@@ -304,7 +305,7 @@ def plot_figs10_12(projection: pd.DataFrame, slice_: pd.DataFrame, fault: str, p
 
     plt = pyplot()
     fig = plt.figure(figsize=(15, 5.6))
-    axes = [fig.add_axes([0.05, 0.1, 0.29, 0.72]), fig.add_axes([0.39, 0.1, 0.29, 0.72])]
+    axes = [fig.add_axes([0.05, 0.1, 0.28, 0.70]), fig.add_axes([0.39, 0.1, 0.28, 0.70])]
     sub = projection[projection.fault == fault]
     pa = projection_areas(sub)
     sup = support[support.fault == fault] if support is not None else None
@@ -316,12 +317,13 @@ def plot_figs10_12(projection: pd.DataFrame, slice_: pd.DataFrame, fault: str, p
     else:
         what = f"hull of sampled points' area / standard MPC's: FCA-MPC {_ratio(pa, 'hull_area')}, " \
                f"matched R_v {_ratio(pa, 'hull_area', 'fca-lq')}"
-    ptitle = f"projection: {sub.ray.nunique()} rays in the {n_states}-D state space, y = C r_lo d\n{what}"
+    ptitle = f"projection: {sub.ray.nunique()} rays in the {n_states}-D state space, y = C r_lo d\n" + \
+        textwrap.fill(what, 62)
     sa = slice_areas(slice_[slice_.fault == fault])
     stitle = (
         f"slice: {slice_[slice_.fault == fault].ray.nunique()} grid rays x = C⁺ y (delay states zero)\n"
-        f"area without capped rays / standard MPC's: FCA-MPC {_ratio(sa, 'area_uncapped')}, "
-        f"matched R_v {_ratio(sa, 'area_uncapped', 'fca-lq')}"
+        + textwrap.fill(f"area without capped rays / standard MPC's: FCA-MPC {_ratio(sa, 'area_uncapped')}, "
+                        f"matched R_v {_ratio(sa, 'area_uncapped', 'fca-lq')}", 62)
     )
     plot_doa(projection, fault, ax=axes[0], title=ptitle, plant=plant, legend=False, projection=sup,
              areas={r.controller: r._asdict() for r in pa.itertuples(index=False)})

@@ -109,11 +109,11 @@ def ensure_results(jobs: int = 2, on_event: Callable[[str, dict], None] | None =
     for key, job in {"figs10-12": DOA_JOB, **FIG_JOBS}.items():
         cfg, _ = estimate_config(*read_job(find_job(job))[1:], jobs=jobs)
         todo.append((key, job, Path(cfg.out), lambda cfg=cfg: estimate(cfg)))
-        angles = estimate_options(*read_job(find_job(job))[1:])["projection"]
-        if angles:  # the true projection's support search, beside the results (computed when missing)
+        opts = estimate_options(*read_job(find_job(job))[1:])
+        if opts["projection"]:  # the true projection's support search, beside the results (when missing)
             todo.append((f"{key}.support", f"{job} (projection)", projection_path(cfg.out),
-                         lambda cfg=cfg, angles=angles: project_estimate(cfg, read_results(cfg.out), angles,
-                                                                         path=cfg.out)))
+                         lambda cfg=cfg, o=opts: project_estimate(cfg, read_results(cfg.out), o["projection"],
+                                                                  o["projection_evals"], path=cfg.out)))
     for job in (*SWEEP_JOBS, *KNOWLEDGE_JOBS.values()):
         sweep, _ = sweep_from_table(*read_job(find_job(job))[1:], jobs=jobs)
         todo.append((Path(job).stem, job, Path(sweep.base.out), lambda sweep=sweep: run_sweep(sweep)))

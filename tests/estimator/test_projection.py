@@ -73,3 +73,23 @@ def test_summarize_json_carries_the_projection(box, tmp_path):
     r = CliRunner().invoke(app, ["estimate", "--plant", BOX6, "--rays", "sphere:16", "--projection", "2",
                                  "--out", str(out)])
     assert r.exit_code == 2 and "--projection: got 2" in r.output
+
+
+def test_job_keys_projection_and_svg(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "box.toml").write_text(Path(BOX6).read_text())
+    job = ('[estimate]\nplant = "box.toml"\ncontrollers = ["fca"]\nrays = "sphere:16"\ntol = 1e-2\njobs = 1\n'
+           'out = "res/j.parquet"\nprojection = 4\nprojection_evals = 2\nsvg = true\n')
+    (tmp_path / "j.toml").write_text(job)
+    r = CliRunner().invoke(app, ["run", "j.toml", "--quiet"])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "res" / "doa-j-none.svg").is_file() and (tmp_path / "res" / "doa-j-none.png").is_file()
+    from doa.results.schema import read_results
+    from doa.results.support import read_projection
+
+    pts = read_projection(tmp_path / "res" / "j.parquet", read_results(tmp_path / "res" / "j.parquet").attrs["config_hash"])
+    assert pts.attrs["angles"] == 4 and pts.attrs["evals"] == 2
+    assert (pts[pts.kind == "member"].groupby("angle").size() <= 3 + 2).all()  # 3 starts + the budget
+    (tmp_path / "bad.toml").write_text(job.replace("projection_evals = 2", "projection_evals = 0"))
+    r = CliRunner().invoke(app, ["run", "bad.toml"])
+    assert r.exit_code == 2 and "projection_evals': got 0" in r.output

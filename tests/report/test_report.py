@@ -166,6 +166,7 @@ def test_report_end_to_end_on_short_runs(tmp_path, monkeypatch):
     for key, job in report.FIG_JOBS.items():
         t = (REPO / job).read_text().replace('rays = "grid:64"', 'rays = "grid:4"').replace('"../results/', '"results/')
         t = t.replace('rays = "sphere:64"', 'rays = "sphere:4"').replace("tol = 1e-3", "tol = 1e-2")
+        t = t.replace("projection = 8", "projection = 3").replace("projection_evals = 16", "projection_evals = 1")
         (tmp_path / f"{key}.toml").write_text(t)
         figs[key] = str(tmp_path / f"{key}.toml")
     monkeypatch.setattr(report, "FIG_JOBS", figs)
