@@ -171,6 +171,8 @@ def _ratios(df: pd.DataFrame | None, hull: bool, support: pd.DataFrame | None = 
         a = g.set_index("controller")[col]
         if "standard" in a:
             out[fault] = {c: float(a[c] / a["standard"]) for c in ("fca", "fca-lq") if c in a}
+            if "projection_unconverged" in g:  # an unsettled search's inner areas decide no verdict
+                out[fault]["unsettled"] = bool((g.projection_unconverged > 0).any())
     return out
 
 
@@ -181,7 +183,7 @@ def domain_claims(ev: Evidence) -> list[Claim]:
         "hull of sampled points"
     hor = _sweep_ratio(ev, "horizon-sweep", "area_fca_over_standard", "N")
     stk = _sweep_ratio(ev, "stuck-sweep", "fca_over_standard", "stuck_position")
-    at_point = [v["fca"] > 1 for d in (sl, pr) for v in d.values() if "fca" in v]
+    at_point = [v["fca"] > 1 for d in (sl, pr) for v in d.values() if "fca" in v and not v.get("unsettled")]
     verdict = "yes" if at_point and all(at_point) else ("partly" if any(at_point) else "no")
     near = hor[(hor.N >= 5) & (hor.N <= 20)]
     flips = bool(len(near)) and (near.area_fca_over_standard > 1).any() != (verdict != "no")
@@ -214,16 +216,23 @@ def domain_claims(ev: Evidence) -> list[Claim]:
             "area FCA / standard — slice (rays capped for nobody): "
             + ", ".join(f"{f} {fmt(v['fca'], 3)}" for f, v in sl.items())
             + f"; {pname}: "
-            + ", ".join(f"{f} {fmt(v['fca'], 3)}" for f, v in pr.items()),
+            + ", ".join(f"{f} {fmt(v['fca'], 3)}" + (" (search unsettled: no verdict)" if v.get("unsettled") else "")
+                        for f, v in pr.items()),
             margin,
             flips,
-            enlarged_where(hor, stk, verdict),
+            enlarged_where(hor, _with_interval(ev, stk), verdict),
         )
     ]
     out.append(_several_systems(ev))
     out.append(_lower_dimension(ev))
     out.append(_faults_reduce(ev))
     return out
+
+
+def _with_interval(ev: Evidence, stk: pd.DataFrame) -> pd.DataFrame:
+    """The stuck sweep's volume ratios with their lower 95 % bound when the summary has it."""
+    lo = _sweep_ratio(ev, "stuck-sweep", "fca_over_standard_lo", "stuck_position")
+    return stk.join(lo[["fca_over_standard_lo"]]) if len(lo) else stk
 
 
 def enlarged_where(hor: pd.DataFrame, stk: pd.DataFrame, verdict: str) -> str:
@@ -242,10 +251,11 @@ def enlarged_where(hor: pd.DataFrame, stk: pd.DataFrame, verdict: str) -> str:
     if len(stk):
         q = stk.fca_over_standard.astype(float)
         big = stk[q > 1]
-        sure = int((stk.fca_over_standard_lo.astype(float) > 1).sum()) if "fca_over_standard_lo" in stk else 0
+        sure = (f"; {int((stk.fca_over_standard_lo.astype(float) > 1).sum())} with the interval above 1"
+                if "fca_over_standard_lo" in stk else "")
         parts.append(f"volume larger at {len(big)} of {len(stk)} stuck positions"
-                     + (f" (up to {fmt(q.max(), 3)} at {fmt(stk.stuck_position[q.idxmax()], 3)}; "
-                        f"{sure} with the interval above 1)" if len(big) else ""))
+                     + (f" (up to {fmt(q.max(), 3)} at {fmt(stk.stuck_position[q.idxmax()], 3)}{sure})"
+                        if len(big) else ""))
     if not parts:
         return f"FCA's domain {at} at the point; no sweep measured"
     return f"FCA's domain {at} at the point; " + "; ".join(parts)

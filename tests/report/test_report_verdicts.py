@@ -53,3 +53,30 @@ def test_a_margin_row_is_certified_only_from_an_ok_ray():
     for status in ("orbit_heuristic", "ok_simulated", "capped", "no_certificate"):
         assert decided(status) == f"uncertified ({status})"
     assert decided("undecided").startswith("uncertified")
+
+
+def _support(settled: bool):
+    rows = []
+    for ctl, h in (("fca", 2.0), ("standard", 1.0)):
+        for k, (x, y) in enumerate(((h, h), (-h, h), (-h, -h), (h, -h))):
+            rows.append({"fault": "stuck", "controller": ctl, "kind": "member", "angle": k, "y_a": x, "y_b": y,
+                         "r_lo": 1.0, "decided_by": "terminal_set/ncr_bound", "n_sims": 1, "best": True,
+                         "converged": settled})
+    return pd.DataFrame(rows)
+
+
+def test_an_unsettled_projection_ratio_decides_no_verdict():
+    from doa.report.claims_domain import _ratios
+
+    rays = pd.DataFrame({"fault": ["stuck"] * 2, "controller": ["fca", "standard"], "ray": [0, 0],
+                         "decided_by": ["none/ncr_exit"] * 2, "r_lo": [0.0, 0.0], "status": ["undecided"] * 2,
+                         "y_0": [0.0, 0.0], "y_1": [0.0, 0.0], "theta": [float("nan")] * 2})
+    settled = _ratios(rays, True, _support(True))["stuck"]
+    assert settled["fca"] == 4.0 and not settled["unsettled"]  # inner areas 16 / 4
+    assert _ratios(rays, True, _support(False))["stuck"]["unsettled"]
+
+
+def test_no_interval_no_interval_words():
+    hor = pd.DataFrame({"N": [10], "fault": "stuck", "area_fca_over_standard": [0.6]})
+    stk = _stk([0.3, 0.9, 4.65], [0.1, 0.5, 1.2]).drop(columns="fca_over_standard_lo")
+    assert enlarged_where(hor, stk, "no").endswith("(up to 4.65 at 0.5)")
