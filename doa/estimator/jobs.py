@@ -45,7 +45,6 @@ ESTIMATE_KEYS = {"plant", "faults", "controllers", "rays", "outputs", "direction
                  "max_steps", "r_cap", "params", "jobs", "out", "figures", "backend", "scheduler",
                  "believed", "detection_delay", "rates", "disturbances", "disturbance_scale", "true_plant",
                  "projection", "projection_evals", "svg"}
-OUTPUT_KEYS = ("projection", "projection_evals", "svg")  # computed or written besides the rows (not hashed)
 
 
 def estimate_options(table: dict, p: Path, sweep: bool = False) -> dict:
@@ -53,7 +52,8 @@ def estimate_options(table: dict, p: Path, sweep: bool = False) -> dict:
 
     ``projection``: output directions of the support search (:mod:`doa.estimator.projection`; 0: none);
     refused in a sweep; ``projection_evals``: its ray searches per direction (None: ``4 n``).  ``svg``: an
-    SVG beside each PNG figure.
+    SVG beside each PNG figure.  None of them is in the configuration hash: they change what is computed or
+    written besides the rows, never a row.
     """
     rd = FieldReader(p, JobError)
     where = "sweep." if sweep else "estimate."
