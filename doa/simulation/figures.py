@@ -99,7 +99,7 @@ def write_simulation_figures(df: pd.DataFrame, out_dir: str | Path, stem: str, s
     """``<stem>.png`` (and ``<stem>.svg`` with ``svg``) of :func:`plot_simulation` in ``out_dir`` (atomic)."""
     fig = plot_simulation(df)
     try:
-        return [save_figure(fig, Path(out_dir) / f"{stem}.{ext}", dpi=130, bbox_inches="tight")
+        return [save_figure(fig, Path(out_dir) / f"{stem}.{ext}", dpi=130)  # laid out by tight_layout
                 for ext in (("png", "svg") if svg else ("png",))]
     finally:
         pyplot().close(fig)

@@ -134,7 +134,7 @@ def write_sweep_figures(df: pd.DataFrame, out_dir: str | Path, stem: str | None 
             continue
         fig = plot_sweep(table, param, title=f"{plant}: domain size against {param}")
         for ext in ("png", "svg") if svg else ("png",):
-            paths.append(save_figure(fig, out_dir / f"{stem}-vs-{param}.{ext}", dpi=120, bbox_inches="tight"))
+            paths.append(save_figure(fig, out_dir / f"{stem}-vs-{param}.{ext}", dpi=120))  # tight_layout: fixed
         plt.close(fig)
     paths.append(write_markdown(table, out_dir / f"{stem}-summary.md"))
     return paths
