@@ -70,6 +70,9 @@ def test_summarize_json_carries_the_projection(box, tmp_path):
     assert out.with_name("b.projection.parquet").is_file()
     r = CliRunner().invoke(app, ["summarize", str(out), "--json"])
     assert r.exit_code == 0 and '"projection_area"' in r.output and '"projection_area_outer"' in r.output
+    r = CliRunner().invoke(app, ["plot", str(out)])  # the table beside the file is drawn and summarised
+    assert r.exit_code == 0 and "projection_area" in (tmp_path / "doa-b-summary.md").read_text()
+    assert not (tmp_path / "doa-b-none.svg").exists()
     r = CliRunner().invoke(app, ["estimate", "--plant", BOX6, "--rays", "sphere:16", "--projection", "2",
                                  "--out", str(out)])
     assert r.exit_code == 2 and "--projection: got 2" in r.output
