@@ -40,6 +40,7 @@ from doa.results.support import lp_max, member, ncr_rows, polytope_projection
 ANGLES = 16  # output directions of a projection (default)
 STEP0 = 0.5  # first rotation of the compass search, radians
 STEP_MIN = 1 / 64  # ... halved down to this
+MIN_PARALLEL = 400  # ray searches below which no process pool is started (its start costs seconds)
 
 
 def check_angles(angles, where: str = "projection") -> None:
@@ -206,7 +207,7 @@ def project(est, rays: pd.DataFrame | None = None, angles: int = ANGLES, evals: 
     ``est``: a :class:`~doa.estimator.config.ResolvedEstimate` (its plant, faults, controllers, tolerance,
     closed-loop options and output plane); ``rays``: its results rows (sampled starts; optional);
     ``evals``: compass-search budget per direction (default :func:`default_evals`); ``jobs``: processes
-    (one task per (fault, controller)); ``starts``: which of :data:`STARTS` seed each search (the tests
+    (one task per (fault, controller), only from :data:`MIN_PARALLEL` searches on); ``starts``: which of :data:`STARTS` seed each search (the tests
     switch the NCR maximiser off to test the compass search alone).  Columns: ``fault, controller, kind, angle, theta, y_a, y_b, r_lo,
     r_hi, r_ncr, status, decided_by, source, best, converged, n_sims, d_0..d_{n-1}`` (``y_a``, ``y_b``: the
     plane's outputs, stored units; ``converged``: the direction's search settled before its budget ran out,
@@ -217,7 +218,7 @@ def project(est, rays: pd.DataFrame | None = None, angles: int = ANGLES, evals: 
     C2 = np.asarray(est.plant.C, float)[list(outputs)]
     evals = default_evals(est.plant.n) if evals is None else int(evals)
     pairs = [(f, c) for f in est.faults for c in est.controllers]
-    if jobs > 1 and len(pairs) > 1:
+    if jobs > 1 and len(pairs) > 1 and len(pairs) * angles * (evals + 2) >= MIN_PARALLEL:
         from joblib import Parallel, delayed
 
         parts = Parallel(n_jobs=min(jobs, len(pairs)))(

@@ -175,7 +175,8 @@ def projection_summary(points: pd.DataFrame, rays: pd.DataFrame | None = None,
         verts = part[part.kind == "ncr_vertex"][["y_a", "y_b"]].to_numpy(float)
         rows.append({"fault": fault, "controller": ctl, "projection_area": polygon_area(inner),
                      "projection_area_outer": polygon_area(verts) if len(verts) else np.inf,
-                     "projection_points": int(len(inner)), "projection_searches": int(len(pts)),
+                     "projection_points": int(len(inner)),
+                     "projection_searches": int((pts.source != "sampled").sum()) if "source" in pts else len(pts),
                      "projection_sims": int(pts.n_sims.sum()),
                      "projection_unconverged": int((~pts[pts.best].converged.astype(bool)).sum())
                      if "converged" in pts and "best" in pts else 0})

@@ -44,7 +44,8 @@ def test_projection_area_of_the_box_is_within_3_percent_and_the_outer_bound_hold
     assert ok.all() and _inside_box(mem).all()  # every point a certified member, inside the true domain
     assert (pts.kind == "ncr_vertex").sum() == 4
     assert s.projection_unconverged == 0  # from the NCR corner no move improves: every search settles
-    assert s.projection_searches == len(mem) and s.projection_sims == mem.n_sims.sum() > 0
+    assert s.projection_searches == (mem.source != "sampled").sum() == len(mem) - 8  # a sampled start: no run
+    assert s.projection_sims == mem.n_sims.sum() > 0
 
 
 def test_the_compass_search_alone_finds_the_corners(box):
