@@ -58,7 +58,7 @@ DEGREE_UNITS = {"rad": "deg", "rad/s": "deg/s", "rad/s^2": "deg/s²", "rad/s²":
 FRAME_MARGIN = 1.15  # the frame is this multiple of the largest bounded boundary point, per axis
 LEGEND = {"loc": "upper left", "bbox_to_anchor": (1.03, 1.0), "fontsize": 7, "frameon": False}
 FIGSIZE = (10.5, 5.0)  # a fixed layout: the axes on the left, the legend to their right (no tight bbox)
-AXES = (0.08, 0.11, 0.46, 0.79)
+AXES = (0.11, 0.11, 0.44, 0.79)
 
 
 def display_unit(unit: str | None) -> tuple[str, float]:
@@ -149,7 +149,7 @@ def _draw_cloud(ax, part: pd.DataFrame, cols, ncols, ext, color, label, areas, f
         ax.plot(hull[:, 0], hull[:, 1], ":", lw=1, color=color,
                 label=f"{label}: hull of sampled boundary points{text}")
     if proj is not None:
-        draw_projection(ax, proj["inner"], proj["outer"], color, label, proj["areas"])
+        draw_projection(ax, proj["inner"], proj["outer"], color, label, proj["areas"], proj["capped"])
     else:
         ncr = part[ncols].to_numpy(float)
         ncr = ncr[np.all(np.isfinite(ncr), axis=1)]
@@ -179,10 +179,13 @@ def _projections(projection: pd.DataFrame | None, df: pd.DataFrame, fault: str, 
         mem = p[p.kind == "member"]
         rays = df[(df.fault == fault) & (df.controller == r.controller)]
         keep = member(rays.decided_by, rays.r_lo) & (rays.status != "capped").to_numpy()
-        pts = np.vstack([mem[["y_a", "y_b"]].to_numpy(float)[member(mem.decided_by, mem.r_lo)],
-                         rays[cols].to_numpy(float)[keep]]) * [fx, fy]
+        ok = member(mem.decided_by, mem.r_lo)
+        own = mem[["y_a", "y_b"]].to_numpy(float)[ok] * [fx, fy]
+        pts = np.vstack([own, rays[cols].to_numpy(float)[keep] * [fx, fy]])
         outer = hull_vertices(p[p.kind == "ncr_vertex"][["y_a", "y_b"]].to_numpy(float) * [fx, fy])
-        out[r.controller] = {"inner": hull_vertices(pts), "outer": outer,
+        frame = own[(mem.status != "capped").to_numpy()[ok]]  # the frame holds no capped point (as for rays)
+        out[r.controller] = {"inner": hull_vertices(pts), "outer": outer, "capped": r.projection_capped,
+                             "frame": frame,
                              "areas": (r.projection_area * fx * fy, r.projection_area_outer * fx * fy)}
     return out
 
@@ -219,7 +222,7 @@ def plot_doa(
     for c, f in zip(cols + ncols, (fx, fy, fx, fy), strict=True):
         sub[c] = sub[c] * f
     proj = _projections(projection, df, fault, [f"y_{i}", f"y_{j}"], fx, fy)
-    inner = [p["inner"] for p in proj.values() if len(p["inner"])]
+    inner = [p["frame"] for p in proj.values() if len(p["frame"])]
     ext = _frame(sub, cols, np.vstack(inner) if inner else None)
     empty = 0
     for ctl, part in sub.groupby("controller", sort=False):
@@ -231,6 +234,7 @@ def plot_doa(
         draw(ax, part, cols, ncols, ext, color, label, areas, fx * fy, proj.get(ctl))
     ax.set_xlim(-ext[0], ext[0])
     ax.set_ylim(-ext[1], ext[1])
+    ax.ticklabel_format(axis="both", style="sci", scilimits=(-3, 4))  # long tick labels would collide
     ax.set_xlabel(xl)
     ax.set_ylabel(yl)
     ax.set_title(

@@ -93,17 +93,21 @@ def no_domain(ax, part, color: str, label: str, slot: int) -> bool:
     return True
 
 
-def projection(ax, inner: np.ndarray, outer: np.ndarray, color: str, label: str, areas: tuple) -> None:
+def projection(ax, inner: np.ndarray, outer: np.ndarray, color: str, label: str, areas: tuple,
+               capped: int = 0) -> None:
     """The projection's inner estimate (hull of certified points, solid, filled) and outer bound (dashed).
 
     ``inner``, ``outer``: closed polygons in display units (empty: not drawn); ``areas``: their areas in
-    display units (``inf`` for an unbounded outer bound).
+    display units (``inf`` for an unbounded outer bound); ``capped``: certified points at ``r_cap`` among the
+    inner ones (then the inner area is a lower bound of a projection that may be unbounded).
     """
     a_in, a_out = areas
     if len(inner):
         ax.fill(inner[:, 0], inner[:, 1], color=color, alpha=0.08, lw=0)
+        cap = f", {capped} capped" if capped else ""
         ax.plot(inner[:, 0], inner[:, 1], "-", lw=2, color=color,
-                label=f"{label} projection, hull of certified points (inner, area {a_in:.3g})")
+                label=f"{label} projection, certified points' hull (inner, area {'≥ ' if capped else ''}"
+                      f"{a_in:.3g}{cap})")
     if len(outer):
         ax.plot(outer[:, 0], outer[:, 1], "--", lw=1.2, color=color,
                 label=f"{label} NCR projection (outer bound, area {a_out:.3g})")

@@ -203,7 +203,7 @@ METRIC_COLUMNS = ["rays", "ok", "capped", "heuristic", "undecided", "other", "vo
                   "vol_over_ncr_lo",
                   "vol_over_ncr_hi", "n_inf_vol", "area", "area_lower_bound", "area_common", "area_over_ncr",
                   "projection_area", "projection_area_outer", "projection_points", "projection_searches",
-                  "projection_sims", "projection_unconverged",
+                  "projection_sims", "projection_unconverged", "projection_capped",
                   "mean_r_over_ncr", "min_r_over_ncr", "n_inf_ncr", "fca_over_standard",
                   "fca_over_standard_lo", "fca_over_standard_hi", "n_inf_pair", "area_fca_over_standard",
                   "frac_fca_gt_standard", "frac_lo", "frac_hi", "frac_certified", "n_sims", "n_steps", "note"]

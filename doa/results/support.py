@@ -32,7 +32,7 @@ LP_TOL = 1e-9  # relative: an edge whose support exceeds its offset by less than
 OUTER_MARGIN = 1e-7  # the outer polygon is scaled by 1 + this about the origin: a bound despite LP rounding
 MAX_EDGES = 400  # LPs at most per projection (a polytope's projection has finitely many vertices)
 SUMMARY_COLUMNS = ["projection_area", "projection_area_outer", "projection_points", "projection_searches",
-                   "projection_sims", "projection_unconverged"]
+                   "projection_sims", "projection_unconverged", "projection_capped"]
 
 
 def lp_max(A_ub: np.ndarray, b_ub: np.ndarray, c: np.ndarray) -> np.ndarray | None:
@@ -159,7 +159,9 @@ def projection_summary(points: pd.DataFrame, rays: pd.DataFrame | None = None,
     ``projection_searches`` the ray searches of the support search and ``projection_sims`` their runs;
     ``projection_unconverged`` the output directions whose search ended on its budget, still improving (the
     inner area is then further from the projection; a large count on a plant with an unbounded NCR suggests
-    the projection itself is very large or unbounded).
+    the projection itself is very large or unbounded); ``projection_capped`` the certified points of capped
+    searches (converged at ``r_cap``: the domain reaches at least that far along them, the projection may
+    be unbounded).
     """
     i, j = outputs
     rows = []
@@ -179,7 +181,8 @@ def projection_summary(points: pd.DataFrame, rays: pd.DataFrame | None = None,
                      "projection_searches": int((pts.source != "sampled").sum()) if "source" in pts else len(pts),
                      "projection_sims": int(pts.n_sims.sum()),
                      "projection_unconverged": int((~pts[pts.best].converged.astype(bool)).sum())
-                     if "converged" in pts and "best" in pts else 0})
+                     if "converged" in pts and "best" in pts else 0,
+                     "projection_capped": int((pts.status == "capped").to_numpy()[ok].sum()) if "status" in pts else 0})
     return pd.DataFrame(rows, columns=["fault", "controller", *SUMMARY_COLUMNS])
 
 

@@ -91,3 +91,14 @@ def test_the_table_beside_a_results_file_is_used_only_for_its_configuration(tmp_
     back = read_projection(res, "abc")
     assert back.attrs["angles"] == 8 and back.y_a.tolist() == [1.0]
     assert read_projection(res, "other") is None and read_projection(tmp_path / "x.parquet", "abc") is None
+
+
+def test_capped_certified_points_are_counted():
+    pts = _points([("none", "fca", "member", x, y, 1.0, "terminal_set/cap" if x > 5 else "terminal_set/ncr_bound", 3)
+                   for x, y in ((1, 1), (-1, 1), (-1, -1), (1e6, -1))])
+    pts["status"] = np.where(pts.y_a > 5, "capped", "ok")
+    s = projection_summary(pts).iloc[0]
+    assert s.projection_capped == 1 and s.projection_area > 1e5  # the capped point is a member: it counts
+    pts.loc[pts.status == "capped", "decided_by"] = "simulated/cap"  # not certified: neither area nor count
+    s = projection_summary(pts).iloc[0]
+    assert s.projection_capped == 0 and s.projection_area == pytest.approx(2.0)
