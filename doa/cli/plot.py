@@ -61,7 +61,8 @@ def projection_for(cfg, df: pd.DataFrame, angles: int, say=None, evals: int | No
     t0 = time.perf_counter()
     points = project_estimate(cfg, df, angles=angles, evals=evals)
     if say is not None:
-        say(f"projection: {int((points.kind == 'member').sum())} ray searches ({int(points.n_sims.sum())} "
+        made = (points.kind == "member") & (points.source != "sampled")
+        say(f"projection: {int(made.sum())} ray searches ({int(points.n_sims.sum())} "
             f"runs) along {angles} output directions, {time.perf_counter() - t0:.1f} s")
     return points
 
