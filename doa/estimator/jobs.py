@@ -25,6 +25,9 @@ A job file holds one top-level table naming its kind.  ``[estimate]`` keys mirro
     mismatch_A = 1.0                          # optional: the true plant's A scaled (doa.plant.mismatch)
     mismatch_B = 1.0                          # optional: the true plant's B scaled
     stuck_error = 0.0                         # optional: believed stuck position minus the true one
+    projection = 16                           # optional: true 2-D projection, this many output directions
+    projection_evals = 24                     # optional: its search budget per direction (default 4 n)
+    svg = false                               # optional: an SVG beside each PNG figure
 
 Paths in a job file (``out``, ``figures``, ``directions``, a ``plant`` ending in ``.toml``) are resolved
 relative to the job file and must stay under the job file's folder or the working directory: a job file
@@ -47,7 +50,33 @@ from doa.estimator.batch import CONTROLLER_CHOICES, EstimateConfig
 ESTIMATE_KEYS = {"plant", "faults", "controllers", "rays", "outputs", "directions", "tol", "seed",
                  "max_steps", "r_cap", "params", "jobs", "out", "figures", "backend", "scheduler",
                  "believed", "detection_delay", "rates", "disturbances", "disturbance_scale", "true_plant",
-                 "mismatch_A", "mismatch_B", "stuck_error"}
+                 "mismatch_A", "mismatch_B", "stuck_error",
+                 "projection", "projection_evals", "svg"}
+
+
+def estimate_options(table: dict, p: Path, sweep: bool = False) -> dict:
+    """``{"projection": K, "projection_evals": E, "svg": bool}`` of an ``[estimate]`` (or ``[sweep]``) table.
+
+    ``projection``: output directions of the support search (:mod:`doa.estimator.projection`; 0: none);
+    refused in a sweep; ``projection_evals``: its ray searches per direction (None: ``4 n``).  ``svg``: an
+    SVG beside each PNG figure.  None of them is in the configuration hash: they change what is computed or
+    written besides the rows, never a row.
+    """
+    rd = FieldReader(p, JobError)
+    where = "sweep." if sweep else "estimate."
+    proj = rd.typed(table, "projection", where, int, "a number of output directions in 3..360", 0)
+    if proj and not 3 <= proj <= 360:
+        raise JobError(f"{p}: field '{where}projection': got {proj!r}, expected a number of output "
+                       "directions in 3..360 (0: none)")
+    if proj and sweep:
+        raise JobError(f"{p}: field 'sweep.projection': got {proj!r}, expected none (projections are "
+                       "computed for [estimate] jobs only)")
+    evals = rd.typed(table, "projection_evals", where, int, "a positive number of searches", None)
+    if evals is not None and evals < 1:
+        raise JobError(f"{p}: field '{where}projection_evals': got {evals!r}, expected a positive number of "
+                       "searches")
+    return {"projection": proj, "projection_evals": evals,
+            "svg": rd.typed(table, "svg", where, bool, "true or false", False)}
 
 
 def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, str | None]:
@@ -60,6 +89,7 @@ def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, 
     """
     rd = FieldReader(p, JobError)
     rd.known(table, ESTIMATE_KEYS, "[estimate]")
+    estimate_options(table, p)
     rd.get(table, "plant", "estimate.")  # required
 
     def field(key, kind, what, default):

@@ -201,8 +201,7 @@ def test_sweep_job_reports_through_its_callback_and_prints_nothing(tmp_path, sca
     assert [ev["infeasible"] for _, ev in events] == [[], [], ["stuck"], ["stuck"]]
     computed = sum(ev["computed"] for _, ev in events)
     assert computed == res.rows.attrs["computed"] == len(res.rows) == 2 * 2 * 2 + 2 * 2
-    assert {p.name for p in res.figures} == {"lim-vs-limit_scale.png", "lim-vs-limit_scale.svg",
-                                             "lim-summary.md"}
+    assert {p.name for p in res.figures} == {"lim-vs-limit_scale.png", "lim-summary.md"}  # SVG on request
     assert all(p.parent == tmp_path / "out" for p in res.figures)  # beside the results file
     assert list(res.summary.columns[:3]) == ["limit_scale", "fault", "controller"]
 
