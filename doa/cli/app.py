@@ -199,8 +199,7 @@ def estimate_cmd(
                    "standard); repeatable (default: fca and standard)."),
     rays: str = typer.Option("grid:32", help="grid:K (output plane) or sphere:K (whole state space)."),
     outputs: Optional[str] = typer.Option(None, help="Two output indices i,j for grid rays (default 0,1)."),
-    directions: Optional[Path] = typer.Option(None, help="File (.npy/.csv) of state-space directions, one "
-                                              "per row."),
+    directions: Optional[Path] = typer.Option(None, help="State directions (.npy/.csv), one per row."),
     tol: float = typer.Option(1e-3, help="Relative bracket width: stop when r_hi - r_lo <= tol r_hi."),
     jobs: int = typer.Option(2, help="Worker processes at most (started only for more than ~2 s of rays)."),
     seed: int = typer.Option(0, help="Seed of every random choice (sphere rays)."),
@@ -211,18 +210,15 @@ def estimate_cmd(
     backend: str = typer.Option("loky", help="loky (local processes) or dask."),
     scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address for --backend dask."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress and no summary table."),
-    force: bool = typer.Option(False, "--force", help="Allow more than 100000 rays and replacing a file "
-                               "that is not a doa estimate results file."),
+    force: bool = typer.Option(False, "--force", help="Allow > 100000 rays; replace a non-results file."),
     as_json: bool = typer.Option(False, "--json", help="Print the outcome and summary as one JSON object."),
     believed_fault: Optional[str] = typer.Option(None, help="Fault the controllers are designed for "
-                                                 "(default: each --fault, instant exact knowledge)."),
+                                                 "(default: each --fault, known at once)."),
     detection_delay: int = typer.Option(0, help="Samples of the 'none' design before the believed one."),
     rates: bool = typer.Option(False, "--rates", help="Apply the faults' rate limits in the closed loop."),
-    disturbance: Optional[list[str]] = typer.Option(
-        None, help="Disturbance set of the plant; repeatable (the sets act together)."),
+    disturbance: Optional[list[str]] = typer.Option(None, help="Disturbance set of the plant; repeatable."),
     disturbance_scale: float = typer.Option(1.0, help="Scale of the --disturbance sets about the origin."),
-    true_plant: Optional[str] = typer.Option(
-        None, help="Plant the loop runs on; controllers designed on --plant."),
+    true_plant: Optional[str] = typer.Option(None, help="Plant the loop runs on (designed on --plant)."),
     projection: int = typer.Option(0, help="True 2-D projection: support search along K output directions."),
     svg: bool = typer.Option(False, "--svg", help="Write an SVG beside each PNG figure."),
 ):
@@ -246,7 +242,9 @@ def estimate_cmd(
         for text in skipped:
             typer.echo(f"note: {text}", err=True)
     if projection:  # a bad count is refused before the search
-        __import__("doa.estimator.projection").estimator.projection.check_angles(projection, "--projection")
+        from doa.estimator.projection import check_angles
+
+        check_angles(projection, "--projection")
     folder = Path(cfg.out).parent if cfg.out else Path("results")  # default results paths are in results/
     _run_estimate(cfg, folder if figure else None, quiet or as_json, as_json, svg=svg, projection=projection)
 
@@ -287,8 +285,7 @@ def run_cmd(job: Path = typer.Argument(..., help="Job file, or the name of a shi
             scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address (tcp://HOST:PORT)."),
             quiet: bool = typer.Option(False, "--quiet", help="No progress and no summary table."),
             force: bool = typer.Option(False, "--force", help="Allow more rays or sweep points than the "
-                                       "limits, and replacing a file that is not a doa results file of this "
-                                       "kind."),
+                                       "limits; replace a file that is not a doa results file of this kind."),
             figure: bool = typer.Option(True, "--figure/--no-figure", help="[estimate] jobs: write the "
                                         "projected figures (to the job's figures folder, else beside the "
                                         "Parquet).")):
