@@ -287,25 +287,43 @@ def _bisect(sim: _Runs, r_lo: float, r_hi: float, upper: str, tol: float,
     return status, r_lo, r_hi, upper, True
 
 
+GUESS_WIDTHS = (0.01, 0.04, 0.16, 0.64)  # relative distances from a guess tried when its own bracket misses
+
+
 def _probe(sim: _Runs, known: _Known, r_ncr: float, tol: float, r_guess: float | None) -> None:
     """Run the ends of the bracket a bisection ends on if the boundary is at ``r_guess`` (or at r_ncr).
 
     The bisection of ``[0, r_ncr]`` that never sees a divergence ends on ``[r_ncr (1 - 2^-k), r_ncr]``: one
     run there settles most rays.  A guess below that (the previous sweep point's radius) runs the two ends of
-    its final bracket; when both fit, no radius of the bisection needs a simulation.
+    its final bracket; when both fit, no radius of the bisection needs a simulation.  When one misses, the
+    boundary is looked for on that side at :data:`GUESS_WIDTHS` relative distances from the guess (each the
+    lower end of the final bracket there, a radius of the bisection), so a guess off by 1 % leaves a window
+    of about ``0.01 / tol`` final brackets for the bisection instead of the whole ray.
     """
     top, _ = path_end(0.0, r_ncr, tol, r_ncr)
+
+    def run(r: float) -> bool:
+        out = sim.probe(r) if r > 0 else CONVERGED
+        known.add(r, out)
+        return out == CONVERGED
+
     if r_guess is not None and math.isfinite(r_guess) and 0 < r_guess < top:
         a, c = path_end(0.0, r_ncr, tol, r_guess)
-        out = sim.probe(a) if a > 0 else CONVERGED
-        known.add(a, out)
-        if out != CONVERGED:
+        if not run(a):  # the boundary is below the guess's bracket
+            for w in GUESS_WIDTHS:
+                q = path_end(0.0, r_ncr, tol, r_guess * (1 - w))[0]
+                if q <= known.lo or run(q):
+                    return
             return
-        out = sim.probe(c)
-        known.add(c, out)
-        if out != CONVERGED:
+        if not run(c):
             return
-    if top > 0:
+        for w in GUESS_WIDTHS:  # the boundary is above the guess's bracket
+            q = path_end(0.0, r_ncr, tol, r_guess * (1 + w))[0]
+            if q >= top:
+                break
+            if q > known.lo and not run(q):
+                return
+    if top > 0 and top > known.lo:
         known.add(top, sim.probe(top))
 
 

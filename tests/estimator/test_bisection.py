@@ -19,6 +19,7 @@ from doa.estimator.bisection import (
     NOT_IN_DOMAIN,
     NOT_STAR,
     OK,
+    ORBIT_HEURISTIC,
     SOLVER_FAILED,
     STAR_CHECK,
     UNDECIDED,
@@ -80,6 +81,8 @@ def _plain(outcome, r_ncr, tol):
                 status = NOT_STAR if out in (DIVERGED, BOUNDED) else (UNDECIDED if out == UNDECIDED else
                                                                        SOLVER_FAILED)
                 break
+    if status == OK and upper == BOUNDED:
+        status = ORBIT_HEURISTIC  # r_hi from an orbit test: not certified (doa.core.outcomes.decided_by)
     return lo, hi, status, seen.get(UNDECIDED, math.nan), seen.get(BOUNDED, math.nan)
 
 
@@ -116,7 +119,7 @@ def test_interval_rays_end_on_the_plain_bisection(b, above):
     """An interval of converging radii: the plain bisection's bracket, status and seen radii, any guess."""
     tol, r_ncr = 1e-3, 7.3
     out = _interval(b, above)
-    for guess in (None, 0.5 * b, b, 1.01 * b, 3.0):
+    for guess in (None, 0.5 * b, 0.95 * b, 0.995 * b, b, 1.005 * b, 1.01 * b, 1.3 * b, 3.0):
         loop = _Loop(out, r_ncr)
         res = search_ray(loop, D, tol=tol, r_guess=guess)
         assert _fields(res) == pytest.approx(_plain(out, r_ncr, tol), nan_ok=True)
@@ -162,7 +165,7 @@ def test_rays_that_are_not_intervals_keep_a_certified_bracket():
         guess = rng.choice([None, rng.uniform(0, r_ncr)])
         res = search_ray(loop, D, tol=tol, r_guess=guess)
         assert _once(loop)
-        if res.status in (OK, NOT_STAR):  # the certified bracket: r_lo converged, r_hi did not (or is r_ncr)
+        if res.status in (OK, NOT_STAR, ORBIT_HEURISTIC):  # the certified bracket: r_lo converged, r_hi did not (or is r_ncr)
             assert out(res.r_lo) == CONVERGED and res.r_hi - res.r_lo <= tol * res.r_hi
             assert res.r_hi == r_ncr or out(res.r_hi) in NOT_IN_DOMAIN
             assert res.r_lo in loop.radii and (res.r_hi == r_ncr or res.r_hi in loop.radii)
