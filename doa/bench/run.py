@@ -30,6 +30,7 @@ from doa.bench.targets import (
     targets,
 )
 from doa.bench.walls import first_ray, wall_benchmarks
+from doa.bench.zoo import box6_vs_plain, format_zoo, qp_replay_rows, zoo
 from doa.controllers import controller_names, make_controller
 from doa.estimator.bisection import search_ray
 from doa.estimator.rays import make_rays
@@ -271,6 +272,9 @@ def run_bench(short: bool = False, memory_rays: int | None = None, walls: bool =
                                    else plain_vs_process())
     res["runs_per_ray"] = runs_per_ray(rays="sphere:8" if short else "sphere:128")
     res["sweep"] = (sweep_extrapolation((0.0,), 2, 64) if short else sweep_extrapolation())
+    res["zoo"] = zoo("sphere:2", plants=("mimo2x5", "box6", "planar_robot")) if short else zoo()
+    res["box6_vs_plain"] = box6_vs_plain(short)
+    res["qp_replay"] = qp_replay_rows(rays="sphere:2") if short else qp_replay_rows()
     res["targets"] = targets(res)
     res["machine"]["load_avg_end"] = [round(v, 2) for v in os.getloadavg()]
     res["bench_wall_s"] = round(time.perf_counter() - t0, 1)
@@ -315,6 +319,7 @@ def format_table(res: dict) -> str:
                          f"{j2.get('estimate_phase_s', '–')} | {r.get('phase_speedup_2_over_1', '–')} | "
                          f"{r.get('amdahl_bound_2', '–')} | {j2['peak_rss_mb']} | "
                          f"{j2.get('peak_pss_mb', '–')} |")
+    lines += format_zoo(res)
     return "\n".join(lines)
 
 

@@ -295,11 +295,38 @@ def targets(res: dict) -> list[dict]:
             rows.append({"what": "ADMIRE standard step vs the straightforward piqp step",
                          "now": f"{r['piqp_over_step']}×", "target": "≥ 10×",
                          "met": r["piqp_over_step"] >= 10})
+    rows += _zoo_targets(res)
     sw = res.get("sweep")
     if sw:
         what = f"stuck sweep at {sw['rays']} ({sw['runs']} runs, extrapolated, {sw['cores']} cores)"
         rows.append({"what": what, "now": f"{sw['extrapolated_s']} s", "target": "< 180 s",
                      "met": sw["extrapolated_s"] < 180})
+    return rows
+
+
+def _zoo_targets(res: dict) -> list[dict]:
+    """Target rows of the 6-mode plant against the plain loop, recorded QPs and the plant zoo."""
+    rows = []
+    for r in res.get("box6_vs_plain", []):
+        if "error" in r:
+            continue
+        rows.append({"what": f"decoupled 6-mode plant (box6 {r['fault']}), search vs plain piqp-per-step loop "
+                             f"({r['controller']})",
+                     "now": f"{r['ratio']}× ({r['plain_s_per_ray']} s / {r['ours_s_per_ray']} s per ray)",
+                     "target": "≥ 10×", "met": r["ratio"] >= 10})
+    for r in res.get("qp_replay", []):
+        rows.append({"what": f"in-search µs per QP on {r['qps']} recorded QPs ({r['plant']} {r['fault']} "
+                             f"{r['rays']}, {r['controller']}), vs DAQP hot-started alone",
+                     "now": (f"{r['cache_over_daqp']}× ({r['cache_fresh_us']} µs / {r['daqp_us']} µs; warm "
+                             f"second pass {r['cache_warm_us']} µs; piqp {r['piqp_us']} µs)"),
+                     "target": "≤ 0.5×", "met": r["cache_over_daqp"] <= 0.5})
+    us = {(r["plant"], r["controller"]): r["us_per_step"] for r in res.get("zoo", []) if "us_per_step" in r}
+    if us:
+        worst, best = max(us, key=us.get), min(us, key=us.get)
+        ratio = round(us[worst] / us[best], 1)
+        rows.append({"what": "plant zoo: µs per step inside an estimate, slowest plant over fastest",
+                     "now": f"{ratio}× ({' '.join(worst)} {us[worst]} µs / {' '.join(best)} {us[best]} µs)",
+                     "target": "< 10×", "met": ratio < 10})
     return rows
 
 

@@ -115,3 +115,23 @@ def test_runs_per_ray_counts_the_plain_bisection_exactly():
             loop = _Loop(lambda r, b=b: "converged" if r < b else "diverged", 8.0)
             lo, hi, *_ = _plain(lambda r, loop=loop: loop.run(np.array([r, 0.0]))[0], 8.0, tol)
             assert _plain_radii(8.0, tol, lo) + len(STAR_CHECK) == len(loop.radii)
+
+
+def test_zoo_and_the_issue_rows_are_in_the_targets():
+    """The plant zoo (one row per plant and controller), box6 against the plain loop, the recorded QPs."""
+    from doa.bench.targets import targets
+    from doa.bench.zoo import box6_vs_plain, format_zoo, qp_replay_rows, zoo
+
+    z = zoo("sphere:2", plants=("box6", "planar_robot"))
+    ok = [r for r in z if "us_per_step" in r]
+    assert {(r["plant"], r["controller"]) for r in ok} == {("box6", "fca"), ("box6", "standard")}
+    assert all(r["runs_per_ray"] >= 1 and sum(r["statuses"].values()) == 2 for r in ok)
+    assert any(r["plant"] == "planar_robot" and "error" in r for r in z)  # refused: B(x) not constant
+    res = {"zoo": z, "box6_vs_plain": box6_vs_plain(short=True), "qp_replay": qp_replay_rows(rays="sphere:2")}
+    assert all(r["cache_max_error"] < 1e-8 and r["qps"] > 0 for r in res["qp_replay"])
+    whats = [r["what"] for r in targets(res)]
+    assert sum(w.startswith("decoupled 6-mode plant") for w in whats) == 2
+    assert sum(w.startswith("in-search µs per QP") for w in whats) == 2
+    assert any(w.startswith("plant zoo") for w in whats)
+    text = "\n".join(format_zoo(res))
+    assert "| plant zoo |" in text and "| recorded QPs |" in text and "planar_robot" in text
