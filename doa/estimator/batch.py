@@ -63,7 +63,7 @@ def __getattr__(name: str):
 
 PART_ROWS = 64  # rows per part file (also flushed every PART_SECONDS)
 PART_SECONDS = env_number("DOA_FLUSH_SECONDS", 2.0)  # at most this long between part files
-# a local pool is started only when the rays left are estimated above POOL_MIN_S seconds on one core,
+# a local pool is started only when the rays left are estimated above POOL_MIN_S CPU seconds on one core,
 # measured over the first PROBE_S seconds of the search (DOA_POOL_MIN_S=0: start it at once)
 POOL_MIN_S = env_number("DOA_POOL_MIN_S", 2.0)  # a bad value: a one-line error naming the variable
 PROBE_S = 0.25
@@ -255,7 +255,7 @@ class _Here:
 
     A local pool pays for itself only when the work is large: each worker first imports numpy, scipy and
     the estimator (~0.7 s of CPU on the 2-core development machine, on cores this process also needs).  So
-    the search starts here; after :data:`PROBE_S` seconds the seconds per cost unit measured so far
+    the search starts here; after :data:`PROBE_S` seconds the CPU seconds per cost unit measured so far
     (:data:`~doa.estimator.config.RAY_COST`) estimate the work left, and only if it is above :data:`POOL_MIN_S` is the
     pool started, this process searching on until its workers are ready.  Otherwise every task is searched
     here (``exhausted`` is then true), as with one job.  The Dask backend: nothing here, everything to the pool.
@@ -274,12 +274,14 @@ class _Here:
                 yield task
             return
         if POOL_MIN_S > 0 and not pool_started():
-            t0, cost = time.perf_counter(), 0.0
+            t0, c0, cost = time.perf_counter(), time.process_time(), 0.0
             while (task := self._take()) is not None:
                 yield task
                 cost += est.cost(task.controller)
-                elapsed = time.perf_counter() - t0
-                if elapsed >= PROBE_S and (self.todo_cost - cost) * elapsed / cost > POOL_MIN_S:
+                if time.perf_counter() - t0 < PROBE_S:
+                    continue
+                # CPU seconds, not wall: on a busy machine the wall per ray grows, the work does not
+                if (self.todo_cost - cost) * (time.process_time() - c0) / cost > POOL_MIN_S:
                     break
             if self.exhausted:
                 return
