@@ -128,3 +128,15 @@ def test_offset_verdict_does_not_depend_on_the_state_units(mimo):
     assert 0 < rel[0] < OFFSET_TOL and rel[1] == pytest.approx(rel[0], rel=1e-6)
     assert x_eq[1] > 1e-6 and x_eq[1] == pytest.approx(1e4 * x_eq[0], rel=1e-6)
     assert radii[1] == pytest.approx(radii[0], rel=2e-3)
+
+
+def test_slow_mode_rays_do_not_depend_on_the_guess(slow_plant):
+    """A guess (a sweep's previous point) changes only the runs: the same band-test bracket and verdict."""
+    loop = ClosedLoop(slow_plant, "none", "standard", max_steps=200)
+    for d in (np.array([1.0, 1.0]) / np.sqrt(2), np.array([1.0, 0.0]), np.array([0.6, -0.8])):
+        res = search_ray(loop, d, tol=1e-2)
+        for g in (0.5 * res.r_lo, 0.97 * res.r_lo, res.r_lo, 1.05 * res.r_hi, 3.0 * res.r_hi):
+            again = search_ray(loop, d, tol=1e-2, r_guess=g)
+            assert (again.r_lo, again.r_hi, again.status, again.decided_by) == \
+                (res.r_lo, res.r_hi, res.status, res.decided_by)
+            check_sound(again, d)
