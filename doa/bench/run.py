@@ -30,7 +30,7 @@ from doa.bench.targets import (
     targets,
 )
 from doa.bench.walls import first_ray, wall_benchmarks
-from doa.bench.zoo import box6_vs_plain, format_zoo, qp_replay_rows, zoo
+from doa.bench.zoo import BOX6, format_zoo, qp_replay_rows, zoo
 from doa.controllers import controller_names, make_controller
 from doa.estimator.bisection import search_ray
 from doa.estimator.rays import make_rays
@@ -248,6 +248,20 @@ def plain_loop(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = "g
                     f"plain_s_extrapolated_{rays}": round(plain * len(D), 1),
                     f"ours_s_extrapolated_{rays}": round(ours * len(D), 2)})
     return out
+
+
+def box6_vs_plain(short: bool = False) -> list[dict]:
+    """Time the decoupled 6-mode plant: the plain loop (piqp every step) vs :func:`search_ray`, s per ray.
+
+    box6 has two identical actuators per mode: duplicate allocator rows, many independent saturation patterns.
+    """
+    if not BOX6.exists():
+        return [{"plant": "box6", "error": "tests/plants/box6.toml is in a source checkout only"}]
+    rows = (plain_loop(str(BOX6), "stuck", "sphere:16", n_rays=1, steps=200, tol=1e-2) if short
+            else plain_loop(str(BOX6), "stuck", "sphere:16", n_rays=2, steps=2000, tol=1e-3))
+    for r in rows:
+        r["plant"] = "box6"
+    return rows
 
 
 def run_bench(short: bool = False, memory_rays: int | None = None, walls: bool = True) -> dict:

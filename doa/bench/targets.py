@@ -310,8 +310,8 @@ def _zoo_targets(res: dict) -> list[dict]:
     for r in res.get("box6_vs_plain", []):
         if "error" in r:
             continue
-        rows.append({"what": f"decoupled 6-mode plant (box6 {r['fault']}), search vs plain piqp-per-step loop "
-                             f"({r['controller']})",
+        rows.append({"what": f"decoupled 6-mode plant (box6 {r['fault']}), search vs plain "
+                             f"piqp-per-step loop ({r['controller']})",
                      "now": f"{r['ratio']}× ({r['plain_s_per_ray']} s / {r['ours_s_per_ray']} s per ray)",
                      "target": "≥ 10×", "met": r["ratio"] >= 10})
     for r in res.get("qp_replay", []):

@@ -2,8 +2,6 @@
 
 * :func:`zoo` — one row per (plant, controller): µs per MPC step inside an estimate, closed-loop runs and
   steps per ray, the ray statuses and who answered the cache's misses, so that no plant is a surprise;
-* :func:`box6_vs_plain` — the decoupled 6-mode plant with two identical actuators per mode (duplicate
-  allocator rows, many independent saturation patterns) against the plain piqp-per-step loop;
 * :func:`qp_replay_rows` — the in-search QP (the active-set cache, misses by DAQP) against DAQP hot-started
   alone and piqp alone on the same recorded QPs (:mod:`doa.bench.qp_replay`).
 """
@@ -22,7 +20,7 @@ from doa.loop.closedloop import ClosedLoop
 from doa.plant.model import load_plant
 
 REPO = Path(__file__).resolve().parents[2]
-BOX6 = REPO / "tests" / "plants" / "box6.toml"  # six decoupled anti-stable modes, two identical actuators each
+BOX6 = REPO / "tests" / "plants" / "box6.toml"  # 6 decoupled anti-stable modes, 2 identical actuators each
 ZOO = ("mimo2x5", "admire", "thrusters3", "box6", "planar_robot")
 
 
@@ -74,22 +72,9 @@ def zoo(rays: str = "sphere:8", tol: float = 1e-3, plants=ZOO) -> list[dict]:
     return out
 
 
-def box6_vs_plain(short: bool = False) -> list[dict]:
-    """The decoupled 6-mode plant: the plain loop (piqp every step) against :func:`search_ray`, s per ray."""
-    from doa.bench.run import plain_loop
-
-    if not BOX6.exists():
-        return [{"plant": "box6", "error": "tests/plants/box6.toml is in a source checkout only"}]
-    rows = (plain_loop(str(BOX6), "stuck", "sphere:16", n_rays=1, steps=200, tol=1e-2) if short
-            else plain_loop(str(BOX6), "stuck", "sphere:16", n_rays=2, steps=2000, tol=1e-3))
-    for r in rows:
-        r["plant"] = "box6"
-    return rows
-
-
 def qp_replay_rows(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = "sphere:16",
                    tol: float = 1e-4) -> list[dict]:
-    """Per controller: mean µs per recorded QP of the in-search cache (fresh, misses by DAQP), DAQP alone, piqp.
+    """Per controller: µs per recorded QP of the in-search cache (misses by DAQP), DAQP alone and piqp.
 
     ``cache_over_daqp``: the cache's µs per QP over DAQP's (hot-started from its previous solve, alone).
     """
@@ -116,25 +101,26 @@ def format_zoo(res: dict) -> list[str]:
     """Markdown lines of the zoo, the 6-mode plant against the plain loop and the recorded QPs."""
     lines = []
     if res.get("zoo"):
-        lines += ["", "| plant zoo | fault | controller | µs/step | runs/ray | steps/ray | s/ray | statuses | "
-                  "misses solved by |", "|---|---|---|---|---|---|---|---|---|"]
+        lines += ["", "| plant zoo | fault | controller | µs/step | runs/ray | steps/ray | s/ray | "
+                  "statuses | misses solved by |", "|---|---|---|---|---|---|---|---|---|"]
         for r in res["zoo"]:
             if "us_per_step" not in r:
-                lines.append(f"| {r['plant']} | {r.get('fault', '–')} | {r.get('controller', '–')} | – | – | – "
-                             f"| – | {r['error']} | |")
+                lines.append(f"| {r['plant']} | {r.get('fault', '–')} | {r.get('controller', '–')} | "
+                             f"– | – | – | – | {r['error']} | |")
                 continue
             st = ", ".join(f"{k} {v}" for k, v in sorted(r["statuses"].items()))
             by = ", ".join(f"{k} {v}" for k, v in r["solved_by"].items())
-            lines.append(f"| {r['plant']} ({r['rays']}, tol {r['tol']:g}) | {r['fault']} | {r['controller']} | "
-                         f"{r['us_per_step']} | {r['runs_per_ray']} | {r['steps_per_ray']} | {r['s_per_ray']} | "
-                         f"{st} | {by} |")
+            lines.append(f"| {r['plant']} ({r['rays']}, tol {r['tol']:g}) | {r['fault']} | "
+                         f"{r['controller']} | {r['us_per_step']} | {r['runs_per_ray']} | "
+                         f"{r['steps_per_ray']} | {r['s_per_ray']} | {st} | {by} |")
     if res.get("qp_replay"):
         lines += ["", "| recorded QPs | controller | QPs | cache fresh µs | cache warm µs | DAQP alone µs | "
                   "piqp µs | max error cache / DAQP / piqp |", "|---|---|---|---|---|---|---|---|"]
         for r in res["qp_replay"]:
             lines.append(f"| {r['plant']} {r['fault']} {r['rays']} | {r['controller']} | {r['qps']} | "
                          f"{r['cache_fresh_us']} | {r['cache_warm_us']} | {r['daqp_us']} | {r['piqp_us']} | "
-                         f"{r['cache_max_error']:.1e} / {r['daqp_max_error']:.1e} / {r['piqp_max_error']:.1e} |")
+                         f"{r['cache_max_error']:.1e} / {r['daqp_max_error']:.1e} / "
+                         f"{r['piqp_max_error']:.1e} |")
     if res.get("box6_vs_plain"):
         lines += ["", "| 6-mode plant vs plain loop | controller | plain s/ray | ours s/ray | ratio |",
                   "|---|---|---|---|---|"]
@@ -143,5 +129,6 @@ def format_zoo(res: dict) -> list[str]:
                 lines.append(f"| box6 | – | {r['error']} | | |")
                 continue
             lines.append(f"| box6 {r['fault']} ({r['rays_timed']} rays, {r['steps_per_sim']} steps/sim) | "
-                         f"{r['controller']} | {r['plain_s_per_ray']} | {r['ours_s_per_ray']} | {r['ratio']}× |")
+                         f"{r['controller']} | {r['plain_s_per_ray']} | {r['ours_s_per_ray']} | "
+                         f"{r['ratio']}× |")
     return lines

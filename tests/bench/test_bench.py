@@ -119,8 +119,9 @@ def test_runs_per_ray_counts_the_plain_bisection_exactly():
 
 def test_zoo_and_the_issue_rows_are_in_the_targets():
     """The plant zoo (one row per plant and controller), box6 against the plain loop, the recorded QPs."""
+    from doa.bench.run import box6_vs_plain
     from doa.bench.targets import targets
-    from doa.bench.zoo import box6_vs_plain, format_zoo, qp_replay_rows, zoo
+    from doa.bench.zoo import format_zoo, qp_replay_rows, zoo
 
     z = zoo("sphere:2", plants=("box6", "planar_robot"))
     ok = [r for r in z if "us_per_step" in r]

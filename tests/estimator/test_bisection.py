@@ -237,8 +237,11 @@ def test_an_estimate_started_from_guesses_has_the_same_rows(tmp_path):
 
 
 def test_admire_rays_equal_the_plain_bisection_with_and_without_guesses():
-    """ADMIRE (stuck elevon; orbit tests and non-star rays occur): the plain bisection's brackets, statuses
-    and seen radii, and the same ``decided_by`` whatever the guess (on the ray's boundary or a few % off)."""
+    """ADMIRE (stuck elevon; orbit tests and non-star rays occur): the plain bisection's result.
+
+    Brackets, statuses and seen radii, and the same ``decided_by`` whatever the guess (on the ray's
+    boundary or a few % off).
+    """
     plant = load_plant("admire")
     D = make_rays("sphere:2", plant.C, 0).D
     for c in ("fca", "standard"):
@@ -247,7 +250,7 @@ def test_admire_rays_equal_the_plain_bisection_with_and_without_guesses():
             rn = loop.ncr.radius(d)
             assert math.isfinite(rn)
             res = search_ray(loop, d, tol=1e-2)
-            ref = _plain(lambda r, d=d: _classified(loop, r * d), rn, 1e-2)
+            ref = _plain(lambda r, d=d, loop=loop: _classified(loop, r * d), rn, 1e-2)
             assert _fields(res) == pytest.approx(ref, nan_ok=True)
             for g in (0.9 * res.r_lo, 0.99 * res.r_lo, res.r_hi, 1.03 * res.r_hi):
                 again = search_ray(loop, d, tol=1e-2, r_guess=g)
