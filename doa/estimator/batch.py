@@ -67,6 +67,7 @@ PART_SECONDS = env_number("DOA_FLUSH_SECONDS", 2.0)  # at most this long between
 # measured over the first PROBE_S seconds of the search (DOA_POOL_MIN_S=0: start it at once)
 POOL_MIN_S = env_number("DOA_POOL_MIN_S", 2.0)  # a bad value: a one-line error naming the variable
 PROBE_S = 0.25
+SHARE_MIN = 0.8  # ... and only while this process gets at least this share of a core (the machine has room)
 PASSES = 3  # searches of the missing rays (a part file found corrupt at the merge is searched again)
 
 prepare = resolve  # the former name
@@ -257,7 +258,9 @@ class _Here:
     the estimator (~0.7 s of CPU on the 2-core development machine, on cores this process also needs).  So
     the search starts here; after :data:`PROBE_S` seconds the CPU seconds per cost unit measured so far
     (:data:`~doa.estimator.config.RAY_COST`) estimate the work left, and only if it is above :data:`POOL_MIN_S` is the
-    pool started, this process searching on until its workers are ready.  Otherwise every task is searched
+    pool started, this process searching on until its workers are ready; and only while this process gets
+    :data:`SHARE_MIN` of a core (CPU over wall seconds so far): on a machine busy with other work the workers
+    would get no core of their own, only their start-up and cold caches.  Otherwise every task is searched
     here (``exhausted`` is then true), as with one job.  The Dask backend: nothing here, everything to the pool.
     """
 
@@ -278,10 +281,12 @@ class _Here:
             while (task := self._take()) is not None:
                 yield task
                 cost += est.cost(task.controller)
-                if time.perf_counter() - t0 < PROBE_S:
+                wall = time.perf_counter() - t0
+                if wall < PROBE_S:
                     continue
-                # CPU seconds, not wall: on a busy machine the wall per ray grows, the work does not
-                if (self.todo_cost - cost) * (time.process_time() - c0) / cost > POOL_MIN_S:
+                cpu = time.process_time() - c0  # the work in CPU seconds; and a busy machine (a low share of
+                # a core) gives workers no core of their own: they would only add start-up and cold caches
+                if cpu >= SHARE_MIN * wall and (self.todo_cost - cost) * cpu / cost > POOL_MIN_S:
                     break
             if self.exhausted:
                 return

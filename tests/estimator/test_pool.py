@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 
 import numpy as np
@@ -116,9 +117,23 @@ def test_the_probe_starts_the_pool_when_the_work_left_is_large(fresh_warm, tmp_p
     one = estimate(EstimateConfig(**CFG, jobs=1, out=str(tmp_path / "one.parquet")))
     monkeypatch.setattr(batch, "PROBE_S", 0.0)  # decide after the first ray ...
     monkeypatch.setattr(batch, "POOL_MIN_S", 1e-9)  # ... that the seven left are worth a pool
+    monkeypatch.setattr(batch, "SHARE_MIN", 0.0)  # ... however busy the machine running the tests
     two = estimate(EstimateConfig(**CFG, jobs=2, out=str(tmp_path / "two.parquet")))
     assert fresh_warm.get("thread") is not None and "error" not in fresh_warm
     assert _rows(one).equals(_rows(two))
+
+
+def test_a_busy_machine_starts_no_pool(fresh_warm, tmp_path, monkeypatch):
+    """Below SHARE_MIN of a core (here: any share) the work left, however large, is searched here."""
+    import doa.estimator.batch as batch
+
+    monkeypatch.setattr(batch, "PROBE_S", 0.0)
+    monkeypatch.setattr(batch, "POOL_MIN_S", 1e-9)  # the work left is always worth a pool ...
+    monkeypatch.setattr(batch, "SHARE_MIN", math.inf)  # ... but this process never gets enough of a core
+    seen = []
+    monkeypatch.setattr(batch, "ray_row", _recording(batch.ray_row, seen))
+    estimate(EstimateConfig(**CFG, jobs=2, out=str(tmp_path / "two.parquet")))
+    assert seen == [os.getpid()] * 8 and fresh_warm == {}
 
 
 def _recording(fn, seen):
