@@ -26,7 +26,8 @@ where the outcomes so far do not settle it.  If the converging radii along the r
 not (:class:`_Known`).  So the radius an all-converging bisection ends on, ``r_ncr (1 - 2^-k)``
 (:func:`path_end`), is run first: when it converges, it is the bisection's final ``r_lo`` and no other
 bisection radius needs a run (most rays of a stuck actuator end there).  A guess of the boundary (the same
-ray at the previous sweep point) runs the two ends of the bracket it would give.  Then the bisection runs
+ray at the previous sweep point) runs the two ends of the bracket it would give and, when one misses, radii
+of the bisection at widening distances on that side (:data:`GUESS_WIDTHS`).  Then the bisection runs
 only the radii not implied.  The final ``r_lo`` and ``r_hi`` are always simulated.  If either contradicts
 what was implied, or the star check fails, the ray is not an interval and the plain bisection is run
 (every radius simulated, the runs so far reused), so such a ray gets the plain bisection's result too.
@@ -34,6 +35,10 @@ The result differs from the plain bisection's only where a radius it would simul
 does not, contradicts the runs made here (a hole, or a solver failure, the search never visits); then the
 bracket is still certified (``r_lo`` converged, ``r_hi`` did not or is ``r_ncr``).  ``n_bisect`` counts the
 radii run to bracket the boundary (probe and guess runs included, the doubling and the star check not).
+
+The star check is run on every ray that would be ``ok``: its radii are below ``r_lo``, and a radius below
+one that converged is implied to converge only if the converging radii form an interval, which is what the
+check tests (docs/performance.md §0).  A star radius already run in the search is recalled, not rerun.
 """
 
 from __future__ import annotations
