@@ -27,7 +27,7 @@ OK, CAPPED, NOT_STAR = "ok", "capped", "not_star_shaped"
 NO_EQUILIBRIUM = "no_equilibrium"  # the origin is not a fixed point of the loop: the domain is empty
 NO_CERTIFICATE = "no_certificate"  # the origin is a fixed point, but no terminal set certifies the loop
 OK_SIMULATED = "ok_simulated"  # a bracket whose convergence verdicts are simulated only (solver budget)
-ORBIT_HEURISTIC = "orbit_heuristic"  # r_lo certified, r_hi only judged non-converging by an orbit test
+ORBIT_HEURISTIC = "orbit_heuristic"  # r_hi only judged non-converging by an orbit test (r_lo: decided_by)
 RAY_STATUSES = (OK, CAPPED, UNDECIDED, NOT_STAR, SOLVER_FAILED, NO_EQUILIBRIUM, NO_CERTIFICATE, OK_SIMULATED,
                 ORBIT_HEURISTIC)
 

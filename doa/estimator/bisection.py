@@ -26,7 +26,8 @@ where the outcomes so far do not settle it.  If the converging radii along the r
 not (:class:`_Known`).  So the radius an all-converging bisection ends on, ``r_ncr (1 - 2^-k)``
 (:func:`path_end`), is run first: when it converges, it is the bisection's final ``r_lo`` and no other
 bisection radius needs a run (most rays of a stuck actuator end there).  A guess of the boundary (the same
-ray at the previous sweep point) runs the two ends of the bracket it would give.  Then the bisection runs
+ray at the previous sweep point) runs the two ends of the bracket it would give and, when one misses, radii
+of the bisection at widening distances on that side (:data:`GUESS_WIDTHS`).  Then the bisection runs
 only the radii not implied.  The final ``r_lo`` and ``r_hi`` are always simulated.  If either contradicts
 what was implied, or the star check fails, the ray is not an interval and the plain bisection is run
 (every radius simulated, the runs so far reused), so such a ray gets the plain bisection's result too.
@@ -34,6 +35,10 @@ The result differs from the plain bisection's only where a radius it would simul
 does not, contradicts the runs made here (a hole, or a solver failure, the search never visits); then the
 bracket is still certified (``r_lo`` converged, ``r_hi`` did not or is ``r_ncr``).  ``n_bisect`` counts the
 radii run to bracket the boundary (probe and guess runs included, the doubling and the star check not).
+
+The star check is run on every ray that would be ``ok``: its radii are below ``r_lo``, and a radius below
+one that converged is implied to converge only if the converging radii form an interval, which is what the
+check tests (docs/performance.md §0).  A star radius already run in the search is recalled, not rerun.
 """
 
 from __future__ import annotations
@@ -287,25 +292,43 @@ def _bisect(sim: _Runs, r_lo: float, r_hi: float, upper: str, tol: float,
     return status, r_lo, r_hi, upper, True
 
 
+GUESS_WIDTHS = (0.01, 0.04, 0.16, 0.64)  # relative distances from a guess tried when its own bracket misses
+
+
 def _probe(sim: _Runs, known: _Known, r_ncr: float, tol: float, r_guess: float | None) -> None:
     """Run the ends of the bracket a bisection ends on if the boundary is at ``r_guess`` (or at r_ncr).
 
     The bisection of ``[0, r_ncr]`` that never sees a divergence ends on ``[r_ncr (1 - 2^-k), r_ncr]``: one
     run there settles most rays.  A guess below that (the previous sweep point's radius) runs the two ends of
-    its final bracket; when both fit, no radius of the bisection needs a simulation.
+    its final bracket; when both fit, no radius of the bisection needs a simulation.  When one misses, the
+    boundary is looked for on that side at :data:`GUESS_WIDTHS` relative distances from the guess (each the
+    lower end of the final bracket there, a radius of the bisection), so a guess off by 1 % leaves a window
+    of about ``0.01 / tol`` final brackets for the bisection instead of the whole ray.
     """
     top, _ = path_end(0.0, r_ncr, tol, r_ncr)
+
+    def run(r: float) -> bool:
+        out = sim.probe(r) if r > 0 else CONVERGED
+        known.add(r, out)
+        return out == CONVERGED
+
     if r_guess is not None and math.isfinite(r_guess) and 0 < r_guess < top:
         a, c = path_end(0.0, r_ncr, tol, r_guess)
-        out = sim.probe(a) if a > 0 else CONVERGED
-        known.add(a, out)
-        if out != CONVERGED:
+        if not run(a):  # the boundary is below the guess's bracket
+            for w in GUESS_WIDTHS:
+                q = path_end(0.0, r_ncr, tol, r_guess * (1 - w))[0]
+                if q <= known.lo or run(q):
+                    return
             return
-        out = sim.probe(c)
-        known.add(c, out)
-        if out != CONVERGED:
+        if not run(c):
             return
-    if top > 0:
+        for w in GUESS_WIDTHS:  # the boundary is above the guess's bracket
+            q = path_end(0.0, r_ncr, tol, r_guess * (1 + w))[0]
+            if q >= top:
+                break
+            if q > known.lo and not run(q):
+                return
+    if top > 0 and top > known.lo:
         known.add(top, sim.probe(top))
 
 
@@ -356,9 +379,10 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
     certified = getattr(loop, "certified", True)
     lower = BY_NONE if r_lo == 0 else (BY_TERMINAL if certified else BY_SIMULATED)
     upper_by = BY_CAP if status == CAPPED else UPPER_OF[upper]
-    if status == OK and not certified:
-        status = OK_SIMULATED  # convergence seen in simulation only (a solver budget): not certified
-    elif status == OK and upper_by in HEURISTIC_UPPER:
+    # an orbit-test upper end wins: its r_hi is no upper bound, whatever decided r_lo (decided_by says which)
+    if status == OK and upper_by in HEURISTIC_UPPER:
         status = ORBIT_HEURISTIC  # r_hi judged by a tolerance test on a finite window, not certified
+    elif status == OK and not certified:
+        status = OK_SIMULATED  # convergence seen in simulation only (a solver budget): not certified
     return RayResult(r_lo, r_hi, r_ncr, status, sim.n_sims, sim.n_steps, n_bisect, time.perf_counter() - t0,
                      sim.seen[UNDECIDED], sim.seen[BOUNDED], lower, upper_by)
