@@ -50,8 +50,9 @@ def estimate_outputs(df: pd.DataFrame, figures: Path | None, wall_s: float, svg:
     return EstimateOutputs(table, record, lines, notes)
 
 
-def projection_for(cfg, df: pd.DataFrame, angles: int, say=None, evals: int | None = None) -> pd.DataFrame | None:
-    """The support-search table of an estimate (computed, or reused from beside its file); None for 0."""
+def projection_for(cfg, df: pd.DataFrame, angles: int, say=None,
+                   evals: int | None = None) -> pd.DataFrame | None:
+    """Return an estimate's support-search table (computed, or reused from beside its file); None for 0."""
     if not angles:
         return None
     import time

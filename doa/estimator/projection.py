@@ -52,7 +52,7 @@ def check_angles(angles, where: str = "projection") -> None:
 
 
 def default_evals(n: int) -> int:
-    """Searches per output direction of the compass search: ``4 n`` (two passes of its ``2(n-1)+1`` moves)."""
+    """Return the compass search's budget per output direction: ``4 n`` (two passes of ``2(n-1)+1`` moves)."""
     return 4 * n
 
 
@@ -76,9 +76,11 @@ def _tangent(d: np.ndarray) -> np.ndarray:
 
 def support_search(loop, C2: np.ndarray, w: np.ndarray, starts: list, tol: float, r_cap: float,
                    evals: int) -> tuple[list[dict], bool]:
-    """Maximise ``wᵀC₂ r_lo(d) d`` over unit ``d``; return every search made (and the sampled start), and
-    whether the search settled: after its last improvement a whole pass of moves found no better point
-    (locally best at that step), or its step fell below :data:`STEP_MIN`.
+    """Maximise ``wᵀC₂ r_lo(d) d`` over unit ``d``; return every search made and whether it settled.
+
+    The searches returned include the sampled start.  The search settled when, after its last improvement,
+    a whole pass of moves found no better point (locally best at that step), or its step fell below
+    :data:`STEP_MIN`.
 
     ``starts``: ``(d, r_lo or None, source, row)``; a known ``r_lo`` (a sampled ray, certified; ``row``: its
     status, decided_by, r_hi, r_ncr) costs no run.
@@ -142,7 +144,7 @@ def _directions(k: int, scale: np.ndarray) -> np.ndarray:
 
 
 def _sampled(rays: pd.DataFrame | None, fault: str, ctl: str, n: int):
-    """The estimate's certified, uncapped rays of (fault, controller): directions, radii, their rows."""
+    """Return the estimate's certified, uncapped rays of (fault, controller): directions, radii, rows."""
     if rays is None or not len(rays):
         return np.zeros((0, n)), np.zeros(0), []
     sub = rays[(rays.fault == fault) & (rays.controller == ctl)]
@@ -163,7 +165,8 @@ def _pair_rows(est, fault: str, ctl: str, rays, C2, outputs, angles: int, evals:
     Y = (C2 @ (D * R[:, None]).T).T if len(D) else np.zeros((0, 2))
     W, lo, hi = ncr_rows(loop.ncr)
     verts = polytope_projection(W, lo, hi, C2)
-    ext = np.abs(Y).max(axis=0) if len(Y) else (np.abs(verts).max(axis=0) if verts is not None else np.ones(2))
+    ext = (np.abs(Y).max(axis=0) if len(Y)
+           else (np.abs(verts).max(axis=0) if verts is not None else np.ones(2)))
     scale = np.where(ext > 0, ext, 1.0)
     rows = []
     cfg = est.config
@@ -202,15 +205,16 @@ def _pair_rows(est, fault: str, ctl: str, rays, C2, outputs, angles: int, evals:
 
 def project(est, rays: pd.DataFrame | None = None, angles: int = ANGLES, evals: int | None = None,
             jobs: int = 1, starts: tuple = STARTS) -> pd.DataFrame:
-    """The support-search table of an estimate (one row per search made, plus the NCR polygon's vertices).
+    """Return an estimate's support-search table (one row per search made, plus the NCR polygon's vertices).
 
     ``est``: a :class:`~doa.estimator.config.ResolvedEstimate` (its plant, faults, controllers, tolerance,
     closed-loop options and output plane); ``rays``: its results rows (sampled starts; optional);
     ``evals``: compass-search budget per direction (default :func:`default_evals`); ``jobs``: processes
-    (one task per (fault, controller), only from :data:`MIN_PARALLEL` searches on); ``starts``: which of :data:`STARTS` seed each search (the tests
-    switch the NCR maximiser off to test the compass search alone).  Columns: ``fault, controller, kind, angle, theta, y_a, y_b, r_lo,
-    r_hi, r_ncr, status, decided_by, source, best, converged, n_sims, d_0..d_{n-1}`` (``y_a``, ``y_b``: the
-    plane's outputs, stored units; ``converged``: the direction's search settled before its budget ran out,
+    (one task per (fault, controller), only from :data:`MIN_PARALLEL` searches on); ``starts``: which of
+    :data:`STARTS` seed each search (the tests switch the NCR maximiser off to test the compass search
+    alone).  Columns: ``fault, controller, kind, angle, theta, y_a, y_b, r_lo, r_hi, r_ncr, status,
+    decided_by, source, best, converged, n_sims, d_0..d_{n-1}`` (``y_a``, ``y_b``: the plane's outputs,
+    stored units; ``converged``: the direction's search settled before its budget ran out,
     :func:`support_search`).
     """
     check_angles(angles)
@@ -232,7 +236,7 @@ def project(est, rays: pd.DataFrame | None = None, angles: int = ANGLES, evals: 
 
 def project_estimate(config, df: pd.DataFrame, angles: int = ANGLES, evals: int | None = None,
                      path=None) -> pd.DataFrame:
-    """The support-search table of the estimate ``df`` of ``config``, stored beside its results file.
+    """Return the support-search table of the estimate ``df`` of ``config``, stored beside its results file.
 
     Reused when the file beside it was written for the same configuration, angles and budget
     (:func:`doa.results.support.read_projection`); otherwise computed (``config.jobs`` processes) and written.

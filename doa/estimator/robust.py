@@ -1,4 +1,4 @@
-"""The robust options of an estimate: disturbance sets, a true plant and the mismatch knobs (docs/theory.md §14).
+"""Robust options of an estimate: disturbance sets, a true plant and the mismatch knobs (docs/theory.md §14).
 
 :func:`robust_setup` turns a configuration's ``disturbances`` / ``disturbance_scale``, ``true_plant``,
 ``mismatch_A`` / ``mismatch_B`` and ``stuck_error`` into the plant the controllers are designed on, the
@@ -24,7 +24,7 @@ from doa.plant.mismatch import MISMATCH_DEFAULTS, believed_stuck, check_mismatch
 
 
 def check_robust(config) -> None:
-    """The checks of the robust fields of an :class:`~doa.estimator.config.EstimateConfig` (values only)."""
+    """Check the robust fields of an :class:`~doa.estimator.config.EstimateConfig` (values only)."""
     names = config.disturbances
     if not (isinstance(names, (tuple, list)) and all(isinstance(n, str) for n in names)):
         raise JobError(f"disturbances: got {config.disturbances!r}, expected a list of disturbance names")

@@ -1,7 +1,7 @@
 """Figures of estimated domains in the output plane (the paper's Figs. 10-12).
 
-Modules: ``domain``, ``marks``.  The names below are loaded on first use (importing the package imports none of its
-modules), so a worker pays only for what it asks.
+Modules: ``domain``, ``marks``.  The names below are loaded on first use (importing the package imports
+none of its modules), so a worker pays only for what it asks.
 """
 
 from doa.core.lazy import lazy_exports

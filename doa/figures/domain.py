@@ -1,4 +1,6 @@
-"""Figures of estimates (data in, figure out; nothing here simulates or measures: see :mod:`doa.results.metrics`).
+"""Figures of estimates (data in, figure out).
+
+Nothing here simulates or measures: see :mod:`doa.results.metrics`.
 
 ``plot_doa`` draws, for one fault, each controller's domain in the plane of two outputs (Figs. 10-12 of the
 paper).  Grid rays: the slice boundary through the points ``C r_lo d`` with the NCR bound (dashed; on the
@@ -98,7 +100,10 @@ def output_axis(plant, i: int) -> tuple[str, float]:
 
 
 def _frame(sub: pd.DataFrame, cols: list[str], extra: np.ndarray | None = None) -> np.ndarray:
-    """Half-widths of the frame: the largest bounded boundary point per axis (and ``extra``), with a margin."""
+    """Return the frame's half-widths: the largest bounded boundary point per axis, with a margin.
+
+    ``extra`` points, if any, count as boundary points.
+    """
     pts = sub[~sub.status.isin(["capped", *NO_DOMAIN])][cols].to_numpy(float)
     if extra is not None and len(extra):
         pts = np.vstack([pts, extra])
@@ -124,10 +129,12 @@ def _draw_grid(ax, part: pd.DataFrame, cols, ncols, ext, color, label, areas, fa
     shown = np.where(capped[:, None], to_edge(pts, ext), pts)
     loop = np.vstack([shown, shown[:1]])
     a = areas.get(part.controller.iloc[0]) if areas else None
-    text = f" ({area_text(a['area'], bool(capped.any()), a['area_uncapped'], factor)})" if a is not None else ""
+    text = (f" ({area_text(a['area'], bool(capped.any()), a['area_uncapped'], factor)})"
+            if a is not None else "")
     ok = (part.status == "ok").to_numpy()
     what = "slice boundary" if ok.any() else "slice through r_lo (no certified ray)"
-    ax.plot(loop[:, 0], loop[:, 1], "-" if ok.any() else ":", lw=1.2, color=color, label=f"{label} {what}{text}")
+    ax.plot(loop[:, 0], loop[:, 1], "-" if ok.any() else ":", lw=1.2, color=color,
+            label=f"{label} {what}{text}")
     ax.plot(pts[ok, 0], pts[ok, 1], "o", ms=2.5, color=color, ls="none")
     uncertified(ax, part, pts, color, label)
     ncr = part[ncols].to_numpy(float)
@@ -145,7 +152,8 @@ def _draw_cloud(ax, part: pd.DataFrame, cols, ncols, ext, color, label, areas, f
     uncertified(ax, part, pts, color, label)
     hull = hull_vertices(pts[~capped])
     if len(hull):
-        text = f" ({area_text(a['hull_area'], bool(capped.any()), a['hull_area_bounded'], factor)})" if a else ""
+        text = (f" ({area_text(a['hull_area'], bool(capped.any()), a['hull_area_bounded'], factor)})"
+                if a else "")
         ax.plot(hull[:, 0], hull[:, 1], ":", lw=1, color=color,
                 label=f"{label}: hull of sampled boundary points{text}")
     if proj is not None:
@@ -253,7 +261,7 @@ def figure_stem(results: str | Path) -> str:
 
 
 def figure_formats(svg: bool = False) -> tuple[str, ...]:
-    """The formats figures are written in: PNG, and SVG only on request (``--svg``, job key ``svg``)."""
+    """Return the figure formats: PNG, and SVG only on request (``--svg``, job key ``svg``)."""
     return ("png", "svg") if svg else ("png",)
 
 

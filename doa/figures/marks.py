@@ -95,7 +95,7 @@ def no_domain(ax, part, color: str, label: str, slot: int) -> bool:
 
 def projection(ax, inner: np.ndarray, outer: np.ndarray, color: str, label: str, areas: tuple,
                capped: int = 0) -> None:
-    """The projection's inner estimate (hull of certified points, solid, filled) and outer bound (dashed).
+    """Draw the projection's inner estimate (certified points' hull, solid, filled) and outer bound (dashed).
 
     ``inner``, ``outer``: closed polygons in display units (empty: not drawn); ``areas``: their areas in
     display units (``inf`` for an unbounded outer bound); ``capped``: certified points at ``r_cap`` among the

@@ -17,11 +17,11 @@ sequence.
   autonomous sequence that settles on a cycle away from the origin (:meth:`RobustLoop.classify`, a recurrence
   test) is a bounded non-convergence (heuristic, like the nominal one).
 
-What the bisection records (issue 17's ``decided_by``): the search reads ``certified`` once, after a ray.  It is
-True only when every run of that ray that converged did so because the robust certificate held at its
+What the bisection records (issue 17's ``decided_by``): the search reads ``certified`` once, after a ray.
+It is True only when every run of that ray that converged did so because the robust certificate held at its
 initial state (lower end ``terminal_set``, status ``ok``); a convergence seen only by simulating the
-sequences makes it False (lower end ``simulated``, status ``ok_simulated``).  The loop tells the rays apart by
-the direction of the initial states (a new direction starts a new record).
+sequences makes it False (lower end ``simulated``, status ``ok_simulated``).  The loop tells the rays apart
+by the direction of the initial states (a new direction starts a new record).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from doa.loop.ncr import null_controllable_region
 from doa.loop.orbits import ORBIT_WINDOW, classify_orbit
 
 RANDOM_SEQUENCES = 2  # random-vertex sequences per run (seeded: the same for every run)
-AUTONOMOUS = ("mode", "lyapunov", "hi", "lo")  # policies of the state alone: the loop under them is autonomous
+AUTONOMOUS = ("mode", "lyapunov", "hi", "lo")  # state-only policies: the loop under them is autonomous
 CHUNK = 32  # roll-out states per matrix product in RobustTerminalCertificate.certifies
 
 
@@ -43,12 +43,13 @@ class RobustTerminalCertificate:
     """Certified robust convergence of ``x+ = A_cl x + E w`` on ``X_free = {lo <= Gx x <= hi}``.
 
     The maximal robust positively invariant set of the law in ``X_free`` (Kolmanovsky & Gilbert 1998),
-    evaluated pointwise: the nominal roll-out ``l_t = A_cl^t x`` must meet ``X_free`` tightened by the support of
-    the reachable disturbance set ``F_t = sum_{j<t} A_cl^j E W`` at every step until ``|l_t|_P <= s``, where ``P``
-    is the Lyapunov matrix of ``A_cl`` (so ``|A_cl l|_P <= |l|_P``) and ``s`` is the largest P-ball inside
-    ``X_free`` tightened by the whole ``F_inf`` (an upper bound of its support): from there no later step can
-    leave.  Every sequence then keeps the loop on its law forever, and the state converges to the minimal RPI
-    set ``F_inf``.  ``ok`` is False (with ``reason``) when ``F_inf`` does not fit inside ``X_free``.
+    evaluated pointwise: the nominal roll-out ``l_t = A_cl^t x`` must meet ``X_free`` tightened by the support
+    of the reachable disturbance set ``F_t = sum_{j<t} A_cl^j E W`` at every step until ``|l_t|_P <= s``,
+    where ``P`` is the Lyapunov matrix of ``A_cl`` (so ``|A_cl l|_P <= |l|_P``) and ``s`` is the largest
+    P-ball inside ``X_free`` tightened by the whole ``F_inf`` (an upper bound of its support): from there no
+    later step can leave.  Every sequence then keeps the loop on its law forever, and the state converges to
+    the minimal RPI set ``F_inf``.  ``ok`` is False (with ``reason``) when ``F_inf`` does not fit inside
+    ``X_free``.
     """
 
     def __init__(self, A_cl, Gx, lo, hi, dist, rollout: int = 2000):
@@ -64,15 +65,19 @@ class RobustTerminalCertificate:
         self.ok = bool(np.all(margin[keep] > 0)) and bool(np.all(margin > -np.inf))
         self.s = float(np.min(margin[keep] / g_norm[keep])) * (1 - 1e-9) if keep.any() and self.ok else 0.0
         self.reason = "" if self.ok else (
-            "the minimal robust invariant set of the near-origin law does not fit in the region where the law "
-            f"holds (smallest room {float(np.min(margin)):.3g}): the disturbance is too large for a certificate")
+            "the minimal robust invariant set of the near-origin law does not fit in the region where "
+            f"the law holds (smallest room {float(np.min(margin)):.3g}): "
+            "the disturbance is too large for a certificate")
         pw = [np.eye(n)]
         for _ in range(CHUNK):
             pw.append(A_cl @ pw[-1])
         self.Phi, self.Ak = np.vstack(pw[:CHUNK]), pw[CHUNK]
 
     def _tight(self, T: int) -> tuple[np.ndarray, np.ndarray]:
-        """Tightenings ``h_{F_t}(±g)`` per step (rows ``hi_t``, ``lo_t``, (T+1, q)); return bounds of ``F_inf``'s."""
+        """Store the tightenings ``h_{F_t}(±g)`` per step (rows ``hi_t``, ``lo_t``, (T+1, q)).
+
+        Return bounds of ``F_inf``'s.
+        """
         G = self.Gx.T.copy()  # columns A'^j g
         up = np.zeros((T + 1, G.shape[1]))
         dn = np.zeros_like(up)
@@ -93,7 +98,8 @@ class RobustTerminalCertificate:
             return np.full(G.shape[1], np.inf), np.full(G.shape[1], np.inf)
         # terms j = T(k+1) + s: |A^j| <= q^(k+1) |A^s|; each term at most |g| |E|_2 |w|_2 |A^j|
         wmax = float(np.linalg.norm(np.maximum(np.abs(self.dist.lo), np.abs(self.dist.hi))))
-        tail = np.linalg.norm(self.Gx, axis=1) * float(np.linalg.norm(self.dist.E, 2)) * wmax * norms * q / (1 - q)
+        tail = (np.linalg.norm(self.Gx, axis=1) * float(np.linalg.norm(self.dist.E, 2)) * wmax * norms
+                * q / (1 - q))
         return up[T] + tail, dn[T] + tail
 
     def certifies(self, x: np.ndarray) -> bool:

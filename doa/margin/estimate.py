@@ -85,8 +85,8 @@ def x0_rows(job: MarginJob, scan: Scan, cond: Condition, out: Path) -> list[dict
                 rows.append({**row, "direction": "x0", "d": d0.tolist()})
                 continue
             row = row_template(scan, job.plant.name, cond.label, c, c, "largest")
-            rows.append({**row, "status": status[c][0], "note": status[c][1], "decided_by": decided(status[c][0]),
-                         "direction": "x0", "d": d0.tolist()})
+            rows.append({**row, "status": status[c][0], "note": status[c][1],
+                         "decided_by": decided(status[c][0]), "direction": "x0", "d": d0.tolist()})
             continue
         t0 = time.perf_counter()
         r = est[est.controller == c].iloc[0]
@@ -106,8 +106,10 @@ def x0_rows(job: MarginJob, scan: Scan, cond: Condition, out: Path) -> list[dict
 
 
 def decided(status: str) -> str:
-    """``decided_by`` of a margin row from its estimate: ``certified`` only for an ``ok`` ray, else
-    ``uncertified (<status>)`` (a capped, heuristic, simulated or refused ray is no certified threshold)."""
+    """Return ``decided_by`` of a margin row from its estimate: ``certified`` only for an ``ok`` ray.
+
+    Else ``uncertified (<status>)`` (a capped, heuristic, simulated or refused ray is no certified threshold).
+    """
     return "certified" if str(status) == "ok" else f"uncertified ({status})"
 
 
@@ -136,8 +138,9 @@ def _ray_rows(job: MarginJob, scan: Scan, cond: Condition, base: dict, plant, pa
         if np.isfinite(r.theta):
             label += f" θ={np.degrees(r.theta):.0f}°"
         row = row_template(scan, job.plant.name, cond.label, r.controller, r.controller, "largest")
-        row.update(threshold=lo, lo=lo, hi=hi, status=str(r.status), direction=label, decided_by=decided(r.status),
-                   fragile=bool(lo < 2 * p and hi > p / 2), n_evals=int(r.n_sims), wall_s=float(r.wall_s),
+        row.update(threshold=lo, lo=lo, hi=hi, status=str(r.status), direction=label,
+                   decided_by=decided(r.status), fragile=bool(lo < 2 * p and hi > p / 2),
+                   n_evals=int(r.n_sims), wall_s=float(r.wall_s),
                    d=[float(getattr(r, f"d_{i}")) for i in range(n)])
         rows.append(row)
     return rows

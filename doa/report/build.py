@@ -1,10 +1,11 @@
 """``doa report``: ``reports/REPORT.md`` from stored results, every claim of the paper with its margin.
 
 Reads the scenario records (Examples 1 and 2), the Figs. 10-12 estimates (slice, projection, matched weight),
-the sweeps and the margin results from ``results/``, running the job files whose results are missing, and
-runs the factor-2 neighbours of the scenarios (x0 ×½ and ×2, reference period ×½ and ×2) and the dense-scan
-validation (:mod:`doa.estimator.validation`) at report time.  It writes the figures to ``reports/figures/`` and the
-report with its claims table (:mod:`doa.report.claims`), tables and sections (:mod:`doa.report.sections`).
+the sweeps and the margin results from ``results/``, running the job files whose results are missing, and runs
+the factor-2 neighbours of the scenarios (x0 ×½ and ×2, reference period ×½ and ×2) and the dense-scan
+validation (:mod:`doa.estimator.validation`) at report time.  It writes the figures to ``reports/figures/``
+and the report with its claims table (:mod:`doa.report.claims`), tables and sections
+(:mod:`doa.report.sections`).
 
 Example 1's margins come from ``jobs/report-margin-example1.toml``, a lighter copy of
 ``jobs/margin-example1.toml`` (8 directions instead of 16, six conditions, a 1 % bracket) so that the whole
@@ -155,7 +156,7 @@ def _with_matched(base: Path, matched: Path | None) -> pd.DataFrame:
 
 
 def _support(paths: dict) -> pd.DataFrame | None:
-    """The support-search tables of the projection estimates (the matched one's rows as ``fca-lq``)."""
+    """Return the support-search tables of the projection estimates (the matched one's rows as ``fca-lq``)."""
     from doa.results.schema import read_metadata
     from doa.results.support import read_projection
 

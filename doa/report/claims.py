@@ -61,8 +61,8 @@ class Evidence:
     ``ex2`` a reference period (s) to the Example 2 table (key "E2"); ``stuck5`` the Table 3 of the -5° run;
     ``margins`` the rows of every margin file; ``slice``/``projection`` the Figs. 10-12 estimates with the
     matched-weight FCA-MPC as controller ``fca-lq``; ``support`` the projection's support-search tables
-    (:mod:`doa.estimator.projection`; ``fca-lq`` likewise), None when not computed; ``sweeps`` the summaries of the horizon and stuck sweeps;
-    ``volumes`` vol(P)/vol(AMS); ``regions`` the Fig. 9 polygons.
+    (:mod:`doa.estimator.projection`; ``fca-lq`` likewise), None when not computed; ``sweeps`` the summaries
+    of the horizon and stuck sweeps; ``volumes`` vol(P)/vol(AMS); ``regions`` the Fig. 9 polygons.
     """
 
     ex1: dict

@@ -216,7 +216,8 @@ def domain_claims(ev: Evidence) -> list[Claim]:
             "area FCA / standard — slice (rays capped for nobody): "
             + ", ".join(f"{f} {fmt(v['fca'], 3)}" for f, v in sl.items())
             + f"; {pname}: "
-            + ", ".join(f"{f} {fmt(v['fca'], 3)}" + (" (search unsettled: no verdict)" if v.get("unsettled") else "")
+            + ", ".join(f"{f} {fmt(v['fca'], 3)}"
+                        + (" (search unsettled: no verdict)" if v.get("unsettled") else "")
                         for f, v in pr.items()),
             margin,
             flips,
@@ -230,13 +231,13 @@ def domain_claims(ev: Evidence) -> list[Claim]:
 
 
 def _with_interval(ev: Evidence, stk: pd.DataFrame) -> pd.DataFrame:
-    """The stuck sweep's volume ratios with their lower 95 % bound when the summary has it."""
+    """Return the stuck sweep's volume ratios with their lower 95 % bound when the summary has it."""
     lo = _sweep_ratio(ev, "stuck-sweep", "fca_over_standard_lo", "stuck_position")
     return stk.join(lo[["fca_over_standard_lo"]]) if len(lo) else stk
 
 
 def enlarged_where(hor: pd.DataFrame, stk: pd.DataFrame, verdict: str) -> str:
-    """The settings beyond the point where FCA-MPC's domain is the larger, from the sweeps' ratios.
+    """Describe the settings beyond the point where FCA-MPC's domain is the larger, from the sweeps' ratios.
 
     ``hor``: the horizon sweep's slice-area ratios (``N``, ``fault``, ``area_fca_over_standard``); ``stk``:
     the stuck sweep's volume ratios (``stuck_position``, ``fca_over_standard`` and, when present, its interval
@@ -279,12 +280,12 @@ def lower_dimension_verdict(vol_ratios, ncr_shares, win_fracs) -> tuple[str, str
     verdict = "no" if shrinks else ("partly" if len(r) or sh else "no")
     measured = (f"vol(P)/vol(AMS) {fmt(r.min(), 3)} … {fmt(r.max(), 3)}; rays where FCA's NCR bound ≤ "
                 f"standard's: {', '.join(f'{100 * x:.0f} %' for x in sh) or '–'}")
-    wins = f"FCA's radius is nevertheless larger on up to {100 * max(wf):.3g} % of the rays" if wf and max(wf) > 0 \
-        else "FCA's radius is larger on no ray measured"
+    wins = (f"FCA's radius is nevertheless larger on up to {100 * max(wf):.3g} % of the rays"
+            if wf and max(wf) > 0 else "FCA's radius is larger on no ray measured")
     if shrinks:
-        margin = ("P ⊆ AMS on every plant and fault measured, and FCA's NCR bound nowhere above standard's: the "
-                  "v-space restriction shrinks the null-controllable region (it bounds that region, not the "
-                  f"domain); {wins}")
+        margin = ("P ⊆ AMS on every plant and fault measured, and FCA's NCR bound nowhere above standard's: "
+                  "the v-space restriction shrinks the null-controllable region (it bounds that region, not "
+                  f"the domain); {wins}")
     else:
         margin = f"FCA's NCR bound or vol(P)/vol(AMS) exceeds standard's somewhere measured; {wins}"
     return verdict, measured, margin

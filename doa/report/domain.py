@@ -61,7 +61,8 @@ def _area_table(ev) -> pd.DataFrame:
 
         ps = projection_summary(ev.support, ev.projection, plane_outputs(ev.projection))
         ps = ps[["fault", "controller", "projection_area", "projection_area_outer"]].rename(
-            columns={"projection_area": "projection (inner)", "projection_area_outer": "projection (NCR outer)"}
+            columns={"projection_area": "projection (inner)",
+                     "projection_area_outer": "projection (NCR outer)"}
         )
         rows = rows.merge(ps, on=["fault", "controller"], how="left")
     return rows.drop(columns=["rays", "rays_uncapped"])
@@ -184,7 +185,7 @@ def _scan_one(plant, fault: str, controller: str, D: np.ndarray, n_radii: int):
 
 
 def non_interval_headline(scans: pd.DataFrame, plant: str) -> str:
-    """The validation's headline: the share of non-interval rays, its plant and the worst (fault, controller).
+    """Return the validation's headline: share of non-interval rays, plant, worst (fault, controller).
 
     ``scans``: one row per scanned ray with ``fault``, ``controller`` and ``interval`` (bool).  The worst
     group is named so that a small overall share does not hide a group where most rays are not intervals.
@@ -193,8 +194,8 @@ def non_interval_headline(scans: pd.DataFrame, plant: str) -> str:
     g = bad.groupby([scans.fault, scans.controller], sort=False).agg(["sum", "size"])
     f, c = (g["sum"] / g["size"]).idxmax()
     k, m = int(g.loc[(f, c), "sum"]), int(g.loc[(f, c), "size"])
-    return (f"**Non-interval rays on {plant}: {100 * float(bad.mean()):.3g} % of {len(scans)}** (the most: {k} "
-            f"of {m} under `{f}`, `{c}`; this scan covers {plant} only)")
+    return (f"**Non-interval rays on {plant}: {100 * float(bad.mean()):.3g} % of {len(scans)}** "
+            f"(the most: {k} of {m} under `{f}`, `{c}`; this scan covers {plant} only)")
 
 
 def validation_section(jobs: int = 2, spec: dict | None = None) -> list[str]:
@@ -226,8 +227,9 @@ def validation_section(jobs: int = 2, spec: dict | None = None) -> list[str]:
     L = [
         "## Validation of the estimator where an exact answer exists",
         "",
-        f"Computed at report time by `doa.estimator.validation` on {spec['plant']}: {spec['rays']} sphere rays (seed "
-        f"{spec['seed']}) per fault and controller, each bisected and then simulated at {spec['radii']} "
+        f"Computed at report time by `doa.estimator.validation` on {spec['plant']}: {spec['rays']} "
+        f"sphere rays (seed {spec['seed']}) per fault and controller, each bisected and then simulated at "
+        f"{spec['radii']} "
         "equally "
         "spaced radii up to its NCR bound (`radial_scan`).  A ray is an *interval* when every converging "
         "radius "

@@ -10,18 +10,18 @@ of the sweeps in :data:`KNOWLEDGE_JOBS` and states, from their numbers:
 
 **Relative domain size** (:func:`relative_size`): a controller's domain at a swept value over its own domain
 at the reference value (no delay, gain 1, exact knowledge, exact solves), on the same rays.  Grid rays: the
-ratio of the projected areas (:func:`doa.results.metrics.polygon_area`) through the rays capped at neither value
-(no bound).  Sphere rays: the geometric-mean volume ratio ``exp(n mean(log(r / r_ref)))`` over the rays
-with a radius at both values (:func:`doa.results.metrics.radius`; simulation-only verdicts ``ok_simulated`` count
-as radii here), with a paired bootstrap interval; it equals the volume ratio when the domain shrinks by the
-same factor along every ray, and unlike the plain volume ratio (:func:`doa.results.metrics.volume_ratio`, also
-tabulated), whose mean of ``r^n`` is dominated by the one or two longest of a few dozen rays, it measures
-the typical ray.  FCA-MPC **degrades more gracefully** at a value when its relative
-size exceeds standard MPC's by more than :data:`SAME` (relative) and, for sphere rays, the two intervals do
-not overlap; less gracefully in the mirror case; otherwise the two are indistinguishable there.  Over the
-swept values: "more" when it is more at some value and less at none, "less" in the mirror case, "as" when
-indistinguishable everywhere, else "neither uniformly".  FCA-MPC's domain is **larger** than standard MPC's
-at a budget when the FCA / standard ratio (:func:`doa.results.metrics.summarize`'s ``area_fca_over_standard`` or
+ratio of the projected areas (:func:`doa.results.metrics.polygon_area`) through the rays capped at neither
+value (no bound).  Sphere rays: the geometric-mean volume ratio ``exp(n mean(log(r / r_ref)))`` over the rays
+with a radius at both values (:func:`doa.results.metrics.radius`; simulation-only verdicts ``ok_simulated``
+count as radii here), with a paired bootstrap interval; it equals the volume ratio when the domain shrinks by
+the same factor along every ray, and unlike the plain volume ratio (:func:`doa.results.metrics.volume_ratio`,
+also tabulated), whose mean of ``r^n`` is dominated by the one or two longest of a few dozen rays, it measures
+the typical ray.  FCA-MPC **degrades more gracefully** at a value when its relative size exceeds standard
+MPC's by more than :data:`SAME` (relative) and, for sphere rays, the two intervals do not overlap; less
+gracefully in the mirror case; otherwise the two are indistinguishable there.  Over the swept values: "more"
+when it is more at some value and less at none, "less" in the mirror case, "as" when indistinguishable
+everywhere, else "neither uniformly".  FCA-MPC's domain is **larger** than standard MPC's at a budget when the
+FCA / standard ratio (:func:`doa.results.metrics.summarize`'s ``area_fca_over_standard`` or
 ``fca_over_standard``) exceeds ``1 + SAME`` (sphere: and its lower bound exceeds 1).
 """
 

@@ -15,11 +15,11 @@ both the bisection brackets and the sampling of directions, as the volumes of :m
 from the lower 97.5 % bound of the mean of the lower ends ``a`` to the upper 97.5 % bound of the mean of the
 upper ends ``b`` (:func:`doa.results.volume.ray_brackets`; a ray whose upper end a cycle test judged has
 ``b = r_ncr``, whatever its status), Student-t across the RQMC replicates of the rays (or the plain Monte
-Carlo error, whichever is larger).  **Relative size** is a controller's per-ray ratio ``r_s(d) / r_0(d)`` to its own nominal radius on
-the same ray, averaged; its interval pairs ``a_s / b_0`` (below) with ``b_s / a_0`` (above) the same way.
-**Loses least**: the design with the largest relative size at a setting; *clearly* when its interval lies
-above every other design's, else *not distinguishable* from those it overlaps (the margin printed is the
-gap between its lower bound and the best other upper bound, negative when they overlap).
+Carlo error, whichever is larger).  **Relative size** is a controller's per-ray ratio ``r_s(d) / r_0(d)`` to
+its own nominal radius on the same ray, averaged; its interval pairs ``a_s / b_0`` (below) with ``b_s / a_0``
+(above) the same way.  **Loses least**: the design with the largest relative size at a setting; *clearly* when
+its interval lies above every other design's, else *not distinguishable* from those it overlaps (the margin
+printed is the gap between its lower bound and the best other upper bound, negative when they overlap).
 
 **What is certified.**  Under a disturbance the upper end of every ray is certified (the robust NCR bound,
 a run that left it, or an infeasible QP): above it some admissible sequence diverges.  The lower end is
@@ -131,7 +131,8 @@ def robustness_table(df: pd.DataFrame) -> pd.DataFrame:
                          "relative": float(rel.mean()) if rel.size else np.nan, "relative_lo": rel_lo,
                          "relative_hi": rel_hi, "certified": int((lower == "terminal_set").sum()),
                          "simulated": int((lower == "simulated").sum()),
-                         "other": int(len(s) - (lower == "terminal_set").sum() - (lower == "simulated").sum()),
+                         "other": int(len(s) - (lower == "terminal_set").sum()
+                                      - (lower == "simulated").sum()),
                          "ray_s": float(s.wall_s.sum())})
     out = pd.DataFrame(rows)
     order = {c: i for i, c in enumerate(ORDER)}
@@ -166,7 +167,7 @@ def least_loss(table: pd.DataFrame) -> pd.DataFrame:
 
 
 def _cells(table: pd.DataFrame) -> pd.DataFrame:
-    """The table as printed: one row per setting, a column per controller."""
+    """Return the table as printed: one row per setting, a column per controller."""
     out = []
     for setting, g in table.groupby("setting", sort=False):
         row = {"setting": setting}
@@ -203,15 +204,17 @@ def robustness_tables(paths: dict) -> dict[str, tuple[pd.DataFrame, pd.DataFrame
 
 
 def robustness_section(paths: dict, figdir: Path | None = None, rel=None) -> list[str]:
-    """The report's robustness section (module docstring): tables and plain words, no figure."""
+    """Return the report's robustness section (module docstring): tables and plain words, no figure."""
     L = [
         "## Beyond the paper: robust domains (disturbance, model mismatch, terminal ingredients)",
         "",
-        "Each design's domain of attraction when a bounded disturbance acts on the plant (`x+ = A x + B_v (v + "
+        "Each design's domain of attraction when a bounded disturbance acts on the plant "
+        "(`x+ = A x + B_v (v + "
         "w)`, `w` in the plant file's box scaled by `disturbance_scale`) or when the loop runs on a plant "
         "other than the model (`mismatch_A`: `A_true = s A`; `mismatch_B`: `B_true = s B`), for FCA-MPC, "
         "standard MPC and their terminal variants (LQ terminal cost and maximal admissible set; their "
-        "domain is their feasible set), fault `stuck` (FCA-MPC and standard MPC are LQ-equivalent fault-free, "
+        "domain is their feasible set), fault `stuck` "
+        "(FCA-MPC and standard MPC are LQ-equivalent fault-free, "
         "§2).  Jobs: " + ", ".join(f"`{j}`" for j in ROBUSTNESS_JOBS.values()) + ".  Cells: mean radius "
         "over the rays [95 % interval covering the brackets and the sampling of directions]; off the "
         "nominal row, the mean per-ray size relative to the same design's nominal radius ×[interval]; and "
@@ -235,8 +238,8 @@ def robustness_section(paths: dict, figdir: Path | None = None, rel=None) -> lis
         plant = key.removeprefix("robustness-")
         L += [f"### {plant}", "", f"{int(t.rays.iloc[0])} rays per design and setting; ray search time "
               f"{t.ray_s.sum():.0f} s in all (sum over rays, one core each).", "", markdown_table(cells),
-              "", "Which design loses least:", "", markdown_table(loss) if len(loss) else "(one setting only)",
-              ""]
+              "", "Which design loses least:", "",
+              markdown_table(loss) if len(loss) else "(one setting only)", ""]
     return L
 
 

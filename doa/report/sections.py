@@ -1,9 +1,9 @@
 """The sections of ``reports/REPORT.md`` (data in, Markdown lines out; figures through the atomic writer).
 
-Each function takes what :func:`doa.report.build.gather` read and returns the lines of one section.  The Tables
-1-3 of Example 1 keep the paper's point and gain a margin column (:func:`table_margins`); Example 3 shows
-Figs. 10-12 as the paper made them (projection of state-space rays) beside the C⁺ slice, with areas with and
-without capped rays, the matched-weight FCA-MPC and the homogeneity check of ``tighter``; the validation
+Each function takes what :func:`doa.report.build.gather` read and returns the lines of one section.  The
+Tables 1-3 of Example 1 keep the paper's point and gain a margin column (:func:`table_margins`); Example 3
+shows Figs. 10-12 as the paper made them (projection of state-space rays) beside the C⁺ slice, with areas with
+and without capped rays, the matched-weight FCA-MPC and the homogeneity check of ``tighter``; the validation
 section runs the dense radial scans and the exact NCR check of :mod:`doa.estimator.validation` at report time.
 """
 

@@ -1,7 +1,8 @@
 """Results: the declared Parquet schema and its verified reader/writer, summaries, projections, tables.
 
-Modules: ``metrics``, ``projection``, ``schema``, ``support``, ``tables``, ``verify``, ``volume``.  The names below are loaded on first
-use (importing the package imports none of its modules), so a worker pays only for what it asks.
+Modules: ``metrics``, ``projection``, ``schema``, ``support``, ``tables``, ``verify``, ``volume``.  The names
+below are loaded on first use (importing the package imports none of its modules), so a worker pays only for
+what it asks.
 """
 
 from doa.core.lazy import lazy_exports

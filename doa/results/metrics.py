@@ -389,4 +389,5 @@ def summarize_file(path) -> pd.DataFrame:
     from doa.results.support import read_projection
 
     df = read_results(path)
-    return summarize(df, df.attrs.get("infeasible"), projection=read_projection(path, df.attrs.get("config_hash")))
+    return summarize(df, df.attrs.get("infeasible"),
+                     projection=read_projection(path, df.attrs.get("config_hash")))

@@ -90,10 +90,9 @@ def projection_areas(df: pd.DataFrame) -> pd.DataFrame:
 def slice_areas(df: pd.DataFrame) -> pd.DataFrame:
     """Shoelace areas of grid-ray slices per (fault, controller): every ray, and without any capped ray.
 
-    ``area`` goes through every ray's ``r_lo`` (a lower bound when a ray is capped), ``area_uncapped``
-    through the rays capped for no controller of the fault (the common directions; the area the
-    FCA/standard ratio of :func:`doa.results.metrics.summarize` uses), ``capped`` counts this controller's capped
-    rays.
+    ``area`` goes through every ray's ``r_lo`` (a lower bound when a ray is capped), ``area_uncapped`` through
+    the rays capped for no controller of the fault (the common directions; the area the FCA/standard ratio of
+    :func:`doa.results.metrics.summarize` uses), ``capped`` counts this controller's capped rays.
     """
     cols = _plane(df)
     rows = []

@@ -10,10 +10,10 @@ of ``C``), is estimated from two sides:
   certified points): ``projection_area``.  Each point is certified; the hull is inside ``Π`` when ``Π`` is
   convex (a convex domain: always inside its hull), and the search's optimality is not certified, so the
   area is an inner estimate, not a bound.
-* **outer**: the null-controllable region's bound ``{lo ≤ W x ≤ hi}`` (:class:`doa.loop.ncr.NullControllableRegion`)
-  contains ``D``; its projection is the convex polygon computed exactly here by linear programs
-  (:func:`polytope_projection`): ``projection_area_outer`` (``inf`` when the NCR is unbounded in the plane,
-  e.g. a slab: mimo2x5, ADMIRE).
+* **outer**: the null-controllable region's bound ``{lo ≤ W x ≤ hi}``
+  (:class:`doa.loop.ncr.NullControllableRegion`) contains ``D``; its projection is the convex polygon computed
+  exactly here by linear programs (:func:`polytope_projection`): ``projection_area_outer`` (``inf`` when the
+  NCR is unbounded in the plane, e.g. a slab: mimo2x5, ADMIRE).
 
 :func:`polytope_projection` is exact up to the LP tolerance: it adds the LP maximiser of every edge normal of
 the current polygon until no edge moves (a polytope's projection has finitely many vertices).
@@ -83,8 +83,9 @@ def polygon_area(vertices: np.ndarray) -> float:
 
 
 def polytope_projection(W: np.ndarray, lo: np.ndarray, hi: np.ndarray, C2: np.ndarray) -> np.ndarray | None:
-    """Vertices (counter-clockwise) of ``{C₂ x : lo ≤ W x ≤ hi}``, or None when that set is unbounded (or the
-    refinement did not converge in :data:`MAX_EDGES` LPs: no bound is claimed).
+    """Return the vertices (counter-clockwise) of ``{C₂ x : lo ≤ W x ≤ hi}``, or None when it is unbounded.
+
+    None too when the refinement did not converge in :data:`MAX_EDGES` LPs: no bound is claimed.
 
     Bounded iff both rows of ``C₂`` lie in the row space of ``W`` (otherwise ``C₂`` moves along ``ker W``).
     Starts from the LP maximisers of eight directions and adds, for every edge of the current polygon, the
@@ -143,7 +144,10 @@ def ncr_rows(ncr) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def member(decided_by: pd.Series, r_lo: pd.Series) -> np.ndarray:
-    """Rows whose point ``r_lo d`` is a certified member of the domain (lower end ``terminal_set``, r_lo > 0)."""
+    """Return a mask of the rows whose point ``r_lo d`` is a certified member of the domain.
+
+    Certified member: lower end ``terminal_set`` and r_lo > 0.
+    """
     lower = decided_by.astype(str).str.partition("/")[0].to_numpy()
     return (lower == "terminal_set") & (r_lo.to_numpy(float) > 0)
 
@@ -178,16 +182,18 @@ def projection_summary(points: pd.DataFrame, rays: pd.DataFrame | None = None,
         rows.append({"fault": fault, "controller": ctl, "projection_area": polygon_area(inner),
                      "projection_area_outer": polygon_area(verts) if len(verts) else np.inf,
                      "projection_points": int(len(inner)),
-                     "projection_searches": int((pts.source != "sampled").sum()) if "source" in pts else len(pts),
+                     "projection_searches": (int((pts.source != "sampled").sum()) if "source" in pts
+                                             else len(pts)),
                      "projection_sims": int(pts.n_sims.sum()),
                      "projection_unconverged": int((~pts[pts.best].converged.astype(bool)).sum())
                      if "converged" in pts and "best" in pts else 0,
-                     "projection_capped": int((pts.status == "capped").to_numpy()[ok].sum()) if "status" in pts else 0})
+                     "projection_capped": (int((pts.status == "capped").to_numpy()[ok].sum())
+                                           if "status" in pts else 0)})
     return pd.DataFrame(rows, columns=["fault", "controller", *SUMMARY_COLUMNS])
 
 
 def hull_vertices(points: np.ndarray) -> np.ndarray:
-    """Closed counter-clockwise hull polygon of ``points`` (first vertex repeated; empty when degenerate)."""
+    """Return the closed counter-clockwise hull of ``points`` (first vertex repeated, empty if degenerate)."""
     pts = np.asarray(points, float)
     pts = pts[np.all(np.isfinite(pts), axis=1)] if len(pts) else pts.reshape(0, 2)
     h = _hull(pts) if len(pts) >= 3 else np.zeros((0, 2))
@@ -195,7 +201,7 @@ def hull_vertices(points: np.ndarray) -> np.ndarray:
 
 
 def projection_path(results) -> Path:
-    """The support-search table beside a results file: ``<stem>.projection.parquet``."""
+    """Return the path of the support-search table beside a results file: ``<stem>.projection.parquet``."""
     results = Path(results)
     return results.with_name(f"{results.stem}.projection.parquet")
 
@@ -219,7 +225,7 @@ def write_projection(points: pd.DataFrame, results, config_hash: str) -> Path:
 
 
 def read_projection(results, config_hash: str | None) -> pd.DataFrame | None:
-    """The support-search table of ``results`` if one was written for this configuration, else None.
+    """Return the support-search table of ``results`` if one was written for this configuration, else None.
 
     A table written for another configuration (the estimate was rerun differently) is not used.
     """

@@ -95,7 +95,8 @@ def plot_simulation(df: pd.DataFrame, title: str | None = None):
     return fig
 
 
-def write_simulation_figures(df: pd.DataFrame, out_dir: str | Path, stem: str, svg: bool = False) -> list[Path]:
+def write_simulation_figures(df: pd.DataFrame, out_dir: str | Path, stem: str,
+                             svg: bool = False) -> list[Path]:
     """``<stem>.png`` (and ``<stem>.svg`` with ``svg``) of :func:`plot_simulation` in ``out_dir`` (atomic)."""
     fig = plot_simulation(df)
     try:

@@ -116,7 +116,7 @@ def sweep_stem(results: str | Path) -> str:
 
 def write_sweep_figures(df: pd.DataFrame, out_dir: str | Path, stem: str | None = None,
                         table: pd.DataFrame | None = None, svg: bool = False) -> list[Path]:
-    """One PNG (and SVG with ``svg``) per swept parameter with more than one value, plus ``<stem>-summary.md``.
+    """Write one PNG (and SVG with ``svg``) per swept parameter of several values, plus ``<stem>-summary.md``.
 
     ``stem`` defaults to :func:`sweep_stem` of the results file (``df.attrs['path']``), else to
     ``sweep-<plant>-<parameters>``; ``table`` is the :func:`doa.results.metrics.summarize` table of ``df``
@@ -135,7 +135,8 @@ def write_sweep_figures(df: pd.DataFrame, out_dir: str | Path, stem: str | None 
             continue
         fig = plot_sweep(table, param, title=f"{plant}: domain size against {param}")
         for ext in ("png", "svg") if svg else ("png",):
-            paths.append(save_figure(fig, out_dir / f"{stem}-vs-{param}.{ext}", dpi=120))  # tight_layout: fixed
+            # tight_layout: fixed
+            paths.append(save_figure(fig, out_dir / f"{stem}-vs-{param}.{ext}", dpi=120))
         plt.close(fig)
     paths.append(write_markdown(table, out_dir / f"{stem}-summary.md"))
     return paths

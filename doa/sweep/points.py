@@ -1,4 +1,4 @@
-"""The parameters a sweep can vary, their validation and the points of a ``[sweep]`` job (:mod:`doa.sweep.sweeps`).
+"""Parameters a sweep can vary, their validation and a ``[sweep]`` job's points (:mod:`doa.sweep.sweeps`).
 
 Controller parameters (each controller declares its own when it registers: ``@register(..., sweep=...)``,
 listed by :func:`controller_params` with the controllers that take them), fault parameters
@@ -23,8 +23,9 @@ from doa.plant.faultparams import FAULT_PARAM_TYPES, FAULT_PARAMS, check_fault_p
 from doa.plant.mismatch import MISMATCH_PARAM_TYPES, check_mismatch
 
 BELIEF_PARAMS = ("believed", "detection_delay")  # EstimateConfig fields; the rows carry them as columns
-# EstimateConfig fields of the robust domain (docs/theory.md §14): the disturbance sets' scale, the true plant's
-# A and B scales and the error of the stuck-position estimate (doa.plant.mismatch); a column each in a sweep
+# EstimateConfig fields of the robust domain (docs/theory.md §14): the disturbance sets' scale, the true
+# plant's A and B scales and the error of the stuck-position estimate (doa.plant.mismatch); a column each in a
+# sweep
 ROBUST_PARAM_TYPES = {"disturbance_scale": float, **MISMATCH_PARAM_TYPES}
 ROBUST_PARAMS = tuple(ROBUST_PARAM_TYPES)
 EXACT = "exact"  # the max_iter value of exact solves (no budget)
@@ -35,12 +36,12 @@ ARROW_TYPES = {int: pa.int64(), float: pa.float64(), str: pa.string(), "json": p
 
 
 def controller_params() -> dict[str, tuple[str, ...]]:
-    """Return each sweepable controller parameter with the controllers that declare it (the README's table)."""
+    """Return each sweepable controller parameter with the controllers declaring it (the README's table)."""
     return sweep_params()
 
 
 def sweep_param_names() -> tuple[str, ...]:
-    """Return every parameter a sweep can vary: the controllers', the faults', the beliefs', the robust ones."""
+    """Return every parameter a sweep can vary: the controllers', faults', beliefs' and the robust ones."""
     return (*sweep_params(), *FAULT_PARAMS, *BELIEF_PARAMS, *ROBUST_PARAMS)
 
 
@@ -106,7 +107,8 @@ def check_value(name: str, value, m: int, fault_names: tuple[str, ...] | None = 
             raise JobError(f"sweep parameter {exc}") from None
     if name in FAULT_PARAMS:
         check_fault_params({name: value}, m)
-    elif name not in BELIEF_PARAMS and name not in ROBUST_PARAMS and name not in CHECKED:  # declared by a controller: its type only
+    elif name not in BELIEF_PARAMS and name not in ROBUST_PARAMS and name not in CHECKED:
+        # declared by a controller: its type only
         kind = sweep_type(name)
         number = isinstance(value, (int, float)) and not isinstance(value, bool)
         ok = {int: number and isinstance(value, int), float: number and math.isfinite(value),

@@ -225,8 +225,10 @@ CASES = {
                                                                             "lo = [-0.4, -0.25, -0.1]")],
         "field 'disturbances.load.lo': got 'shape (3,)', expected shape (2,)"),
     "disturbance matrix of the wrong size": (
-        lambda t: EST + ["--disturbance", "load", "--plant", plant_variant(t, 'E = "Bv"', "E = [[1.0, 0.0]]")],
-        "field 'disturbances.load.E': got [1, 2], expected a matrix of 14 rows (one per state) and q columns"),
+        lambda t: EST + ["--disturbance", "load", "--plant",
+                         plant_variant(t, 'E = "Bv"', "E = [[1.0, 0.0]]")],
+        "field 'disturbances.load.E': got [1, 2], expected a matrix of 14 rows (one per state) "
+        "and q columns"),
     "disturbance matrix named wrongly": (
         lambda t: EST + ["--plant", plant_variant(t, 'E = "Bv"', 'E = "B"')],
         "field 'disturbances.load.E': got 'B', expected an n×q matrix or \"Bv\""),
@@ -241,17 +243,19 @@ CASES = {
     "unknown disturbance": (lambda t: EST + ["--disturbance", "gale"],
                             "unknown disturbance of plant 'mimo2x5': 'gale'; valid: load"),
     "unknown disturbance in job": (
-        lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\nrays = "grid:4"\ndisturbances = ["gale"]\n')],
+        lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\nrays = "grid:4"\n'
+                                      'disturbances = ["gale"]\n')],
         "unknown disturbance of plant 'mimo2x5': 'gale'; valid: load"),
     "negative disturbance scale": (lambda t: EST + ["--disturbance", "load", "--disturbance-scale", "-1"],
                                    "disturbance_scale: got -1.0, expected a finite number >= 0"),
     "true plant of other dimensions": (lambda t: EST + ["--true-plant", "admire"],
-                                       "true_plant: 'admire' has n = 5, the design plant 'mimo2x5' 14: expected "
-                                       "the same dimensions"),
+                                       "true_plant: 'admire' has n = 5, the design plant 'mimo2x5' 14: "
+                                       "expected the same dimensions"),
     "unknown true plant": (lambda t: EST + ["--true-plant", "mimo2x6"], "unknown plant 'mimo2x6'"),
     "true plant without the fault": (lambda t: EST + ["--fault", "weak2", "--true-plant", plant_variant(
-        t, "[faults.weak2]", "[faults.weak3]")], "true_plant: 'mimo2x5' has no fault 'weak2' (the true condition "
-                        "of the design plant's fault); its faults: none, tighter, stuck, weak, weak3"),
+        t, "[faults.weak2]", "[faults.weak3]")], "true_plant: 'mimo2x5' has no fault 'weak2' "
+                        "(the true condition of the design plant's fault); its faults: none, tighter, stuck, "
+                        "weak, weak3"),
     "mismatch scale in a job": (
         lambda t: ["run", job_file(t, '[estimate]\nplant = "mimo2x5"\nrays = "grid:4"\nmismatch_A = -1.0\n')],
         "mismatch_A: got -1.0, expected a positive scale up to 10"),

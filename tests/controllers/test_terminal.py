@@ -151,7 +151,7 @@ def test_bisection_finds_the_feasibility_radius_fast(plant_name, fault, controll
 @pytest.mark.parametrize("fault", ["none", "stuck"])
 @pytest.mark.parametrize("controller", ["fca-terminal", "standard-terminal"])
 def test_bisection_finds_the_feasibility_radius(plant_name, fault, controller):
-    """The bracket holds the LP feasibility radius: mimo2x5 and ADMIRE, none and stuck, both variants, 16 rays."""
+    """The bracket holds the LP feasibility radius: mimo2x5, ADMIRE; none, stuck; both variants; 16 rays."""
     _check_radii(plant_name, fault, controller, 16)
 
 

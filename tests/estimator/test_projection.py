@@ -1,4 +1,4 @@
-"""True 2-D projections, the search: on the 6-D box plant the projection onto (y1, y2) is a known rectangle."""
+"""True 2-D projections, the search: on the 6-D box plant the projection on (y1, y2) is a known rectangle."""
 
 from __future__ import annotations
 
@@ -91,7 +91,8 @@ def test_job_keys_projection_and_svg(tmp_path, monkeypatch):
     from doa.results.schema import read_results
     from doa.results.support import read_projection
 
-    pts = read_projection(tmp_path / "res" / "j.parquet", read_results(tmp_path / "res" / "j.parquet").attrs["config_hash"])
+    pts = read_projection(tmp_path / "res" / "j.parquet",
+                          read_results(tmp_path / "res" / "j.parquet").attrs["config_hash"])
     assert pts.attrs["angles"] == 4 and pts.attrs["evals"] == 2
     assert (pts[pts.kind == "member"].groupby("angle").size() <= 3 + 2).all()  # 3 starts + the budget
     (tmp_path / "bad.toml").write_text(job.replace("projection_evals = 2", "projection_evals = 0"))

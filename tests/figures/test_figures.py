@@ -149,7 +149,8 @@ def test_uncertified_rays_are_marked_and_counted(mimo):
 
 def test_all_capped_arrows_stay_inside_the_axes_and_the_legend_has_no_nan(mimo):
     r = np.full(8, 1e6)
-    df = pd.concat([_est(r, r, capped=set(range(8))), _est(r, r, capped=set(range(8)), controller="standard")])
+    df = pd.concat([_est(r, r, capped=set(range(8))),
+                    _est(r, r, capped=set(range(8)), controller="standard")])
     df = df[df.fault == "none"]
     areas = {row.controller: row._asdict() for row in slice_areas(df).itertuples(index=False)}
     fig = plot_doa(df, "none", plant=mimo, areas=areas)

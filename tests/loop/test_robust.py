@@ -1,9 +1,10 @@
 """Robust domains against a plant whose robust domain is known exactly (docs/theory.md §14).
 
-``tests/plants/decoupled.toml``: two decoupled scalar modes ``x_i+ = a_i x_i + v_i + w_i``.  Along a mode
-with ``v_i`` in ``[g_min, g_max]`` and ``w_i`` in ``[-w, w]`` the loop (saturating towards the origin) holds
-``x_i`` exactly while ``-(g_max - w)/(a - 1) < x_i < (-g_min - w)/(a - 1)``: the robust domain is that box, and
-under a faster true plant the same with ``a_true`` and ``w = 0``.  Per ray the truth is the distance to the box.
+``tests/plants/decoupled.toml``: two decoupled scalar modes ``x_i+ = a_i x_i + v_i + w_i``.  Along a mode with
+``v_i`` in ``[g_min, g_max]`` and ``w_i`` in ``[-w, w]`` the loop (saturating towards the origin) holds
+``x_i`` exactly while ``-(g_max - w)/(a - 1) < x_i < (-g_min - w)/(a - 1)``: the robust domain is that box,
+and under a faster true plant the same with ``a_true`` and ``w = 0``.  Per ray the truth is the distance to
+the box.
 """
 
 from __future__ import annotations
@@ -52,8 +53,8 @@ def check_rows(df, a, w, faults, ranges=None):
 
 
 def run(tmp_path, name, **kw):
-    cfg = EstimateConfig(plant=PLANT, faults=kw.pop("faults", ("none", "stuck")), rays=kw.pop("rays", "grid:8"),
-                         jobs=1, out=str(tmp_path / f"{name}.parquet"), **kw)
+    cfg = EstimateConfig(plant=PLANT, faults=kw.pop("faults", ("none", "stuck")),
+                         rays=kw.pop("rays", "grid:8"), jobs=1, out=str(tmp_path / f"{name}.parquet"), **kw)
     return estimate(cfg)
 
 
@@ -87,7 +88,7 @@ def test_disturbance_decoupled_modes_exact(tmp_path):
 
 
 def test_ray_is_certified_only_when_every_converging_run_was_certified_at_x0():
-    """``certified`` (read by the bisection) follows the runs of the current ray: terminal_set vs simulated."""
+    """``certified`` (read by the bisection) follows the current ray's runs: terminal_set vs simulated."""
     plant = load_plant(PLANT)
     loop = RobustLoop(ClosedLoop(plant, "none", "fca"), plant.disturbance("gust"))
     e1, e2 = np.array([1.0, 0.0]), np.array([0.0, 1.0])
@@ -107,7 +108,7 @@ def _rows(df):
 
 
 def test_zero_disturbance_and_same_true_plant_give_todays_rows(tmp_path):
-    """``--disturbance`` with the zero set and ``--true-plant`` equal to ``--plant``: the same rows, bit for bit.
+    """``--disturbance`` with the zero set, ``--true-plant`` equal to ``--plant``: the same rows, bit for bit.
 
     Also the knobs at their defaults written out (scale 0 of the gust, ``mismatch_A = mismatch_B = 1``,
     ``stuck_error = 0``).

@@ -170,16 +170,19 @@ def test_report_end_to_end_on_short_runs(tmp_path, monkeypatch):
     robust = robust.replace('rays = "sphere:8"', 'rays = "sphere:2"')
     robust = robust.replace('controllers = ["fca", "standard", "fca-terminal", "standard-terminal"]',
                             'controllers = ["fca", "fca-terminal"]')
-    robust = robust.split("points = [")[0] + ('points = [{ disturbance_scale = 0.0, mismatch_A = 1.0, mismatch_B = 1.0 },'
-                                              ' { disturbance_scale = 1.0, mismatch_A = 1.0, mismatch_B = 1.0 }]\n')
+    robust = robust.split("points = [")[0] + (
+        'points = [{ disturbance_scale = 0.0, mismatch_A = 1.0, mismatch_B = 1.0 },'
+        ' { disturbance_scale = 1.0, mismatch_A = 1.0, mismatch_B = 1.0 }]\n')
     (tmp_path / "robustness-mimo2x5.toml").write_text(robust)
-    monkeypatch.setattr(report, "ROBUSTNESS_JOBS", {"robustness-mimo2x5": str(tmp_path / "robustness-mimo2x5.toml")})
+    monkeypatch.setattr(report, "ROBUSTNESS_JOBS",
+                        {"robustness-mimo2x5": str(tmp_path / "robustness-mimo2x5.toml")})
     figs = {}
     for key, job in report.FIG_JOBS.items():
         t = (REPO / job).read_text().replace('rays = "grid:64"', 'rays = "grid:4"').replace('"../results/',
                                                                                             '"results/')
         t = t.replace('rays = "sphere:64"', 'rays = "sphere:4"').replace("tol = 1e-3", "tol = 1e-2")
-        t = t.replace("projection = 8", "projection = 3").replace("projection_evals = 16", "projection_evals = 1")
+        t = (t.replace("projection = 8", "projection = 3")
+             .replace("projection_evals = 16", "projection_evals = 1"))
         (tmp_path / f"{key}.toml").write_text(t)
         figs[key] = str(tmp_path / f"{key}.toml")
     monkeypatch.setattr(report, "FIG_JOBS", figs)

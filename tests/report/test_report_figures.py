@@ -1,4 +1,7 @@
-"""Figs. 10-12 in the report: PNG links to files that exist (committed: .gitignore keeps PNGs), the true projection."""
+"""Figs. 10-12 in the report: PNG links to files that exist, the true projection.
+
+The linked PNGs are committed (.gitignore keeps PNGs).
+"""
 
 from __future__ import annotations
 

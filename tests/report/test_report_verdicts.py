@@ -17,7 +17,8 @@ def test_the_v_space_reason_is_refuted_only_while_every_ncr_bound_shrinks():
     assert verdict == "partly" and "exceeds standard's somewhere" in margin  # an NCR bound larger: not "no"
     verdict, _, margin = lower_dimension_verdict([1.02], [1.0], [])
     assert verdict == "partly" and "larger on no ray measured" in margin
-    assert lower_dimension_verdict([0.9], [1.0], [0.0])[2].endswith("FCA's radius is larger on no ray measured")
+    assert lower_dimension_verdict([0.9], [1.0], [0.0])[2].endswith(
+        "FCA's radius is larger on no ray measured")
 
 
 def _stk(q, lo):
@@ -33,9 +34,11 @@ def test_where_fca_is_larger_is_listed_beside_a_no_at_the_point():
     assert "volume larger at 1 of 3 stuck positions (up to 4.65 at 0.5; 1 with the interval above 1)" in text
     text = enlarged_where(hor.assign(area_fca_over_standard=[1.1, 0.7, 0.8]), _stk([0.3, 0.9, 0.95],
                                                                                    [0.1, 0.5, 0.6]), "yes")
-    assert "FCA's domain larger at the point" in text and "larger at 1 of 3 horizon-sweep settings (up to 1.1)" in text
+    assert ("FCA's domain larger at the point" in text
+            and "larger at 1 of 3 horizon-sweep settings (up to 1.1)" in text)
     assert "volume larger at 0 of 3 stuck positions" in text
-    assert enlarged_where(hor.iloc[:0], _stk([1, 1, 1], [1, 1, 1]).iloc[:0], "no").endswith("no sweep measured")
+    assert enlarged_where(hor.iloc[:0], _stk([1, 1, 1], [1, 1, 1]).iloc[:0], "no").endswith(
+        "no sweep measured")
 
 
 def test_the_validation_headline_names_the_worst_group():
@@ -59,9 +62,9 @@ def _support(settled: bool):
     rows = []
     for ctl, h in (("fca", 2.0), ("standard", 1.0)):
         for k, (x, y) in enumerate(((h, h), (-h, h), (-h, -h), (h, -h))):
-            rows.append({"fault": "stuck", "controller": ctl, "kind": "member", "angle": k, "y_a": x, "y_b": y,
-                         "r_lo": 1.0, "decided_by": "terminal_set/ncr_bound", "n_sims": 1, "best": True,
-                         "converged": settled})
+            rows.append({"fault": "stuck", "controller": ctl, "kind": "member", "angle": k,
+                         "y_a": x, "y_b": y, "r_lo": 1.0, "decided_by": "terminal_set/ncr_bound", "n_sims": 1,
+                         "best": True, "converged": settled})
     return pd.DataFrame(rows)
 
 

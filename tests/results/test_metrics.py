@@ -6,16 +6,24 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from doa.results.metrics import (fraction_greater, log_unit_ball, radial_volume, shoelace, summarize, volume_ratio,
-                         wilson)
 from doa.estimator.rays import sphere_rays
+from doa.results.metrics import (
+    fraction_greater,
+    log_unit_ball,
+    radial_volume,
+    shoelace,
+    summarize,
+    volume_ratio,
+    wilson,
+)
 
 
 def unit_ball(n):
     return math.exp(log_unit_ball(n))
 
 
-@pytest.mark.parametrize("n, exact", [(1, 2.0), (2, math.pi), (3, 4 * math.pi / 3), (14, math.pi ** 7 / 5040)])
+@pytest.mark.parametrize("n, exact", [(1, 2.0), (2, math.pi), (3, 4 * math.pi / 3),
+                                      (14, math.pi ** 7 / 5040)])
 def test_unit_ball_volume(n, exact):
     assert unit_ball(n) == pytest.approx(exact, rel=1e-13)
 
@@ -108,13 +116,14 @@ def test_fraction_greater_uses_the_relative_margin():
 
 
 def _grid_frame(radii: dict, K: int = 16, capped=()):
-    """Rows of a grid estimate whose boundary points lie on circles of the given radii (one per controller)."""
+    """Rows of a grid estimate with boundary points on circles of the given radii (one per controller)."""
     rows = []
     for ctl, r in radii.items():
         for i in range(K):
             th = 2 * np.pi * i / K
             rows.append({"plant": "p", "fault": "f", "controller": ctl, "ray": i, "theta": th,
-                         "r_lo": r, "r_hi": r * 1.001, "r_ncr": 4.0, "status": "capped" if (ctl, i) in capped else "ok",
+                         "r_lo": r, "r_hi": r * 1.001, "r_ncr": 4.0,
+                         "status": "capped" if (ctl, i) in capped else "ok",
                          "d_0": np.cos(th), "d_1": np.sin(th), "y_0": r * np.cos(th), "y_1": r * np.sin(th),
                          "yncr_0": 4 * np.cos(th), "yncr_1": 4 * np.sin(th)})
     df = pd.DataFrame(rows)
@@ -154,7 +163,8 @@ def test_capped_rays_give_lower_bounds_and_ratios_on_the_common_rays():
     assert not table.loc["fca", "area_lower_bound"]
     polygon = 0.5 * K * math.sin(2 * math.pi / K)
     assert table.loc["fca", "area"] == pytest.approx(9 * polygon)
-    common = 9 * (polygon - 0.5 * math.sin(2 * math.pi / K) * 2 + 0.5 * math.sin(4 * math.pi / K))  # ray 5 cut
+    # ray 5 cut
+    common = 9 * (polygon - 0.5 * math.sin(2 * math.pi / K) * 2 + 0.5 * math.sin(4 * math.pi / K))
     assert table.loc["fca", "area_common"] == pytest.approx(common)
     assert table.loc["fca", "area_fca_over_standard"] == pytest.approx(9 / 4)
     assert table.loc["fca", "frac_fca_gt_standard"] == 1.0  # by r_lo, per ray

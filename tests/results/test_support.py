@@ -20,7 +20,7 @@ from doa.results.support import (
 
 
 def _enumerated(W, lo, hi, C2):
-    """Independent truth: every vertex of the parallelotope {lo <= W x <= hi} (W square), projected, hulled."""
+    """Independent truth: each vertex of the parallelotope {lo <= W x <= hi} (W square), projected, hulled."""
     Winv = np.linalg.inv(W)
     corners = np.array(list(itertools.product(*zip(lo, hi, strict=True))))
     y = (C2 @ Winv @ corners.T).T
@@ -40,7 +40,8 @@ def test_ncr_polygon_is_the_exact_projection_of_a_parallelotope(seed):
     assert truth <= area <= truth * (1 + 1e-6)  # outer (by its margin) and exact to it
     hull = ConvexHull(y)
     for v in verts:  # every vertex found lies on the true polygon (scaled by the margin)
-        assert np.all(hull.equations[:, :2] @ (v / (1 + 1e-7)) + hull.equations[:, 2] <= 1e-7 * np.abs(y).max())
+        assert np.all(hull.equations[:, :2] @ (v / (1 + 1e-7)) + hull.equations[:, 2]
+                      <= 1e-7 * np.abs(y).max())
 
 
 def test_ncr_polygon_is_unbounded_along_a_slab():
@@ -70,7 +71,8 @@ def test_only_certified_points_make_the_inner_area():
          for x, y in ((1, 1), (-1, 1), (-1, -1), (1, -1))]
     far = [("none", "fca", "member", 10.0, 10.0, 1.0, "simulated/ncr_bound", 3),  # not certified
            ("none", "fca", "member", -10.0, 10.0, 0.0, "none/ncr_exit", 3)]  # r_lo = 0
-    ncr = [("none", "fca", "ncr_vertex", x, y, np.nan, "", 0) for x, y in ((3, 3), (-3, 3), (-3, -3), (3, -3))]
+    ncr = [("none", "fca", "ncr_vertex", x, y, np.nan, "", 0)
+           for x, y in ((3, 3), (-3, 3), (-3, -3), (3, -3))]
     s = projection_summary(_points(m + far + ncr)).iloc[0]
     assert s.projection_area == pytest.approx(4.0) and s.projection_area_outer == pytest.approx(36.0)
     assert s.projection_points == 4 and s.projection_searches == 6 and s.projection_sims == 18
@@ -94,7 +96,8 @@ def test_the_table_beside_a_results_file_is_used_only_for_its_configuration(tmp_
 
 
 def test_capped_certified_points_are_counted():
-    pts = _points([("none", "fca", "member", x, y, 1.0, "terminal_set/cap" if x > 5 else "terminal_set/ncr_bound", 3)
+    pts = _points([("none", "fca", "member", x, y, 1.0,
+                    "terminal_set/cap" if x > 5 else "terminal_set/ncr_bound", 3)
                    for x, y in ((1, 1), (-1, 1), (-1, -1), (1e6, -1))])
     pts["status"] = np.where(pts.y_a > 5, "capped", "ok")
     s = projection_summary(pts).iloc[0]

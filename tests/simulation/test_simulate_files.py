@@ -139,7 +139,7 @@ def test_units_come_from_the_plant_when_declared():
 
 
 def test_plot_draws_a_simulate_file_beside_it(tmp_path, monkeypatch):
-    """`doa plot` on a simulate file writes <stem>.png beside it (and .svg with --svg), labelled from the plant."""
+    """`doa plot` writes <stem>.png beside a simulate file (and .svg with --svg), labelled from the plant."""
     monkeypatch.chdir(tmp_path)
     out = _simulate_cli(tmp_path, "--plant", "thrusters3", "--fault", "stuck", "--steps", "30")
     res = runner.invoke(app, ["plot", str(out)])

@@ -3,8 +3,8 @@
 ``tests/plants/decoupled.toml``: ``x_i+ = a_i x_i + v_i + w_i``, ``a = (1.05, 1.1)``.  With the true plant's
 ``A`` scaled by ``s_A`` and ``B`` by ``s_B`` and the disturbance box scaled by ``s_w``, the robust domain per
 axis side is ``(s_B g - s_w w) / (s_A a - 1)`` (``g`` the model's attainable bound of ``v_i`` on that side):
-``v_max / (a_true - 1)`` undisturbed.  A stuck-position estimate off by ``e != 0`` leaves the origin no
-fixed point of the true loop (the controller's offset is ``-e`` on ``v_1``): the domain of the origin is empty.
+``v_max / (a_true - 1)`` undisturbed.  A stuck-position estimate off by ``e != 0`` leaves the origin no fixed
+point of the true loop (the controller's offset is ``-e`` on ``v_1``): the domain of the origin is empty.
 """
 
 from __future__ import annotations
@@ -32,20 +32,20 @@ def scaled_ranges(s_B):
 
 
 def check(df, s_A=1.0, s_B=1.0, s_w=0.0):
-    """The rows against ``(s_B g - s_w w) / (s_A a - 1)`` per axis side (tests/loop/test_robust.py's check)."""
+    """The rows against ``(s_B g - s_w w) / (s_A a - 1)`` per axis side (as in tests/loop/test_robust.py)."""
     ranges = scaled_ranges(s_B)
     check_rows(df, tuple(s_A * A), tuple(s_w * GUST), ranges, ranges)
 
 
 def est(tmp_path, name, **kw):
-    cfg = EstimateConfig(plant=PLANT, faults=kw.pop("faults", ("none", "stuck")), rays=kw.pop("rays", "grid:8"),
-                         jobs=1, out=str(tmp_path / f"{name}.parquet"), **kw)
+    cfg = EstimateConfig(plant=PLANT, faults=kw.pop("faults", ("none", "stuck")),
+                         rays=kw.pop("rays", "grid:8"), jobs=1, out=str(tmp_path / f"{name}.parquet"), **kw)
     return estimate(cfg)
 
 
 @pytest.mark.parametrize("s_A, s_B", [(1.03, 1.0), (1.0, 0.9), (0.98, 1.1)])
 def test_mismatch_knobs_give_the_true_plants_domain(tmp_path, s_A, s_B):
-    """Both controllers, fault-free and stuck: ``v_max / (a_true - 1)`` with the true B's bounds, certified."""
+    """Both controllers, no fault and stuck: ``v_max / (a_true - 1)`` with the true B's bounds, certified."""
     df = est(tmp_path, "m", mismatch_A=s_A, mismatch_B=s_B)
     assert set(df.status) == {"ok"} and set(df.decided_by) == {"terminal_set/ncr_bound"}
     assert set(df.controller) == {"fca", "standard"}
@@ -132,7 +132,8 @@ def test_sweep_of_the_stuck_error(tmp_path):
 @pytest.mark.parametrize("grid, match", [
     ({"mismatch_A": [-1.0]}, "sweep parameter mismatch_A: got -1.0, expected a positive scale"),
     ({"stuck_error": ["big"]}, "sweep parameter stuck_error: got 'big', expected a finite number"),
-    ({"disturbance_scale": [-0.5]}, "sweep parameter disturbance_scale: got -0.5, expected a finite number >= 0"),
+    ({"disturbance_scale": [-0.5]},
+     "sweep parameter disturbance_scale: got -0.5, expected a finite number >= 0"),
 ])
 def test_bad_robust_sweep_values(grid, match):
     with pytest.raises(JobError, match=match) as exc:
@@ -141,7 +142,7 @@ def test_bad_robust_sweep_values(grid, match):
 
 
 def test_knobs_at_their_defaults_enter_neither_the_hash_nor_the_loop():
-    """robust_setup: defaults give the plant itself, no loop keyword, no record; a knob set gives all three."""
+    """robust_setup: defaults give the plant itself, no loop keyword, no record; a knob set: all three."""
     from doa.estimator.robust import robust_setup
 
     plant = load_plant(PLANT)
