@@ -59,8 +59,9 @@ def _run_cli(args: list[str], cwd: str) -> dict:
     """Run one ``doa`` process in ``cwd``: its wall time, peak memory and estimate phase (seconds)."""
     t0 = time.perf_counter()
     with tempfile.TemporaryFile() as out:  # a file, not a pipe: a full pipe would block the child
-        proc = subprocess.Popen([sys.executable, "-c", "from doa.cli.app import main; main()", *args], cwd=cwd,
-                                stdout=out, stderr=subprocess.PIPE, env={**os.environ, "PYTHONHASHSEED": "0"})
+        proc = subprocess.Popen([sys.executable, "-c", "from doa.cli.app import main; main()", *args],
+                                cwd=cwd, stdout=out, stderr=subprocess.PIPE,
+                                env={**os.environ, "PYTHONHASHSEED": "0"})
         peak_sum, peak_pss, peak_one = _peak_tree_rss(proc)
         wall = time.perf_counter() - t0
         out.seek(0)

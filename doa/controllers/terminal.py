@@ -28,7 +28,7 @@ from doa.controllers.mpc import FCAMPC, StandardMPC
 from doa.controllers.protocols import Move, register
 from doa.core.errors import ControllerError, FaultError
 from doa.core.outcomes import INFEASIBLE, SOLVED
-from doa.qp.piqp_backend import dense_solver, status_of
+from doa.qp.backend import make_backend
 
 FEAS_TOL = 1e-9  # a state whose QP constraints can be met to this (relative) violation counts as feasible
 # relative CPU of a ray for the pool's cost model (fca = 1): the terminal QP is solved by piqp every step
@@ -51,7 +51,7 @@ def predictions(A: np.ndarray, Bz: np.ndarray, N: int) -> tuple[np.ndarray, np.n
 
 
 class TerminalQP:
-    """``min ½δ'Hδ + (Lx x)'δ`` s.t. ``lo <= G δ <= hi`` and ``Gt δ <= ht - Tx x`` (terminal set), on piqp."""
+    """``min ½δ'Hδ + (Lx x)'δ`` s.t. ``lo <= G δ <= hi``, ``Gt δ <= ht - Tx x`` (terminal set), by piqp."""
 
     def __init__(self, H, Lx, G, lo, hi, Gt, ht, Tx, eps: float = 1e-12):
         self.H, self.Lx, self.G, self.lo, self.hi = H, Lx, G, lo, hi
@@ -60,28 +60,27 @@ class TerminalQP:
         self.kz = np.zeros(H.shape[0])
         self.Gall = np.vstack([G, Gt])
         self.lo_all = np.concatenate([lo, np.full(len(ht), -np.inf)])
-        self.solver = dense_solver(eps)
-        self.solver.setup(np.asfortranarray(H), np.zeros(H.shape[0]), None, None,
-                          np.asfortranarray(self.Gall), self.lo_all, np.concatenate([hi, ht]), None, None)
+        self.solver = make_backend("piqp", eps)
+        self.solver.setup(H, np.zeros(H.shape[0]), G=self.Gall, lo=self.lo_all, hi=np.concatenate([hi, ht]))
 
     def solve(self, x: np.ndarray) -> tuple[np.ndarray, str]:
         """Optimal ``δ`` at ``x``: status ``solved``, ``infeasible`` (phase-one LP) or ``solver_failed:*``."""
         hu = np.concatenate([self.hi, self.ht - self.Tx @ x])
-        self.solver.update(c=self.Lx @ x, h_u=hu)
-        status = status_of(self.solver.solve())
-        if status == SOLVED:
-            return self.solver.result.x.copy(), SOLVED
+        self.solver.update(c=self.Lx @ x, hi=hu)
+        res = self.solver.solve()
+        if res.status == SOLVED:
+            return res.x, SOLVED
         viol = self.violation(x)
         scale = 1.0 + float(np.abs(hu).max())
         if viol > FEAS_TOL * scale:
             return np.zeros(self.H.shape[0]), INFEASIBLE
         # feasible to rounding (a state on the boundary of X_N): solve with the bounds widened by it
         s = 2.0 * viol + 1e-14 * scale
-        self.solver.update(h_l=self.lo_all - s, h_u=hu + s)
-        status = status_of(self.solver.solve())
-        self.solver.update(h_l=self.lo_all)
-        if status == SOLVED:
-            return self.solver.result.x.copy(), status
+        self.solver.update(lo=self.lo_all - s, hi=hu + s)
+        res = self.solver.solve()
+        self.solver.update(lo=self.lo_all)
+        if res.status == SOLVED:
+            return res.x, SOLVED
         # piqp ran out of iterations on a state this close to the boundary of X_N (its feasible moves form a
         # sliver: ADMIRE, elevon stuck, 2e-5 below the LP radius): the active-set solver DAQP answers exactly
         return self._active_set(x, self.lo_all - s, hu + s)

@@ -1,15 +1,15 @@
 """The estimate: every (fault, controller, ray) searched in parallel with joblib, rows streamed to disk.
 
 ``estimate(config)`` is the one call behind ``doa estimate`` and ``doa run``; it returns the results as a
-pandas DataFrame.  The configuration is resolved once (:func:`doa.estimator.config.resolve`: plant loaded once, rays
-checked, every closed loop built once) and the resolved estimate travels whole to the workers, with the
-tasks generated lazily (memory does not grow with the ray count).  Workers return rows; this process
-alone writes, holding the output's lock (:mod:`doa.core.locking`: a second run on the same output fails at once,
+pandas DataFrame.  The configuration is resolved once (:func:`doa.estimator.config.resolve`: plant loaded
+once, rays checked, every closed loop built once) and the resolved estimate travels whole to the workers, with
+the tasks generated lazily (memory does not grow with the ray count).  Workers return rows; this process alone
+writes, holding the output's lock (:mod:`doa.core.locking`: a second run on the same output fails at once,
 naming the holder's PID).  Finished rays are written as atomic part files as they arrive
-(:mod:`doa.estimator.store`), so a killed run loses at most the rays in flight; a rerun of the same configuration
-computes only the missing rays, then merges every row into one Parquet file, checked against the task list,
-and removes the parts.  A different configuration (tolerance, rays, plant file content, parameters) has a
-different hash and never mixes its rows with the old ones.  SIGTERM and SIGINT flush the finished rows,
+(:mod:`doa.estimator.store`), so a killed run loses at most the rays in flight; a rerun of the same
+configuration computes only the missing rays, then merges every row into one Parquet file, checked against the
+task list, and removes the parts.  A different configuration (tolerance, rays, plant file content, parameters)
+has a different hash and never mixes its rows with the old ones.  SIGTERM and SIGINT flush the finished rows,
 stop the workers and raise :class:`doa.core.signals.Interrupted`.
 """
 
@@ -257,11 +257,12 @@ class _Here:
     A local pool pays for itself only when the work is large: each worker first imports numpy, scipy and
     the estimator (~0.7 s of CPU on the 2-core development machine, on cores this process also needs).  So
     the search starts here; after :data:`PROBE_S` seconds the CPU seconds per cost unit measured so far
-    (:data:`~doa.estimator.config.RAY_COST`) estimate the work left, and only if it is above :data:`POOL_MIN_S` is the
-    pool started, this process searching on until its workers are ready; and only while this process gets
-    :data:`SHARE_MIN` of a core (CPU over wall seconds so far): on a machine busy with other work the workers
-    would get no core of their own, only their start-up and cold caches.  Otherwise every task is searched
-    here (``exhausted`` is then true), as with one job.  The Dask backend: nothing here, everything to the pool.
+    (:data:`~doa.estimator.config.RAY_COST`) estimate the work left, and only if it is above
+    :data:`POOL_MIN_S` is the pool started, this process searching on until its workers are ready; and only
+    while this process gets :data:`SHARE_MIN` of a core (CPU over wall seconds so far): on a machine busy
+    with other work the workers would get no core of their own, only their start-up and cold caches.
+    Otherwise every task is searched here (``exhausted`` is then true), as with one job.  The Dask backend:
+    nothing here, everything to the pool.
     """
 
     def __init__(self, est: ResolvedEstimate, tasks, todo_cost: float):

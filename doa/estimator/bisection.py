@@ -7,7 +7,8 @@ until ``r_hi - r_lo <= tol r_hi``, then checks a few radii below ``r_lo``.
 
 A run that ends its budget uncertified is continued and classified (:meth:`ClosedLoop.classify`,
 :mod:`doa.loop.orbits`): a recurrent orbit is ``bounded`` at once; otherwise it is retried with
-``RETRY_BUDGET`` times the budget and classified again, now also accepting a trendless orbit (``bounded_band``).
+``RETRY_BUDGET`` times the budget and classified again, now also accepting a trendless orbit
+(``bounded_band``).
 ``bounded`` and ``undecided`` runs are not in the domain as far as the search can tell: the bisection
 continues below them, so ``r_lo`` is always the largest radius certified to converge.
 
@@ -354,7 +355,8 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
     t0 = time.perf_counter()
     status = OK
     r_ncr = loop.ncr.radius(d)
-    no_domain = getattr(loop, "status", None)  # no terminal set for this loop (doa.loop.belief): nothing certain
+    # no terminal set for this loop (doa.loop.belief): nothing certain
+    no_domain = getattr(loop, "status", None)
     if no_domain is not None:
         empty = no_domain == NO_EQUILIBRIUM  # no_equilibrium: the domain is empty
         return RayResult(0.0, 0.0 if empty else r_ncr, r_ncr, no_domain, 0, 0, 0, time.perf_counter() - t0,

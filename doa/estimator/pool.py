@@ -3,8 +3,9 @@
 A loky worker is a fresh Python process: before its first ray it imports numpy, scipy, piqp and the
 estimator (about 0.7 s of CPU on the 2-core development machine), as loky's initializer
 (:func:`start_worker`).  :func:`prestart` starts the pool in the background, so that the estimating
-process goes on searching rays itself while its workers import (``doa.estimator.batch``); the search's ``Parallel``
-then reuses the same reusable executor, whose arguments :func:`local_backend` keeps identical.  The pool is
+process goes on searching rays itself while its workers import (``doa.estimator.batch``); the search's
+``Parallel`` then reuses the same reusable executor, whose arguments :func:`local_backend` keeps identical.
+The pool is
 the one joblib's ``parallel_config(backend="loky")`` makes: no scheduler of our own.
 
 :func:`end_process` ends a finished command without the interpreter's teardown (~0.5 s).  This module

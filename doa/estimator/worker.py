@@ -1,9 +1,9 @@
 """The unit of work of an estimate: one ray, searched in a worker process.
 
-Kept apart from :mod:`doa.estimator.batch` so that a worker imports only what a ray search needs (numpy, scipy's
-linear algebra, piqp), not pandas, pyarrow or joblib.  A worker receives the whole
-:class:`~doa.estimator.config.ResolvedEstimate` and a :class:`~doa.estimator.config.Task`; it keeps the closed loops it built
-in a small per-process cache, and exits when the process that dispatched to it dies.
+Kept apart from :mod:`doa.estimator.batch` so that a worker imports only what a ray search needs (numpy,
+scipy's linear algebra, piqp), not pandas, pyarrow or joblib.  A worker receives the whole
+:class:`~doa.estimator.config.ResolvedEstimate` and a :class:`~doa.estimator.config.Task`; it keeps the
+closed loops it built in a small per-process cache, and exits when the process that dispatched to it dies.
 """
 
 from __future__ import annotations
@@ -104,7 +104,8 @@ def guess_radius(loop: ClosedLoop, d: np.ndarray, guess: tuple[float, float] | N
     return r_lo
 
 
-def ray_row(est, task) -> dict:  # (doa.estimator.config.ResolvedEstimate, doa.estimator.config.Task): no import, no cycle
+# est: doa.estimator.config.ResolvedEstimate, task: doa.estimator.config.Task (not imported: no cycle)
+def ray_row(est, task) -> dict:
     """Search one ray and return its row (the unit of work a worker does)."""
     if os.getpid() != est.parent_pid:
         watch_parent()  # also started when the pool starts a worker (loky's initializer)

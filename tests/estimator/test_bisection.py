@@ -142,7 +142,7 @@ def test_interval_rays_end_on_the_plain_bisection(b, above):
 
 
 def test_runs_saved():
-    """One bisection run if the probe converges, two for a right guess, else the probe plus the plain count."""
+    """One bisection run if the probe converges, two for a right guess, else the probe and the plain count."""
     tol, r_ncr = 1e-4, 10.0
     top = path_end(0.0, r_ncr, tol, r_ncr)[0]
     loop = _Loop(_interval(math.inf), r_ncr)  # never diverges below r_ncr: one bisection run
@@ -180,7 +180,8 @@ def test_rays_that_are_not_intervals_keep_a_certified_bracket():
         guess = rng.choice([None, rng.uniform(0, r_ncr)])
         res = search_ray(loop, D, tol=tol, r_guess=guess)
         assert _once(loop)
-        if res.status in (OK, ORBIT_HEURISTIC, NOT_STAR):  # the certified bracket: r_lo converged, r_hi did not (or is r_ncr)
+        # the certified bracket: r_lo converged, r_hi did not (or is r_ncr)
+        if res.status in (OK, ORBIT_HEURISTIC, NOT_STAR):
             assert out(res.r_lo) == CONVERGED and res.r_hi - res.r_lo <= tol * res.r_hi
             assert res.r_hi == r_ncr or out(res.r_hi) in NOT_IN_DOMAIN
             assert res.r_lo in loop.radii and (res.r_hi == r_ncr or res.r_hi in loop.radii)
@@ -200,7 +201,8 @@ def test_rays_that_are_not_intervals_keep_a_certified_bracket():
 def search_ray_plain(loop, tol):
     """:func:`_plain` on a :class:`_Loop` (its radii recorded), as a RayResult-like namespace."""
     lo, hi, status, und, bnd, decided = _plain(lambda r: loop.run(r * D)[0], loop.ncr.radius(D), tol)
-    return SimpleNamespace(r_lo=lo, r_hi=hi, status=status, r_undecided=und, r_bounded=bnd, decided_by=decided)
+    return SimpleNamespace(r_lo=lo, r_hi=hi, status=status, r_undecided=und, r_bounded=bnd,
+                           decided_by=decided)
 
 
 def test_real_rays_equal_the_plain_bisection():

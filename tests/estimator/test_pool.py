@@ -1,4 +1,7 @@
-"""The local worker pool started early (doa.estimator.pool): the search reuses warm workers; bad job files start none."""
+"""The local worker pool started early (doa.estimator.pool): the search reuses warm workers.
+
+Bad job files start none.
+"""
 
 from __future__ import annotations
 
@@ -188,7 +191,7 @@ def pd_read(p):
 
 
 def test_a_worker_whose_dispatcher_is_already_gone_exits_at_once(tmp_path):
-    """The race of a worker booting after its dispatcher was killed: told the dead PID, it exits (status 1)."""
+    """A worker booting after its dispatcher was killed: told the dead PID, it exits (status 1)."""
     import subprocess
     import sys
     import time

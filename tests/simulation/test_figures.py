@@ -95,7 +95,8 @@ def test_the_file_names_missing_plant_names_by_their_number(sim):
 
 def test_write_simulation_figures_writes_png_and_svg(sim):
     df, tmp = sim
-    paths = write_simulation_figures(df, tmp / "figs", "sim")
+    assert [p.name for p in write_simulation_figures(df, tmp / "png", "sim")] == ["sim.png"]  # SVG on request
+    paths = write_simulation_figures(df, tmp / "figs", "sim", svg=True)
     assert [p.name for p in paths] == ["sim.png", "sim.svg"]
     assert paths[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and b"<svg" in paths[1].read_bytes()[:400]
     assert b"thruster_diag" in paths[1].read_bytes()

@@ -63,7 +63,8 @@ def test_lines_hold_the_summary_and_are_labelled_from_the_registry(sweep_rows):
 
 def test_write_sweep_figures_names_its_files_after_the_results(sweep_rows):
     df, tmp = sweep_rows
-    paths = write_sweep_figures(df, tmp / "figs")
+    assert [p.name for p in write_sweep_figures(df, tmp / "png")] == ["sweep-vs-N.png", "sweep-summary.md"]
+    paths = write_sweep_figures(df, tmp / "figs", svg=True)  # SVG on request
     stem = sweep_stem(df.attrs["path"])
     assert stem == "sweep"
     assert [p.name for p in paths] == ["sweep-vs-N.png", "sweep-vs-N.svg", "sweep-summary.md"]
