@@ -229,15 +229,9 @@ def runs_per_ray(plant_name: str = "mimo2x5", fault: str = "stuck", rays: str = 
 
 def _plain_radii(r_ncr: float, tol: float, r_lo: float) -> int:
     """Count the radii a plain bisection of ``[0, r_ncr]`` simulates to reach the bracket from ``r_lo``."""
-    lo, hi, n = 0.0, r_ncr, 0
-    while hi - lo > tol * hi:
-        r = 0.5 * (lo + hi)
-        n += 1
-        if r <= r_lo:
-            lo = r
-        else:
-            hi = r
-    return n
+    from doa.estimator.bisection import path_length
+
+    return path_length(0.0, r_ncr, tol, r_lo)
 
 
 def _fmt(v, unit: str = "") -> str:

@@ -246,6 +246,15 @@ def path_end(r_lo: float, r_hi: float, tol: float, r_b: float) -> tuple[float, f
     Computed with the bisection's own arithmetic, so the radii are the ones it would simulate:
     ``path_end(0, r_ncr, tol, r_ncr)`` is ``(r_ncr (1 - 2^-k), r_ncr)`` with ``2^-k <= tol``.
     """
+    return _path(r_lo, r_hi, tol, r_b)[:2]
+
+
+def path_length(r_lo: float, r_hi: float, tol: float, r_b: float) -> int:
+    """Return how many radii that bisection simulates (the plain count :func:`path_end`'s path takes)."""
+    return _path(r_lo, r_hi, tol, r_b)[2]
+
+
+def _path(r_lo: float, r_hi: float, tol: float, r_b: float) -> tuple[float, float, int]:
     n = 0
     while r_hi - r_lo > tol * r_hi:
         if r_lo == 0 and n >= MAX_HALVINGS:
@@ -256,7 +265,7 @@ def path_end(r_lo: float, r_hi: float, tol: float, r_b: float) -> tuple[float, f
             r_lo = r
         else:
             r_hi = r
-    return r_lo, r_hi
+    return r_lo, r_hi, n
 
 
 def _bisect(sim: _Runs, r_lo: float, r_hi: float, upper: str, tol: float,
