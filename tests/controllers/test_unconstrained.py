@@ -127,6 +127,7 @@ def test_equilibrium_and_offset_margin(mimo):
     assert np.array_equal(near_origin_law(healthy).lo, healthy.free_region()[1])
 
 
+@pytest.mark.slow  # fast: the run outcomes above on the same loop; the CLI path: test_estimate's smoke job
 def test_cli_estimate_of_unconstrained_on_eight_rays(tmp_path, mimo):
     """``doa estimate --controller unconstrained --rays grid:8``: r_lo <= r_ncr, checked by simulation."""
     out = tmp_path / "unc.parquet"

@@ -66,7 +66,9 @@ def _wait_gone(pids, seconds=15.0) -> set[int]:
     return {p for p in pids if _alive(p)}
 
 
-@pytest.mark.parametrize("signum, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+# SIGTERM runs in the slow set: SIGINT goes through the same handler (doa.core.signals.stop_on_signals)
+@pytest.mark.parametrize("signum, code", [pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow),
+                                          (signal.SIGINT, 130)])
 def test_a_signal_flushes_finished_rows_stops_workers_and_says_how_far(tmp_path, signum, code):
     proc, parts = _start(tmp_path)
     workers = _children(proc.pid)

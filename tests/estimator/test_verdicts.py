@@ -131,6 +131,7 @@ def test_offset_verdict_does_not_depend_on_the_state_units(mimo):
     assert radii[1] == pytest.approx(radii[0], rel=2e-3)
 
 
+@pytest.mark.slow  # fast: test_bisection.py's guesses on interval rays, ADMIRE rays and holes
 def test_slow_mode_rays_do_not_depend_on_the_guess(slow_plant):
     """A guess (a sweep's previous point) changes only the runs: the same band-test bracket and verdict."""
     loop = ClosedLoop(slow_plant, "none", "standard", max_steps=200)
