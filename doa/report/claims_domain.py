@@ -39,6 +39,12 @@ def _degraded(t: dict) -> bool:
     return False
 
 
+def improves_verdict(example1: str, example2_ratio: float) -> str:
+    """Return C2's verdict: Example 1's (over its segments) joined with Example 2's J_s ratio < 1."""
+    both = {example1, "yes" if example2_ratio < 1 else "no"}
+    return next(iter(both)) if len(both) == 1 else "partly"
+
+
 def _widest(mg: Margins, scan: str, methods, condition=None) -> str:
     """``scan: FCA ≤ 1.08, standard ≤ 1.28, QP ≤ 1.32`` (each method's holding range)."""
     parts = []
@@ -85,18 +91,19 @@ def general_claims(ev: Evidence) -> list[Claim]:
     for s, t in ev.ex1.items():
         better = [_cost(row(t[k], "fca")) < _cost(row(t[k], "qp")) for _, k in SEGS]
         imp[s] = "yes" if all(better) else ("partly" if any(better) else "no")
+    ex2_ratio = _cost(e2r["dfca-eq32"]) / _cost(e2r["dqp-eq32"])
     out.append(
         Claim(
             "abstract",
             "The feasibility notion (FCA-MPC) improves closed-loop performance over the "
             "modular scheme (unconstrained MPC + QP allocation)",
-            imp[1.0],
+            improves_verdict(imp[1.0], ex2_ratio),
             "J_s FCA / QP: "
             + ", ".join(
                 f"{n} {fmt(_cost(row(ev.ex1[1.0][k], 'fca')) / _cost(row(ev.ex1[1.0][k], 'qp')), 3)}"
                 for n, k in SEGS
             )
-            + f"; Example 2 (eq. 32): {fmt(_cost(e2r['dfca-eq32']) / _cost(e2r['dqp-eq32']), 3)}",
+            + f"; Example 2 (eq. 32): {fmt(ex2_ratio, 3)}",
             f"Example 1: {at_scales(imp)}",
             factor2(imp),
         )

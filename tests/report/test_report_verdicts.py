@@ -5,7 +5,7 @@ from __future__ import annotations
 import pandas as pd
 
 from doa.margin.estimate import decided
-from doa.report.claims_domain import enlarged_where, lower_dimension_verdict
+from doa.report.claims_domain import enlarged_where, improves_verdict, lower_dimension_verdict
 from doa.report.domain import non_interval_headline
 
 
@@ -83,3 +83,13 @@ def test_no_interval_no_interval_words():
     hor = pd.DataFrame({"N": [10], "fault": "stuck", "area_fca_over_standard": [0.6]})
     stk = _stk([0.3, 0.9, 4.65], [0.1, 0.5, 1.2]).drop(columns="fca_over_standard_lo")
     assert enlarged_where(hor, stk, "no").endswith("(up to 4.65 at 0.5)")
+
+
+def test_c2_joins_example_1_and_example_2():
+    """C2: 'no' on Example 1 beside Example 2's J_s ratio 0.716 is 'partly', never a plain 'no'."""
+    assert improves_verdict("no", 0.716) == "partly"
+    assert improves_verdict("no", 1.2) == "no"
+    assert improves_verdict("yes", 0.9) == "yes"
+    assert improves_verdict("yes", 1.0) == "partly"  # a ratio of 1 is no improvement
+    assert improves_verdict("partly", 0.5) == "partly"
+
