@@ -1,4 +1,8 @@
-"""The distributed backend: jobs/smoke.toml on a real two-worker Dask LocalCluster equals the local run."""
+"""The distributed backend: jobs/smoke.toml on a real two-worker Dask LocalCluster equals the local run.
+
+The real cluster (two worker processes, each importing doa and building its loops) runs in the slow set; the
+default run sends a small job through the same backend to an in-process two-worker cluster.
+"""
 
 from __future__ import annotations
 
@@ -20,6 +24,39 @@ def _built_loops() -> int:
     return len(worker._LOOPS)
 
 
+SMALL_JOB = """
+[estimate]
+plant = "mimo2x5"
+faults = ["stuck"]
+controllers = ["fca", "standard"]
+rays = "grid:4"
+tol = 1e-2
+seed = 0
+"""
+
+
+def test_small_job_on_an_in_process_dask_cluster_equals_local(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "job.toml").write_text(SMALL_JOB)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        res = CliRunner().invoke(app, ["run", "job.toml", "--quiet", "--no-figure", "--out", "dask.parquet",
+                                       "--backend", "dask", "--scheduler", cluster.scheduler_address])
+        assert res.exit_code == 0, res.output
+        assert "8 rays computed" in res.output
+        # the rays really ran as tasks on the cluster's workers
+        assert sum(w.state.executed_count for w in cluster.workers.values()) >= 1
+    res = CliRunner().invoke(app, ["run", "job.toml", "--quiet", "--no-figure", "--out", "local.parquet",
+                                   "--jobs", "1"])
+    assert res.exit_code == 0, res.output
+    on_dask, local = read_results("dask.parquet"), read_results("local.parquet")
+    assert len(local) == 8
+    pd.testing.assert_frame_equal(on_dask.drop(columns="wall_s"), local.drop(columns="wall_s"))
+    assert on_dask.attrs["config_hash"] == local.attrs["config_hash"]
+
+
+# fast counterpart: test_small_job_on_an_in_process_dask_cluster_equals_local (the same backend, in-process)
+@pytest.mark.slow
 def test_smoke_job_on_a_local_dask_cluster_equals_local(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     job = str(REPO / "jobs" / "smoke.toml")

@@ -12,8 +12,10 @@ import time
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from typer.testing import CliRunner
 
 from doa import EstimateConfig, estimate
+from doa.cli.app import app
 from doa.results.schema import read_results
 
 JOB = """
@@ -21,7 +23,7 @@ JOB = """
 plant = "mimo2x5"
 faults = ["none", "tighter", "stuck"]
 controllers = ["fca", "standard"]
-rays = "grid:8"
+rays = "grid:4"
 tol = 1e-3
 jobs = 1
 out = "results/kill.parquet"
@@ -29,7 +31,8 @@ out = "results/kill.parquet"
 
 
 @pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL")
-def test_kill_and_resume_equals_uninterrupted(tmp_path):
+def test_kill_and_resume_equals_uninterrupted(tmp_path, monkeypatch):
+    """The killed run is a real process (SIGKILL to its process group); the rerun runs in-process."""
     (tmp_path / "job.toml").write_text(JOB)
     parts = tmp_path / "results" / "kill.parquet.parts"
     env = {**os.environ, "DOA_FLUSH_SECONDS": "0.1"}  # a part file every tenth of a second
@@ -46,17 +49,16 @@ def test_kill_and_resume_equals_uninterrupted(tmp_path):
     assert written, "the run was killed before it wrote anything"
     assert not (tmp_path / "results" / "kill.parquet").exists()
     done_before = sum(pq.read_metadata(p).num_rows for p in written)  # every part file is readable
-    assert 0 < done_before < 48
+    assert 0 < done_before < 24
 
-    res = subprocess.run([sys.executable, "-m", "doa", "run", "job.toml", "--quiet", "--no-figure"],
-                         cwd=tmp_path,
-                         capture_output=True, text=True, timeout=300)
-    assert res.returncode == 0, res.stderr
-    assert f"{48 - done_before} rays computed" in res.stdout
+    monkeypatch.chdir(tmp_path)
+    res = CliRunner().invoke(app, ["run", "job.toml", "--quiet", "--no-figure"])
+    assert res.exit_code == 0, res.output
+    assert f"{24 - done_before} rays computed" in res.stdout
     assert not parts.exists()  # merged and cleaned up
     resumed = read_results(tmp_path / "results" / "kill.parquet")
 
-    fresh = estimate(EstimateConfig(plant="mimo2x5", faults=("none", "tighter", "stuck"), rays="grid:8",
+    fresh = estimate(EstimateConfig(plant="mimo2x5", faults=("none", "tighter", "stuck"), rays="grid:4",
                                     tol=1e-3, jobs=2, out=str(tmp_path / "fresh.parquet")))
     pd.testing.assert_frame_equal(resumed.drop(columns="wall_s"), fresh.drop(columns="wall_s"))
     assert resumed.attrs["config_hash"] == fresh.attrs["config_hash"]

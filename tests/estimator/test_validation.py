@@ -243,9 +243,13 @@ def plain_scale(ctl, x0, tol=1e-3):
     return s_lo
 
 
+# standard MPC without the tightened limits runs in the slow set (the two longest searches): the same
+# comparison runs by default for standard MPC tightened and for FCA-MPC under every fault
 @pytest.mark.parametrize("fault, controller", [("tighter", "fca"), ("tighter", "standard"),
-                                               ("none", "fca"), ("none", "standard"),
-                                               ("stuck", "fca"), ("stuck", "standard")])
+                                               ("none", "fca"),
+                                               pytest.param("none", "standard", marks=pytest.mark.slow),
+                                               ("stuck", "fca"),
+                                               pytest.param("stuck", "standard", marks=pytest.mark.slow)])
 def test_admire_radius_matches_an_independent_simulation(fault, controller):
     """ADMIRE along Example 1's x0 = (α 5°, β 5°, p 20°/s, q 10°/s, r 5°/s) matches a plain loop to 0.5 %.
 

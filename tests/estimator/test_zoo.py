@@ -63,8 +63,10 @@ def test_zoo_plant(tmp_path, name, faults, kind):
 def test_zoo_plant_through_the_cli(tmp_path, name):
     """``doa estimate --plant FILE`` runs without a traceback on a complex pair and an oscillator."""
     out = tmp_path / f"{name}.parquet"
+    # a coarse bracket (tol 0.5: 11 runs per ray instead of 31): the CLI path is what is checked here
     res = CliRunner().invoke(app, ["estimate", "--plant", str(PLANTS / f"{name}.toml"), "--rays", "sphere:2",
-                                   "--max-steps", "300", "--out", str(out), "--quiet", "--no-figure"])
+                                   "--max-steps", "300", "--tol", "0.5", "--out", str(out), "--quiet",
+                                   "--no-figure"])
     assert res.exit_code == 0, res.output
     assert out.is_file()
 

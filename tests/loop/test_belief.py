@@ -135,9 +135,13 @@ def _check_verdicts(plant, loop, controller, fault, believed, K, radii, rays):
     return seen
 
 
-@pytest.mark.parametrize("fault, believed, K", [("tighter", "none", 0), ("none", "stuck", 0),
-                                                ("none", "tighter", 3), ("stuck", "stuck", 5)])
-@pytest.mark.parametrize("controller", ["fca", "standard"])
+# standard MPC on a healthy plant believed faulty runs in the slow set: fca checks the same verdicts on those
+# beliefs ([fca-none-stuck-0], [fca-none-tighter-3] of this test), standard MPC on the other two
+@pytest.mark.parametrize("controller, fault, believed, K", [
+    ("fca", "tighter", "none", 0), ("fca", "none", "stuck", 0), ("fca", "none", "tighter", 3),
+    ("fca", "stuck", "stuck", 5), ("standard", "tighter", "none", 0), ("standard", "stuck", "stuck", 5),
+    pytest.param("standard", "none", "stuck", 0, marks=pytest.mark.slow),
+    pytest.param("standard", "none", "tighter", 3, marks=pytest.mark.slow)])
 def test_wrong_or_late_belief_verdicts_hold_in_long_simulations(mimo, fault, believed, K, controller):
     """Converged and diverged verdicts at and around r_lo agree with 4000-step independent simulations."""
     loop = ClosedLoop(mimo, fault, controller, believed=believed, detection_delay=K)

@@ -132,17 +132,15 @@ def test_robust_certificate_is_invariant_under_every_vertex_sequence():
     assert isinstance(cert, RobustTerminalCertificate) and cert.ok
     rng = np.random.default_rng(0)
     dist = plant.disturbance("gust")
-    accepted = 0
-    for x in rng.uniform(-3, 3, size=(300, 2)):
-        if not cert.certifies(x):
-            continue
-        accepted += 1
-        for _ in range(3):
-            y = x.copy()
-            for _ in range(300):
-                g = cert.Gx @ y
-                assert np.all(g <= cert.hi + 1e-12) and np.all(g >= cert.lo - 1e-12)
-                y = cert.A_cl @ y + dist.E @ np.where(rng.random(dist.q) < 0.5, dist.lo, dist.hi)
+    X = np.array([x for x in rng.uniform(-3, 3, size=(300, 2)) if cert.certifies(x)])
+    accepted = len(X)
+    # three random vertex sequences of 300 steps from every accepted state, all states stepped at once
+    Y = np.repeat(X, 3, axis=0)
+    for _ in range(300):
+        G = Y @ cert.Gx.T
+        assert np.all(G <= cert.hi + 1e-12) and np.all(G >= cert.lo - 1e-12)
+        W = np.where(rng.random((len(Y), dist.q)) < 0.5, dist.lo, dist.hi)
+        Y = Y @ cert.A_cl.T + W @ dist.E.T
     assert accepted > 20
 
 

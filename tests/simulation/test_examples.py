@@ -59,7 +59,7 @@ def test_sweep_analysed_with_pandas(tmp_path):
     assert "area" in res.stdout and "stuck_position" in res.stdout
 
 
-# fast counterpart: tests/estimator/test_dask.py::test_smoke_job_on_a_local_dask_cluster_equals_local
+# fast counterpart: tests/estimator/test_dask.py::test_small_job_on_an_in_process_dask_cluster_equals_local
 @pytest.mark.slow
 def test_dask_local_cluster_equals_local(tmp_path):
     """An estimate on a two-worker LocalCluster gives the rows of a local run."""
