@@ -112,7 +112,8 @@ def test_equilibrium_and_offset_margin(mimo):
     loop = ClosedLoop(mimo, "stuck", "unconstrained")
     ctl, law = loop.ctl, near_origin_law(loop.ctl)
     assert 0 < np.abs(law.x_eq).max() < 1e-6
-    x, _, _ = plain_run(loop, np.zeros(mimo.n), 4000, np.full(mimo.n, np.inf))  # from the origin itself
+    # from the origin itself; 1000 steps (measured: within 1e-16 of x_eq from 600 on, 8e-14 at 300)
+    x, _, _ = plain_run(loop, np.zeros(mimo.n), 1000, np.full(mimo.n, np.inf))
     np.testing.assert_allclose(x, law.x_eq, atol=1e-12)
     Gx, lo, hi = ctl.free_region()
     worst = np.zeros(len(lo))
