@@ -66,7 +66,8 @@ def test_summarize_json_carries_the_projection(box, tmp_path):
     cfg, df = box
     out = tmp_path / "b.parquet"
     r = CliRunner().invoke(app, ["estimate", "--plant", BOX6, "--controller", "fca", "--rays", "sphere:16",
-                                 "--projection", "4", "--out", str(out), "--no-figure", "--quiet"])
+                                 "--tol", "1e-2", "--projection", "4", "--out", str(out), "--no-figure",
+                                 "--quiet"])  # tol 1e-2 as the job test below: the columns are checked here
     assert r.exit_code == 0, r.output
     assert out.with_name("b.projection.parquet").is_file()
     r = CliRunner().invoke(app, ["summarize", str(out), "--json"])
