@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
 from doa.core.errors import CorruptResults, JobError, ResultsError
+from doa.core.outputs import probe_folder
 from doa.estimator.config import ResolvedEstimate
 
 if TYPE_CHECKING:
@@ -84,13 +85,7 @@ def check_output(out: Path, kind: str = "estimate", force: bool = False) -> str 
                 why = str(exc).removeprefix(f"{out}: ")
                 raise JobError(f"refusing to replace {out}: {why}; pass --force to replace it, or choose "
                                "another --out") from None
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        probe = out.parent / f".{out.name}.probe.tmp"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise JobError(f"output path {out} cannot be written: {exc.strerror or exc}") from None
+    probe_folder(out, "output path")  # the folder made and writable, or a one-line error (a JobError)
     return stored
 
 
