@@ -220,6 +220,7 @@ def estimate_cmd(
     disturbance_scale: float = typer.Option(1.0, help="Scale of the --disturbance sets about the origin."),
     true_plant: Optional[str] = typer.Option(None, help="Plant the loop runs on (designed on --plant)."),
     projection: int = typer.Option(0, help="True 2-D projection: support search along K output directions."),
+    refine: int = typer.Option(0, help="Grid rays: add at most M rays where the boundary is uncertain."),
     svg: bool = typer.Option(False, "--svg", help="Write an SVG beside each PNG figure."),
 ):
     """Estimate domains of attraction by bisection over rays; write Parquet, figures and a summary."""
@@ -230,14 +231,13 @@ def estimate_cmd(
     controllers = resolve_controllers(controller or CONTROLLER_CHOICES, "--controller")
     cfg = EstimateConfig(plant=plant, faults=tuple(fault or ()), controllers=controllers, rays=rays,
                          outputs=parse_outputs(outputs), directions=str(directions) if directions else None,
-                         tol=tol, seed=seed, max_steps=max_steps, jobs=jobs,
-                         out=str(out) if out else None, backend=backend, scheduler=scheduler, force=force,
+                         tol=tol, seed=seed, max_steps=max_steps, jobs=jobs, out=str(out) if out else None,
+                         backend=backend, scheduler=scheduler, force=force,
                          believed=believed_fault, detection_delay=detection_delay, rates=rates,
                          disturbances=tuple(disturbance or ()), disturbance_scale=disturbance_scale,
-                         true_plant=true_plant)
+                         true_plant=true_plant, refine=refine)
     if "all" in (controller or ()):  # a controller refused for this plant and fault is skipped, with a note
         from doa.estimator.config import without_refused
-
         cfg, skipped = without_refused(cfg)
         for text in skipped:
             typer.echo(f"note: {text}", err=True)

@@ -35,6 +35,7 @@ from doa.estimator.config import (
     resolve,
 )
 from doa.estimator.pool import local_backend, pool_started, pool_starting, prestart, wait_warm
+from doa.estimator.refine import Refiner, refine_columns
 from doa.estimator.store import PartStore, check_output, stored_keys, with_belief_columns
 from doa.estimator.worker import closed_loop, ray_row
 
@@ -121,19 +122,25 @@ def estimate(config: EstimateConfig | ResolvedEstimate, progress: Callable[[int,
     with output_lock(out):
         existed = out.exists()
         previous = check_output(out, "estimate", config.force)
-        store = PartStore(est, out, lambda: _schema(plant), meta, note)
+        store = PartStore(est, out, lambda: _schema(plant, config.refine), meta, note)
         store.clean_temporaries()
         computed = 0
-        for attempt in range(PASSES):
-            rows = store.load()
-            if attempt == 0:
-                _report(est, rows.controller, progress, work)
-            if len(rows) == est.n_tasks:
+        rounds = Refiner(est, note) if config.refine else None  # refined grid rays: round after round
+        while True:
+            for attempt in range(PASSES):
+                rows = store.load() if rounds is None else rounds.current(store.load())
+                if attempt == 0 and (rounds is None or rounds.est.rays.count == rounds.K):
+                    _report(est, rows.controller, progress, work)
+                if len(rows) == est.n_tasks:
+                    break
+                out.parent.mkdir(parents=True, exist_ok=True)
+                computed += _search(est, store, rows, progress, work, guesses or {},
+                                    rounds.tag if rounds else None)
+            else:
+                raise ResultsError(f"{out}: rows still missing after {PASSES} passes")
+            if rounds is None or not rounds.advance(rows):
                 break
-            out.parent.mkdir(parents=True, exist_ok=True)
-            computed += _search(est, store, rows, progress, work, guesses or {})
-        else:
-            raise ResultsError(f"{out}: rows still missing after {PASSES} passes")
+            est = store.est = rounds.est
         store.finish(rows)
     from doa.results.schema import read_results
 
@@ -145,10 +152,10 @@ def estimate(config: EstimateConfig | ResolvedEstimate, progress: Callable[[int,
     return result
 
 
-def _schema(plant):
+def _schema(plant, refine: int = 0):
     from doa.results.schema import schema
 
-    return schema(plant.n, plant.k, __getattr__("BELIEF_COLUMNS"))
+    return schema(plant.n, plant.k, {**__getattr__("BELIEF_COLUMNS"), **(refine_columns() if refine else {})})
 
 
 def estimate_metadata(est: ResolvedEstimate) -> dict[str, str]:
@@ -198,8 +205,11 @@ def _report(est: ResolvedEstimate, controllers, progress, work) -> None:
 
 def _search(est: ResolvedEstimate, store: PartStore, stored: pd.DataFrame,
             progress: Callable[[int, int], None] | None, work: Callable[[float, float], None] | None,
-            guesses: dict) -> int:
-    """Search every task not in ``stored``; rows go to part files as they arrive.  Returns the count."""
+            guesses: dict, tag: Callable[[dict], dict] | None = None) -> int:
+    """Search every task not in ``stored``; rows go to part files as they arrive.  Returns the count.
+
+    ``tag``: adds columns of the estimate's own to each row (a refined estimate's ``refine_round``).
+    """
     have = stored_keys(stored)
     total, n_todo, total_cost = est.n_tasks, est.n_tasks - len(have), _total_cost(est)
     # consecutive rays share the worker's active-set cache: batches of up to 16, at least 4 per worker
@@ -217,7 +227,7 @@ def _search(est: ResolvedEstimate, store: PartStore, stored: pd.DataFrame,
         state["flushed"] = time.monotonic()
 
     def take(row):
-        buffer.append(row)
+        buffer.append(tag(row) if tag else row)
         state["done"] += 1
         if len(buffer) >= PART_ROWS or time.monotonic() - state["flushed"] > PART_SECONDS:
             flush()

@@ -25,6 +25,7 @@ import numpy as np
 from doa.controllers import RAY_COST, check_estimable
 from doa.core.errors import JobError
 from doa.estimator.pool import cpu_count
+from doa.estimator.refine import check_refine
 from doa.estimator.robust import check_robust, robust_setup
 from doa.plant.model import Plant, plant_label
 
@@ -69,6 +70,7 @@ class EstimateConfig:
     mismatch_A: float = 1.0  # the true plant's A scaled (doa.plant.mismatch; a sweep knob)
     mismatch_B: float = 1.0  # the true plant's B scaled
     stuck_error: float = 0.0  # the controller believes each stuck position off by this much
+    refine: int = 0  # extra grid rays at most, where the boundary is uncertain (doa.estimator.refine; 0: off)
     jobs: int = 2
     out: str | None = None
     backend: str = "loky"
@@ -76,7 +78,7 @@ class EstimateConfig:
     force: bool = False
 
     def __post_init__(self):  # numpy scalars as the Python numbers they stand for (same hash, same JSON)
-        for name in ("tol", "r_cap", "seed", "max_steps", "jobs", "detection_delay"):
+        for name in ("tol", "r_cap", "seed", "max_steps", "jobs", "detection_delay", "refine"):
             v = getattr(self, name)
             if isinstance(v, (np.integer, np.floating)) and not isinstance(v, np.bool_):
                 object.__setattr__(self, name, v.item())
@@ -135,6 +137,7 @@ class EstimateConfig:
         if not isinstance(self.rates, bool):
             raise JobError(f"rates: got {self.rates!r}, expected true or false")
         check_robust(self)
+        check_refine(self)
         if self.backend not in ("loky", "dask"):
             raise JobError(f"backend: got {self.backend!r}, expected one of loky, dask")
         if self.backend == "dask" and not self.scheduler:
@@ -145,6 +148,8 @@ class EstimateConfig:
         rays = self.rays.replace(":", "")
         if self.rays.startswith("grid:") and tuple(self.outputs) != (0, 1):  # another plane, another file
             rays += f"-y{self.outputs[0]}{self.outputs[1]}"
+        if self.refine:  # refined rays: another file beside the plain grid's
+            rays += f"-refine{self.refine}"
         label = name if name is not None else plant_label(self.plant)
         return Path("results") / f"{label}-{'-'.join(self.faults) or 'all'}-{rays}.parquet"
 
@@ -215,7 +220,8 @@ class ResolvedEstimate:
 
     def is_task(self, fault: str, controller: str, ray: int) -> bool:
         """Whether ``(fault, controller, ray)`` is one of this estimate's tasks."""
-        return fault in self.faults and controller in self.controllers and 0 <= ray < self.rays.count
+        limit = self.rays.count - len(self.rays.refined) + self.config.refine  # refined rays follow the base
+        return fault in self.faults and controller in self.controllers and 0 <= ray < limit
 
     def by_cost(self) -> tuple[str, ...]:
         """Return the controllers, costliest rays first (:data:`RAY_COST`; stable for equal costs)."""
@@ -332,6 +338,7 @@ def resolve_checked(config: EstimateConfig, plant: Plant, rays=None) -> Resolved
         "params": config.params,
         **({"fault_params": config.fault_params} if config.fault_params else {}),
         **belief_args(config, only_set=True),  # in the hash only when set: older hashes stay valid
+        **({"refine": config.refine} if config.refine else {}),
         **robust_record,
     }
     digest = hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()[:16]

@@ -25,6 +25,7 @@ A job file holds one top-level table naming its kind.  ``[estimate]`` keys mirro
     mismatch_A = 1.0                          # optional: the true plant's A scaled (doa.plant.mismatch)
     mismatch_B = 1.0                          # optional: the true plant's B scaled
     stuck_error = 0.0                         # optional: believed stuck position minus the true one
+    refine = 0                                # optional: extra grid rays where the boundary is uncertain
     projection = 16                           # optional: true 2-D projection, this many output directions
     projection_evals = 24                     # optional: its search budget per direction (default 4 n)
     svg = false                               # optional: an SVG beside each PNG figure
@@ -50,7 +51,7 @@ from doa.estimator.batch import CONTROLLER_CHOICES, EstimateConfig
 ESTIMATE_KEYS = {"plant", "faults", "controllers", "rays", "outputs", "directions", "tol", "seed",
                  "max_steps", "r_cap", "params", "jobs", "out", "figures", "backend", "scheduler",
                  "believed", "detection_delay", "rates", "disturbances", "disturbance_scale", "true_plant",
-                 "mismatch_A", "mismatch_B", "stuck_error",
+                 "mismatch_A", "mismatch_B", "stuck_error", "refine",
                  "projection", "projection_evals", "svg"}
 
 
@@ -125,6 +126,7 @@ def estimate_config(table: dict, p: Path, **overrides) -> tuple[EstimateConfig, 
         mismatch_A=field("mismatch_A", (int, float), "a positive scale of the true plant's A", 1.0),
         mismatch_B=field("mismatch_B", (int, float), "a positive scale of the true plant's B", 1.0),
         stuck_error=field("stuck_error", (int, float), "the error of the stuck-position estimate", 0.0),
+        refine=field("refine", int, "a number of extra grid rays (0: off)", 0),
     )
     given = {k: v for k, v in overrides.items() if v is not None}
     kw.update(given)

@@ -78,6 +78,9 @@ class RaySource:
     seed: int = 0
     C: np.ndarray | None = None
     rows: np.ndarray | None = field(default=None, repr=False)  # normalised rows of a directions file
+    # grid rays added by refinement (doa.estimator.refine): their angles in units of the base spacing 2π/K,
+    # rays K, K+1, ... after the K base rays (``count`` includes them)
+    refined: tuple[float, ...] = ()
 
     def __getstate__(self):
         return {**self.__dict__, "rows": None}
@@ -147,8 +150,12 @@ def _check_grid(C: np.ndarray, K: int, seed: int, outputs) -> RaySource:
 def _grid_chunks(src: RaySource, size: int):
     """``grid:K``: K equally spaced angles in the plane of two outputs, ``d = C⁺ e(θ)`` normalised."""
     P = np.linalg.pinv(src.C).T
+    K = src.count - len(src.refined)  # the base rays; refined ones follow at their own angles
     for start in range(0, src.count, size):
-        theta = 2 * np.pi * np.arange(start, min(start + size, src.count)) / src.count
+        pos = np.arange(start, min(start + size, src.count)).astype(float)
+        if src.refined and pos[-1] >= K:
+            pos[pos >= K] = np.asarray(src.refined)[pos[pos >= K].astype(np.int64) - K]
+        theta = 2 * np.pi * pos / K
         yield start, _grid_directions(P, theta, src.outputs, src.C.shape[0]), theta
 
 

@@ -3,7 +3,8 @@
 Nothing here simulates or measures: see :mod:`doa.results.metrics`.
 
 ``plot_doa`` draws, for one fault, each controller's domain in the plane of two outputs (Figs. 10-12 of the
-paper).  Grid rays: the slice boundary through the points ``C r_lo d`` with the NCR bound (dashed; on the
+paper).  Grid rays: the slice boundary through the points ``C r_lo d`` in angle order (refined rays,
+``--refine``, at their own angles, marked by small ticks) with the NCR bound (dashed; on the
 lines ``(C⁺'w)'y = lo, hi``).  Sphere rays: the cloud of their boundary points and the **hull of sampled
 boundary points** (dotted: what it is, not the projection); with a support-search table
 (:mod:`doa.estimator.projection`) also the **true projection**: the hull of certified member points (solid,
@@ -35,7 +36,7 @@ import pandas as pd
 from doa.controllers import COLORS as CONTROLLER_COLORS
 from doa.controllers import LABELS as CONTROLLER_LABELS
 from doa.core.atomic import save_figure
-from doa.figures.marks import NO_DOMAIN, area_text, capped_arrows, no_domain, to_edge, uncertified
+from doa.figures.marks import NO_DOMAIN, area_text, capped_arrows, no_domain, refined, to_edge, uncertified
 from doa.figures.marks import projection as draw_projection
 from doa.results.metrics import is_grid, plane_outputs, summarize
 from doa.results.support import hull_vertices
@@ -137,6 +138,7 @@ def _draw_grid(ax, part: pd.DataFrame, cols, ncols, ext, color, label, areas, fa
             label=f"{label} {what}{text}")
     ax.plot(pts[ok, 0], pts[ok, 1], "o", ms=2.5, color=color, ls="none")
     uncertified(ax, part, pts, color, label)
+    refined(ax, part, shown, color, label)
     ncr = part[ncols].to_numpy(float)
     ax.plot(ncr[:, 0], ncr[:, 1], "--", lw=1, color=color, label=f"{label} NCR bound")
     _capped(ax, part, pts, capped, ext, color, label)

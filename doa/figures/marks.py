@@ -3,6 +3,7 @@
 * rays whose point is not a certified boundary (``undecided``, ``orbit_heuristic``, ``ok_simulated``,
   ``not_star_shaped``, ``solver_failed``, ``no_certificate``): hollow markers of their own, counted in the
   legend (:data:`UNCERTIFIED`);
+* rays added by refinement (:mod:`doa.estimator.refine`): small ticks, counted in the legend;
 * capped rays: arrows inside the axes towards the frame's edge, their lower bound in the legend (no labels
   on the axes, which collided when several rays were capped);
 * an estimate without a domain (``no_equilibrium``): a sentence in the axes;
@@ -45,6 +46,17 @@ def uncertified(ax, part, pts: np.ndarray, color: str, label: str) -> None:
         p = pts[sel]
         ax.plot(p[:, 0], p[:, 1], marker, ms=6, mfc="none", mew=1.1, color=color, ls="none",
                 label=f"{label}: {int(sel.sum())} of {len(st)} rays {what}")
+
+
+def refined(ax, part, pts: np.ndarray, color: str, label: str) -> None:
+    """Draw small ticks on the rays added by refinement (``refine_round > 0``), counted in the legend."""
+    if "refine_round" not in part:
+        return
+    sel = part.refine_round.to_numpy() > 0
+    if sel.any():
+        p = pts[sel]
+        ax.plot(p[:, 0], p[:, 1], "+", ms=4, mew=0.7, color=color, alpha=0.8, ls="none",
+                label=f"{label}: {int(sel.sum())} of {len(sel)} rays added where the boundary was uncertain")
 
 
 def capped_arrows(ax, pts: np.ndarray, r_lo: np.ndarray, ext: np.ndarray, color: str, label: str,

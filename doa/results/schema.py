@@ -26,6 +26,7 @@ d_0..d_{n-1}   float64   unit direction
 x_0..x_{n-1}   float64   boundary point r_lo d
 y_0..y_{k-1}   float64   its output projection C x
 yncr_0..       float64   output projection of the NCR bound point r_ncr C d (NaN when r_ncr = inf)
+refine_round   int32     refined estimates (``--refine``) only, last: the round that added the ray (0: base)
 <param>        any       swept parameter values (sweep jobs), after the fixed columns
 =============  ========  =====================================================================
 
@@ -256,8 +257,11 @@ def _verified(path: Path, meta: dict, complete: bool) -> tuple[pd.DataFrame, dic
     extra = attrs.get("sweep_params") if file_kind(meta) == "sweep" else None
     if extra is not None and not (isinstance(extra, list) and all(isinstance(e, str) for e in extra)):
         raise ResultsError("metadata 'doa.sweep_params' is not a list of names")
-    n, k, fixed = expected_columns(list(df.columns), extra)
-    want, got = schema(n, k, {"believed": pa.string(), "detection_delay": pa.int64()}), table.schema
+    cfg = attrs.get("config") if isinstance(attrs.get("config"), dict) else {}
+    refined = file_kind(meta) == "estimate" and bool(cfg.get("refine"))  # refined grid rays (--refine)
+    n, k, fixed = expected_columns(list(df.columns), ["refine_round"] if refined else extra)
+    want, got = schema(n, k, {"believed": pa.string(), "detection_delay": pa.int64(),
+                              "refine_round": pa.int32()}), table.schema
     new = "digest" in meta  # files of earlier versions carry no field metadata
     if not all(got.field(f.name).equals(f, check_metadata=new) for f in want if f.name in got.names):
         raise ResultsError("column types differ from the results schema")
@@ -266,7 +270,6 @@ def _verified(path: Path, meta: dict, complete: bool) -> tuple[pd.DataFrame, dic
         fixed = [*fixed, "r_bounded"]
     if "decided_by" not in df:  # ... before decided_by: unknown
         df.insert(len(fixed), "decided_by", "")
-    cfg = attrs.get("config") if isinstance(attrs.get("config"), dict) else {}
     C = attrs.get("output_matrix")
     try:
         C = np.asarray(C, float) if C is not None else None
@@ -293,8 +296,12 @@ def _check_keys(df: pd.DataFrame, path: Path, meta: dict, cfg: dict, extra, comp
     faults, ctls = cfg.get("faults"), cfg.get("controllers")
     if m and isinstance(faults, list) and isinstance(ctls, list):
         K = int(m[1])
-        want = len(faults) * len(ctls) * K
-        inside = df.fault.isin(faults) & df.controller.isin(ctls) & df.ray.between(0, K - 1)
+        extra_rays = cfg.get("refine") if isinstance(cfg.get("refine"), int) else 0  # doa.estimator.refine
+        rays = df.ray.nunique() if extra_rays and set(range(K)) <= set(df.ray) else K
+        want = len(faults) * len(ctls) * rays
+        inside = df.fault.isin(faults) & df.controller.isin(ctls) & df.ray.between(0, K + extra_rays - 1)
+        if extra_rays and not ((df.refine_round == 0) == (df.ray < K)).all():
+            raise ResultsError(f"{path}: a refine_round is 0 for a refined ray or not 0 for a base ray")
         if len(df) != want or not inside.all():
             raise ResultsError(f"{path}: holds {int(inside.sum())} of the {want} rows of its configuration "
                                "(a short or mixed file; rerun the estimate to complete it)")

@@ -285,6 +285,9 @@ def sweep_from_table(table: dict, p: Path, **overrides) -> tuple[Sweep, str | No
         base, figures = estimate_config(rest, p, **overrides)
     except JobError as exc:  # same keys as [estimate]: name the table this job uses
         raise JobError(str(exc).replace("[estimate]", "[sweep]").replace("'estimate.", "'sweep.")) from None
+    if base.refine:  # the rounds of a refined estimate need its own file (doa.estimator.refine)
+        raise JobError(f"{p}: field 'sweep.refine': got {base.refine!r}, expected 0 (refined rays are "
+                       "computed for [estimate] jobs only)")
     plant = resolve_plant(base.plant)
     try:
         check_sweep_size(table.get("grid"), table.get("points"), base.force)
