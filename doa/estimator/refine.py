@@ -200,7 +200,7 @@ class Refiner:
         self.est = dataclasses.replace(self.est, rays=new)
         self.ends.append(new.count)
         deg = ", ".join(f"{360 * m / self.K:.4g}" for m in mids)
-        self.note(f"refinement round {r}: {len(mids)} rays at θ = {deg} deg")
+        self.note(f"refinement round {r}: {len(mids)} ray{'s' if len(mids) > 1 else ''} at θ = {deg} deg")
         return True
 
 

@@ -4,7 +4,7 @@ Nothing here simulates or measures: see :mod:`doa.results.metrics`.
 
 ``plot_doa`` draws, for one fault, each controller's domain in the plane of two outputs (Figs. 10-12 of the
 paper).  Grid rays: the slice boundary through the points ``C r_lo d`` in angle order (refined rays,
-``--refine``, at their own angles, marked by small ticks) with the NCR bound (dashed; on the
+``--refine``, at their own angles, marked by short outward ticks) with the NCR bound (dashed; on the
 lines ``(C⁺'w)'y = lo, hi``).  Sphere rays: the cloud of their boundary points and the **hull of sampled
 boundary points** (dotted: what it is, not the projection); with a support-search table
 (:mod:`doa.estimator.projection`) also the **true projection**: the hull of certified member points (solid,
@@ -138,7 +138,7 @@ def _draw_grid(ax, part: pd.DataFrame, cols, ncols, ext, color, label, areas, fa
             label=f"{label} {what}{text}")
     ax.plot(pts[ok, 0], pts[ok, 1], "o", ms=2.5, color=color, ls="none")
     uncertified(ax, part, pts, color, label)
-    refined(ax, part, shown, color, label)
+    refined(ax, part, shown, ext, color, label)
     ncr = part[ncols].to_numpy(float)
     ax.plot(ncr[:, 0], ncr[:, 1], "--", lw=1, color=color, label=f"{label} NCR bound")
     _capped(ax, part, pts, capped, ext, color, label)

@@ -3,7 +3,7 @@
 * rays whose point is not a certified boundary (``undecided``, ``orbit_heuristic``, ``ok_simulated``,
   ``not_star_shaped``, ``solver_failed``, ``no_certificate``): hollow markers of their own, counted in the
   legend (:data:`UNCERTIFIED`);
-* rays added by refinement (:mod:`doa.estimator.refine`): small ticks, counted in the legend;
+* rays added by refinement (:mod:`doa.estimator.refine`): short outward ticks, counted in the legend;
 * capped rays: arrows inside the axes towards the frame's edge, their lower bound in the legend (no labels
   on the axes, which collided when several rays were capped);
 * an estimate without a domain (``no_equilibrium``): a sentence in the axes;
@@ -48,15 +48,27 @@ def uncertified(ax, part, pts: np.ndarray, color: str, label: str) -> None:
                 label=f"{label}: {int(sel.sum())} of {len(st)} rays {what}")
 
 
-def refined(ax, part, pts: np.ndarray, color: str, label: str) -> None:
-    """Draw small ticks on the rays added by refinement (``refine_round > 0``), counted in the legend."""
+def refined(ax, part, pts: np.ndarray, ext: np.ndarray, color: str, label: str) -> None:
+    """Short outward ticks beside the rays added by refinement (``refine_round > 0``), counted in the legend.
+
+    A tick runs along its ray from 1 % to 4 % of the frame beyond the boundary point (``ext``: the frame's
+    half-widths), so the point itself stays drawn as every other ray's.
+    """
     if "refine_round" not in part:
         return
     sel = part.refine_round.to_numpy() > 0
-    if sel.any():
-        p = pts[sel]
-        ax.plot(p[:, 0], p[:, 1], "+", ms=4, mew=0.7, color=color, alpha=0.8, ls="none",
-                label=f"{label}: {int(sel.sum())} of {len(sel)} rays added where the boundary was uncertain")
+    q = pts[sel] / ext
+    norm = np.linalg.norm(q, axis=1, keepdims=True)
+    keep = np.all(np.isfinite(q), axis=1) & (norm[:, 0] > 0)
+    if not keep.any():
+        return
+    from matplotlib.collections import LineCollection
+
+    q, u = q[keep], q[keep] / norm[keep]
+    segs = np.stack([(q + 0.01 * u) * ext, (q + 0.04 * u) * ext], axis=1)
+    ax.add_collection(LineCollection(segs, colors=color, linewidths=0.8, alpha=0.8))
+    ax.plot([], [], "|", ms=5, mew=0.8, color=color, alpha=0.8, ls="none",
+            label=f"{label}: {int(sel.sum())} of {len(sel)} rays added where the boundary was uncertain")
 
 
 def capped_arrows(ax, pts: np.ndarray, r_lo: np.ndarray, ext: np.ndarray, color: str, label: str,

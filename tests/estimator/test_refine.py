@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
@@ -205,3 +211,48 @@ def test_refined_file_checks_and_figure(box_runs, tmp_path):
     labels = fig.axes[0].get_legend_handles_labels()[1]
     assert any("16 of 32 rays added where the boundary was uncertain" in t for t in labels), labels
     pyplot().close(fig)
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL")
+def test_killed_refined_job_resumes(tmp_path, monkeypatch):
+    """A `doa run` of a refined [estimate] job killed (SIGKILL) once refined rows are stored; the rerun
+    computes only the missing rays and gives the rows of an uninterrupted run."""
+    (tmp_path / "box6-box.toml").write_text(Path(BOX6).read_text())  # job paths stay under the job's folder
+    job = ('[estimate]\nplant = "box6-box.toml"\ncontrollers = ["fca", "standard"]\nrays = "grid:12"\n'
+           'refine = 12\njobs = 1\nout = "results/kill.parquet"\n')
+    (tmp_path / "job.toml").write_text(job)
+    parts = tmp_path / "results" / "kill.parquet.parts"
+    env = {**os.environ, "DOA_FLUSH_SECONDS": "0.1"}
+    proc = subprocess.Popen([sys.executable, "-m", "doa", "run", "job.toml", "--quiet", "--no-figure"],
+                            cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+
+    def stored_rays():
+        rays = []
+        for p in parts.rglob("part-*.parquet"):
+            try:
+                rays += pq.read_table(p, columns=["ray"]).column("ray").to_pylist()
+            except OSError:  # renamed into place meanwhile
+                pass
+        return rays
+
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline and sum(r >= 12 for r in stored_rays()) < 2:
+        assert proc.poll() is None, proc.stderr.read().decode()
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = len(stored_rays())
+    assert not (tmp_path / "results" / "kill.parquet").exists()
+    assert 24 < before < 48, before  # the base rays and part of the refinement
+
+    monkeypatch.chdir(tmp_path)
+    res = CliRunner().invoke(app, ["run", "job.toml", "--quiet", "--no-figure"])
+    assert res.exit_code == 0, res.output
+    resumed = read_results(tmp_path / "results" / "kill.parquet")
+    n = len(resumed)
+    assert f"{n - before} rays computed" in res.stdout
+    fresh = estimate(EstimateConfig(plant=BOX6, rays="grid:12", refine=12, jobs=1,
+                                    out=str(tmp_path / "fresh.parquet")))
+    pd.testing.assert_frame_equal(resumed.drop(columns="wall_s"), fresh.drop(columns="wall_s"))
+    assert n == 2 * 24  # the budget spent: 12 refined rays for each controller
