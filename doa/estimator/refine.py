@@ -7,7 +7,9 @@ neighbours (cyclically, in the output plane; every (fault, controller) loop of t
 
 1. the two rays' statuses differ (class 2), or one of them is ``capped``, ``undecided`` or
    ``solver_failed`` (:data:`UNCERTAIN`; class 1), or
-2. their radii in the output plane ``ρ = |(y_i, y_j)|`` jump: ``|ρ_a − ρ_b| / max(ρ_a, ρ_b) > JUMP``, or
+2. their radii in the output plane ``ρ = |(y_i, y_j)|`` jump: ``|ρ_a − ρ_b| / max(ρ_a, ρ_b) > JUMP``, unless
+   the gap is straight (both ends within ``STRAIGHT tol`` of their radius from the lines of the chords
+   beside the gap: one edge seen obliquely, whose radii jump where the polygon is exact), or
 3. the boundary bends inside the gap: the two neighbouring chords, extended forward, meet at a point ``q``
    inside the gap's sector, and the triangle ``(p_a, q, p_b)`` — the area a corner there would add to (or
    cut from) the polygon — exceeds ``tol`` times the loop's slice area (``tol``: the bisection tolerance,
@@ -42,6 +44,9 @@ from doa.core.errors import JobError, ResultsError
 REFINE_MAX = 4096  # extra rays at most (a budget above it: refine the base grid instead, grid:K)
 JUMP = 0.05  # relative jump of neighbouring radii in the output plane that makes a gap uncertain (5 %)
 MAX_LEVEL = 6  # a base gap is halved at most 6 times: refined rays are at least 2π/(64 K) apart
+# a jump on a straight edge is no uncertainty: both ends within 4 tol of the neighbouring chords' lines (each
+# end's radius is known to tol; a line through two such points, extended by one chord, to about 3 tol)
+STRAIGHT = 4.0
 SHARE = 0.5  # a round adds at most this share of the budget left (rounded up): later rounds keep rays for the
 # gaps still uncertain after it (a bend halved is found again; a gap that only looked uncertain is not)
 UNCERTAIN = ("capped", "undecided", "solver_failed")  # statuses whose boundary is not bracketed
@@ -84,6 +89,27 @@ def _corner_areas(p: np.ndarray) -> np.ndarray:
     return np.where(ok & np.isfinite(tri), tri, 0.0)
 
 
+def _straight(p: np.ndarray, tol: float) -> np.ndarray:
+    """Return per gap ``(g, g+1)`` whether the boundary is one straight edge there (to the rays' resolution).
+
+    Both ends lie, within ``STRAIGHT tol`` of their radius, on the lines of the chords beside the gap.
+    """
+    if len(p) < 4:
+        return np.zeros(len(p), bool)
+    a, b = p, np.roll(p, -1, axis=0)
+    before, after = np.roll(p, 1, axis=0), np.roll(p, -2, axis=0)
+
+    def off(x, y, z):  # distance of z from the line through x and y, over |z|
+        d = y - x
+        n = np.linalg.norm(d, axis=1)
+        cross = d[:, 0] * (z - x)[:, 1] - d[:, 1] * (z - x)[:, 0]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.abs(cross) / (n * np.linalg.norm(z, axis=1))
+
+    with np.errstate(invalid="ignore"):
+        return (off(before, a, b) <= STRAIGHT * tol) & (off(after, b, a) <= STRAIGHT * tol)
+
+
 def _shoelace(p: np.ndarray) -> float:
     x, y = p[:, 0], p[:, 1]
     return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
@@ -112,6 +138,7 @@ def gap_ranks(rows, pos: np.ndarray, outputs, tol: float) -> tuple[np.ndarray, n
         big = np.maximum(rho, rho_b)
         with np.errstate(invalid="ignore", divide="ignore"):
             jump = np.nan_to_num(np.where(big > 0, np.abs(rho - rho_b) / big, 0.0) / JUMP)
+        jump = np.where(_straight(p, tol), 0.0, jump)  # a straight edge seen obliquely: its radii jump
         area = _shoelace(p) if np.all(np.isfinite(p)) else 0.0
         bend = np.nan_to_num(_corner_areas(p) / (tol * area)) if area > 0 else np.zeros(n)
         t = np.select([st != np.roll(st, -1), unc | np.roll(unc, -1), bend > 1, jump > 1], [3, 2, 1, 0], -1)

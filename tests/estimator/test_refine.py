@@ -78,17 +78,19 @@ def test_refined_polygon_beats_uniform_on_rectangles(a, b, phi):
 
 
 def test_refined_rays_go_to_the_corners():
-    """On the rectangle, the gap holding each corner ends far narrower than the base spacing."""
+    """On the rectangle, the gap holding each corner ends far narrower than the base spacing, and most
+    refined rays lie within half a base spacing of a corner (evenly spread rays: a quarter of them)."""
     K, M = 16, 16
     radius = lambda t: rect_radius(t, *HALF)  # noqa: E731
-    theta = np.sort(2 * np.pi * refine_offline(K, M, radius) / K)
+    pos = refine_offline(K, M, radius)
+    theta = np.sort(2 * np.pi * pos / K)
     for c in CORNERS:
         i = np.searchsorted(theta, c)
         gap = (theta[i % len(theta)] - theta[i - 1]) % (2 * np.pi)
         assert gap <= (2 * np.pi / K) / 4 * (1 + 1e-9), np.degrees(gap)  # halved twice at least
-    near = np.min(np.abs(np.angle(np.exp(1j * (theta[:, None] - CORNERS[None, :])))), axis=1)
-    refined_near = np.sort(near)[: len(theta)]  # every ray's distance to its nearest corner
-    assert np.mean(refined_near < 2 * np.pi / K) > 0.5  # most rays within one base spacing of a corner
+    added = 2 * np.pi * pos[K:] / K
+    near = np.min(np.abs(np.angle(np.exp(1j * (added[:, None] - CORNERS[None, :])))), axis=1)
+    assert np.mean(near < np.pi / K) > 0.5  # 4 corners x one base spacing: 1/4 of the circle
 
 
 def test_a_circle_is_refined_evenly_and_a_status_change_first():
