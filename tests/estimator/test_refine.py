@@ -64,16 +64,18 @@ def polygon_area(pos, K, radius):
     return shoelace(np.column_stack([r * np.cos(theta), r * np.sin(theta)]))
 
 
+@pytest.mark.parametrize("M", [16, 64])
 @pytest.mark.parametrize("a,b,phi", [(20, 10, 0.0), (3, 1, 0.3), (1, 1, 0.1), (5, 4, 1.0)])
-def test_refined_polygon_beats_uniform_on_rectangles(a, b, phi):
-    """Exact points on a rectangle: K + M refined rays miss less area than K + M uniform ones."""
-    K, M = 16, 16
+def test_refined_polygon_beats_uniform_on_rectangles(a, b, phi, M):
+    """Exact points on a rectangle: the refined rays miss less area than as many uniform ones."""
+    K = 16
     radius = lambda t: rect_radius(t, a, b, phi)  # noqa: E731
     pos = refine_offline(K, M, radius)
-    assert len(pos) == K + M
+    n = len(pos)
+    assert n == K + M if M == K else K < n <= K + M  # a large budget: it stops when nothing is uncertain
     true = 4 * a * b
     err_ref = true - polygon_area(pos, K, radius)
-    err_uni = true - polygon_area(np.arange(K + M) * K / (K + M), K, radius)
+    err_uni = true - polygon_area(np.arange(n) * K / n, K, radius)
     assert 0 <= err_ref < err_uni / 2, (err_ref, err_uni)
 
 
