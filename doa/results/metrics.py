@@ -13,6 +13,10 @@
   (:data:`METRIC_COLUMNS`) are documented once, in the README's "Sweeps and domain-size metrics" table;
   :data:`BRIEF_COLUMNS` is the subset printed after a run.
 
+Base rays: with refined grid rays (``--refine``, :mod:`doa.estimator.refine`), which crowd where the boundary
+is uncertain, the per-ray means, minima and fractions (``mean_r_over_ncr``, ``min_r_over_ncr``, ``frac_*``)
+are taken over the K equally spaced base rays (``refine_round == 0``); areas go through every ray.
+
 Inf and capped radii: a capped ray (no divergence up to ``r_cap``; its ``r_lo >= r_cap`` is only a lower
 bound).  Volumes (sphere rays) take it as unbounded, ``r = inf``, as an NCR bound along a direction that
 excites no anti-stable mode is: a set with an infinite radius has infinite volume, and a ratio is computed
@@ -259,7 +263,8 @@ def ncr_volume(part: pd.DataFrame) -> float:
 def _controller_metrics(part: pd.DataFrame, kind: str, n: int, outputs: tuple[int, int], seed: int,
                         bounded: np.ndarray) -> dict:
     finite = np.isfinite(part.r_ncr.to_numpy())
-    q = (part.r_lo[finite] / part.r_ncr[finite]).to_numpy()
+    base = finite & ((part.refine_round == 0).to_numpy() if "refine_round" in part else True)  # see base rays
+    q = (part.r_lo[base] / part.r_ncr[base]).to_numpy()
     counts = part.status.value_counts()
     rec = {"rays": len(part), "ok": int(counts.get("ok", 0)), "capped": int(counts.get("capped", 0)),
            "heuristic": int(counts.get("orbit_heuristic", 0)), "undecided": int(counts.get("undecided", 0)),
@@ -302,6 +307,7 @@ def _comparison(fca: pd.DataFrame, std: pd.DataFrame, kind: str, n: int, outputs
         cols = [f"y_{outputs[0]}", f"y_{outputs[1]}"]
         a_f, a_s = (polygon_area(p[p.ray.isin(bounded)], cols) for p in (fca, std))
         rec["area_fca_over_standard"] = a_f / a_s if a_s > 0 else np.nan
+        pair = pair[pair.refine_round_f == 0] if "refine_round_f" in pair else pair  # see base rays
     ok = pair.status_f.isin(RELIABLE).to_numpy() & pair.status_s.isin(RELIABLE).to_numpy()
     if kind == "sphere":  # paired rays, every one with its certified bracket (doa.results.volume)
         a_f, b_f = ray_brackets(pair.status_f.to_numpy(), pair.r_lo_f, pair.r_hi_f, pair.r_ncr_f)

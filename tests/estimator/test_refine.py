@@ -155,6 +155,8 @@ def test_refined_rows_are_ordinary_rows(box_runs):
     assert not np.isin(extra.theta, plain.theta).any() and extra.theta.is_unique
     assert "refine_round" not in plain.columns and "refine" not in plain.attrs["config"]
     assert refined.attrs["config"]["refine"] == 16
+    s_ref, s_plain = summarize(refined).iloc[0], summarize(plain).iloc[0]  # ray means: over the base rays
+    assert s_ref.mean_r_over_ncr == s_plain.mean_r_over_ncr and s_ref.rays == 32 and s_plain.rays == 16
 
 
 def test_interrupted_refined_run_resumes_the_same(box_runs):
