@@ -197,7 +197,7 @@ def estimate_cmd(
     controller: Optional[list[str]] = typer.Option(
         None, help="Controller: an estimable registered name, all (every estimable one) or both (fca and "
                    "standard); repeatable (default: fca and standard)."),
-    rays: str = typer.Option("grid:32", help="grid:K (output plane) or sphere:K (whole state space)."),
+    rays: str = typer.Option("grid:32", help="grid:K (output plane), sphere:K or strata:K (state space)."),
     outputs: Optional[str] = typer.Option(None, help="Two output indices i,j for grid rays (default 0,1)."),
     directions: Optional[Path] = typer.Option(None, help="State directions (.npy/.csv), one per row."),
     tol: float = typer.Option(1e-3, help="Relative bracket width: stop when r_hi - r_lo <= tol r_hi."),

@@ -111,6 +111,11 @@ def estimate(config: EstimateConfig | ResolvedEstimate, progress: Callable[[int,
     >>> df = estimate(EstimateConfig(plant="mimo2x5", faults=("stuck",), rays="grid:8"))  # doctest: +SKIP
     """
     est = config if isinstance(config, ResolvedEstimate) else resolve(config)
+    if est.rays.kind == "strata":  # pilot, allocation, the rest
+        from doa.estimator.strata import pending, two_stage
+
+        if pending(est.rays):
+            return two_stage(est, lambda e: estimate(e, progress, notes, work, guesses))
     config = est.config
     note = notes or (lambda text: None)
     for text in est.notes:
@@ -162,6 +167,8 @@ def estimate_metadata(est: ResolvedEstimate) -> dict[str, str]:
     if est.rays.kind == "sphere":  # randomised QMC directions: the volume interval's replicates
         meta["ray_replicates"] = str(replicates(est.rays.count))
         meta["ncr_volume"] = json.dumps(_ncr_volumes(est))
+    if est.rays.kind == "strata":  # its bands, pool and counts per stage (doa.results.stratified)
+        meta["ray_strata"] = json.dumps(est.rays.design.record())
     return meta
 
 

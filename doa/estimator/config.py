@@ -324,6 +324,12 @@ def resolve_checked(config: EstimateConfig, plant: Plant, rays=None) -> Resolved
         for c in config.controllers:
             closed_loop(plant, f, c, params_for(c, config.params), config.max_steps, **belief_args(config),
                         **robust)
+    if getattr(rays, "kind", "") == "strata":  # its bands come from the loops' NCRs (doa.estimator.strata)
+        from doa.estimator.strata import bind
+
+        rays = bind(rays, [closed_loop(plant, f, c, params_for(c, config.params), config.max_steps,
+                                       **belief_args(config), **robust).ncr for f in faults
+                           for c in config.controllers])
     record = {
         "plant": plant.name, "plant_hash": plant.content_hash, "faults": list(faults),
         "controllers": list(config.controllers), "rays": rays.spec, "outputs": list(config.outputs),

@@ -4,6 +4,9 @@
 * ``sphere:K`` — K directions spread quasi-uniformly over the unit sphere of the state space, randomised
   QMC: ``R`` independently scrambled Sobol' sequences (scipy.stats.qmc, seeded; ray ``i`` in set ``i mod R``)
   pushed through the inverse normal CDF and normalised.
+* ``strata:K`` — K directions in bands of the NCR's radius, a pilot then Neyman allocation of the rest to
+  the bands where the volume's variance comes from (:mod:`doa.estimator.strata`; bound to the job's loops
+  by :func:`doa.estimator.strata.bind` when the estimate is resolved).
 * a directions file (``.npy`` or ``.csv``, one direction per row), normalised.
 
 :func:`ray_source` checks a specification and returns a :class:`RaySource`, which generates the
@@ -71,13 +74,14 @@ class RaySource:
     """
 
     spec: str
-    kind: str  # grid | sphere | file
+    kind: str  # grid | sphere | strata | file
     count: int
     n: int
     outputs: tuple[int, int] = (0, 1)
     seed: int = 0
     C: np.ndarray | None = None
     rows: np.ndarray | None = field(default=None, repr=False)  # normalised rows of a directions file
+    design: object = field(default=None, repr=False)  # strata:K: its bands (doa.estimator.strata.Design)
 
     def __getstate__(self):
         return {**self.__dict__, "rows": None}
@@ -197,6 +201,23 @@ def _check_sphere(C: np.ndarray, K: int, seed: int, outputs) -> RaySource:
 def _sphere_source_chunks(src: RaySource, size: int):
     """``sphere:K``: quasi-uniform directions of the state space (scrambled Sobol', inverse normal CDF)."""
     yield from _sphere_chunks(src.n, src.count, src.seed, size)
+
+
+def _check_strata(C: np.ndarray, K: int, seed: int, outputs) -> RaySource:
+    from doa.estimator.strata import MIN_RAYS
+
+    _check_sphere(C, K, seed, outputs)
+    if K < MIN_RAYS:
+        raise JobError(f"ray spec 'strata:{K}': got {K} rays, expected at least {MIN_RAYS}")
+    return RaySource(f"strata:{K}", "strata", K, C.shape[1], seed=seed)
+
+
+@ray_scheme("strata", _check_strata)
+def _strata_source_chunks(src: RaySource, size: int):
+    """``strata:K``: the sphere in bands of the NCR radius, a pilot then Neyman allocation (strata.py)."""
+    from doa.estimator.strata import chunks
+
+    yield from chunks(src, size)
 
 
 def sphere_rays(n: int, K: int, seed: int) -> Rays:

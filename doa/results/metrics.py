@@ -32,6 +32,7 @@ import numpy as np
 import pandas as pd
 from scipy.special import gammaln, logsumexp, ndtri  # ndtri: scipy.stats.norm.ppf without scipy.stats
 
+from doa.results.stratified import design_from_meta, stratified_ratio, stratified_volume
 from doa.results.volume import radial_volume as rqmc_volume
 from doa.results.volume import ray_brackets, replicate_of, replicates
 from doa.results.volume import volume_ratio as rqmc_ratio
@@ -191,8 +192,8 @@ def sweep_params(df: pd.DataFrame) -> list[str]:
 def _kind(part: pd.DataFrame) -> str:
     cfg = part.attrs.get("config") or {}
     spec = str(cfg.get("rays", ""))
-    if spec.startswith("sphere"):
-        return "sphere"
+    if spec.startswith(("sphere", "strata")):
+        return spec[:6]
     return "grid" if is_grid(part) else "directions"
 
 
@@ -268,20 +269,24 @@ def _controller_metrics(part: pd.DataFrame, kind: str, n: int, outputs: tuple[in
            "min_r_over_ncr": float(q.min()) if q.size else np.nan, "n_inf_ncr": int((~finite).sum()),
            "n_sims": int(part.n_sims.sum()) if "n_sims" in part else np.nan,
            "n_steps": int(part.n_steps.sum()) if "n_steps" in part else np.nan}
-    if kind == "sphere":
+    if kind in ("sphere", "strata"):
         a, b = ray_brackets(part.status.to_numpy(), part.r_lo, part.r_hi, part.r_ncr)
         rep, R = replicate_ids(part)
-        vol = rqmc_volume(a, b, rep, n, R)
+        strata = design_from_meta(part.attrs) if kind == "strata" else None
+        vol = stratified_volume(a, b, part.ray, strata, n) if strata else rqmc_volume(a, b, rep, n, R)
         v_ncr = ncr_volume(part)
         r_ncr = part.r_ncr.to_numpy(float)
-        if np.isfinite(v_ncr) and np.isfinite(r_ncr).all():  # the NCR's radius as a control variate
+        if not strata and np.isfinite(v_ncr) and np.isfinite(r_ncr).all():  # NCR radius: a control variate
             cv = rqmc_ratio(a, b, r_ncr, r_ncr, rep, n, R)
             note = "; ".join(x for x in ("NCR control variate", cv.note) if x)
             vol = replace(cv, value=v_ncr * cv.value, lo=v_ncr * cv.lo, hi=v_ncr * cv.hi, note=note)
         rec.update(volume=vol.value, volume_lo=vol.lo, volume_hi=vol.hi, rays_for_10pct=vol.rays_for_target,
                    note=vol.note or None)
         rec["log10_volume"] = math.log10(vol.value) if vol.value > 0 else -np.inf
-        ratio = volume_ratio(radius(part), part.r_ncr.to_numpy(), n, seed)
+        ratio = volume_ratio(radius(part), r_ncr, n, seed)
+        if strata:  # bands: the ratio of the two stratified means (NaN when some r_ncr is inf)
+            q = stratified_ratio(a, b, r_ncr, r_ncr, part.ray, strata, n)
+            ratio = Estimate(q.value, q.lo, q.hi, q.rays, int((~np.isfinite(r_ncr)).sum()))
         rec.update(vol_over_ncr=ratio.value, vol_over_ncr_lo=ratio.lo, vol_over_ncr_hi=ratio.hi,
                    n_inf_vol=ratio.n_inf)
     elif kind == "grid":
@@ -303,11 +308,13 @@ def _comparison(fca: pd.DataFrame, std: pd.DataFrame, kind: str, n: int, outputs
         a_f, a_s = (polygon_area(p[p.ray.isin(bounded)], cols) for p in (fca, std))
         rec["area_fca_over_standard"] = a_f / a_s if a_s > 0 else np.nan
     ok = pair.status_f.isin(RELIABLE).to_numpy() & pair.status_s.isin(RELIABLE).to_numpy()
-    if kind == "sphere":  # paired rays, every one with its certified bracket (doa.results.volume)
+    if kind in ("sphere", "strata"):  # paired rays, each with its certified bracket (doa.results.volume)
         a_f, b_f = ray_brackets(pair.status_f.to_numpy(), pair.r_lo_f, pair.r_hi_f, pair.r_ncr_f)
         a_s, b_s = ray_brackets(pair.status_s.to_numpy(), pair.r_lo_s, pair.r_hi_s, pair.r_ncr_s)
         rep, R = replicate_ids(pair, fca.attrs)
-        ratio = rqmc_ratio(a_f, b_f, a_s, b_s, rep, n, R)
+        strata = design_from_meta(fca.attrs) if kind == "strata" else None
+        ratio = stratified_ratio(a_f, b_f, a_s, b_s, pair.ray, strata, n) if strata else \
+            rqmc_ratio(a_f, b_f, a_s, b_s, rep, n, R)
         rec.update(fca_over_standard=ratio.value, fca_over_standard_lo=ratio.lo,
                    fca_over_standard_hi=ratio.hi,
                    n_inf_pair=int((~np.isfinite(b_f) | ~np.isfinite(b_s)).sum()))
