@@ -57,15 +57,9 @@ def rows(a, b, proxy, ray, controller="fca") -> pd.DataFrame:
                          "r_hi": b, "r_ncr": proxy})
 
 
-def reseeded(base, seed: int):
-    """``base``'s bands and weights with the stage streams of ``seed``."""
-    return type(base)(base.K, base.thresholds, base.pool_counts, base.pilot, None, base.ncrs, seed, base.n,
-                      pool=base.pool)
-
-
-def strata_run(n: int, K: int, seed: int, rf, ncr, rng, pool: int, base=None):
-    """Run the two stages on an analytic set: ``(Volume, design)``; ``base``: reuse its bands and weights."""
-    d = design(K, n, seed, [ncr], pool=pool) if base is None else reseeded(base, seed)
+def strata_run(n: int, K: int, seed: int, rf, ncr, rng, pool: int):
+    """Run the two stages on an analytic set: ``(Volume, design)``, bands and weight pool of ``seed``."""
+    d = design(K, n, seed, [ncr], pool=pool)
     D1 = d.stage_directions(1)
     a1, b1 = brackets(rf(D1), rng)
     full = allocate(d, rows(a1, b1, d.proxy(D1), np.arange(len(D1))), n)
@@ -74,21 +68,25 @@ def strata_run(n: int, K: int, seed: int, rf, ncr, rng, pool: int, base=None):
     return stratified_volume(a, b, np.arange(K), full.record(), n), full
 
 
-def coverage(n: int, K: int, seeds: int, spread: float, pool: int, fixed_bands: bool) -> dict:
+def coverage(n: int, K: int, seeds: int, spread: float, pool: int) -> dict:
     hits = {}
     rng = np.random.default_rng(2000 + n)
     for name, (rf, logV, ncr) in sets(n, spread).items():
-        base = design(K, n, 10_000 + n, [ncr], pool=pool) if fixed_bands else None
         for s in range(seeds):
-            v, _ = strata_run(n, K, s, rf, ncr, rng, pool, base)
+            v, _ = strata_run(n, K, s, rf, ncr, rng, pool)
             hits[name] = hits.get(name, 0) + int(v.lo <= math.exp(logV) <= v.hi)
     return hits
 
 
 @pytest.mark.parametrize("n", [2, 14])
 def test_strata_interval_covers_known_volumes(n):
-    """Nominal 95 %: covers in >= 90 % of 20 seeds (strata:128, bands and weights of one pool per set)."""
-    hits = coverage(n, 128, 20, 0.3, 2**14, fixed_bands=True)
+    """Nominal 95 %: covers in >= 90 % of 20 seeds (strata:512; every seed its own bands and 2^14-pool).
+
+    At strata:128 (four pilot rays a band) it does not hold: 17 of 20 seeds for the 14-D cross-polytope and
+    the 6-D ellipsoid (docs/theory.md §13a gives the longer run at both counts).  One weight pool shared by
+    all seeds is no test of the interval: its error is one draw (a 14-D box covered 16 of 20 so).
+    """
+    hits = coverage(n, 512, 20, 0.3, 2**14)
     assert all(h >= 18 for h in hits.values()), hits
 
 
@@ -96,7 +94,7 @@ def test_strata_interval_covers_known_volumes(n):
 @pytest.mark.parametrize("n,spread", [(2, 0.3), (6, 0.3), (10, 0.3), (14, 0.3), (6, 1.0), (14, 1.0)])
 def test_strata_interval_covers_known_volumes_long(n, spread):
     """The longer run: 100 seeds at strata:512, every seed its own bands and weight pool (2^16)."""
-    hits = coverage(n, 512, 100, spread, 2**16, fixed_bands=False)
+    hits = coverage(n, 512, 100, spread, 2**16)
     assert all(h >= 90 for h in hits.values()), hits
 
 
@@ -106,10 +104,9 @@ def test_strata_ratio_interval_covers_a_known_ratio():
     rng = np.random.default_rng(5)
     a_f, a_s = np.exp(rng.uniform(-0.3, 0.3, n)), np.exp(rng.uniform(-0.3, 0.3, n))
     proxy = interval_ncr(np.eye(n), np.maximum(a_f, a_s))
-    base = design(K, n, 1, [proxy], pool=2**14)
     hits = 0
     for s in range(20):
-        d = reseeded(base, s)
+        d = design(K, n, s, [proxy], pool=2**14)
         D1 = d.stage_directions(1)
         rf = lambda D: np.min(a_f / np.abs(D), axis=1)  # noqa: E731
         rs = lambda D: np.min(a_s / np.abs(D), axis=1)  # noqa: E731
