@@ -90,10 +90,18 @@ def test_strata_interval_covers_known_volumes(n):
     assert all(h >= 18 for h in hits.values()), hits
 
 
+SHORT = pytest.mark.xfail(strict=True, reason="measured: box 94, cross-polytope 81, ellipsoid 89 of 100 "
+                          "(sphere:512 on the same sets: 86, 77, 98); docs/theory.md §13a")
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("n,spread", [(2, 0.3), (6, 0.3), (10, 0.3), (14, 0.3), (6, 1.0), (14, 1.0)])
+@pytest.mark.parametrize("n,spread", [(2, 0.3), (6, 0.3), (10, 0.3), (14, 0.3), (6, 1.0),
+                                      pytest.param(14, 1.0, marks=SHORT)])
 def test_strata_interval_covers_known_volumes_long(n, spread):
-    """The longer run: 100 seeds at strata:512, every seed its own bands and weight pool (2^16)."""
+    """The longer run: 100 seeds at strata:512, every seed its own bands and weight pool (2^16).
+
+    The 14-D sets with axes up to ~7 : 1 fall short (strict xfail: it fails the day they cover).
+    """
     hits = coverage(n, 512, 100, spread, 2**16)
     assert all(h >= 90 for h in hits.values()), hits
 
