@@ -38,7 +38,7 @@ from scipy.special import gammaln, logsumexp, ndtri  # ndtri: scipy.stats.norm.p
 
 from doa.results.stratified import design_from_meta, stratified_ratio, stratified_volume
 from doa.results.volume import radial_volume as rqmc_volume
-from doa.results.volume import ray_brackets, replicate_of, replicates
+from doa.results.volume import ray_brackets, replicate_ids
 from doa.results.volume import volume_ratio as rqmc_ratio
 
 N_BOOT = 2000  # bootstrap resamples
@@ -232,22 +232,6 @@ def radius(part: pd.DataFrame) -> np.ndarray:
     st = part.status.to_numpy()
     r = np.where(st == "capped", np.inf, part.r_lo.to_numpy(float))
     return np.where(np.isin(st, RELIABLE), r, np.nan)
-
-
-def replicate_ids(part: pd.DataFrame, attrs: dict | None = None) -> tuple[np.ndarray, int]:
-    """Replicate index of each sphere ray and their count (docs/theory.md §13).
-
-    Files that record ``ray_replicates`` (randomised QMC rays) use :func:`doa.results.volume.replicate_of`;
-    older files (one scrambled Sobol' set) take every ray as its own replicate: the plain Monte Carlo
-    interval, which ignores the QMC variance reduction (conservative for smooth radii).
-    """
-    attrs = part.attrs if attrs is None else attrs
-    ray = part.ray.to_numpy(np.int64)
-    spec = str((attrs.get("config") or {}).get("rays", ""))
-    if attrs.get("ray_replicates") and spec.startswith("sphere:"):
-        K = int(spec.split(":")[1])
-        return replicate_of(ray, K), replicates(K)
-    return np.arange(len(ray)), len(ray)
 
 
 def ncr_volume(part: pd.DataFrame) -> float:

@@ -211,3 +211,19 @@ def ray_brackets(status: np.ndarray, r_lo: np.ndarray, r_hi: np.ndarray, r_ncr: 
     a = np.where(closed | np.isin(st, ("capped", "orbit_heuristic")), r_lo, 0.0)
     b = np.where(closed, r_hi, np.where(st == "capped", np.inf, np.where(st == "no_equilibrium", 0.0, r_ncr)))
     return a, np.maximum(a, b)
+
+
+def replicate_ids(part, attrs: dict | None = None) -> tuple[np.ndarray, int]:
+    """Replicate index of each sphere ray of the rows ``part`` and their count (docs/theory.md §13).
+
+    Files that record ``ray_replicates`` (randomised QMC rays) use :func:`replicate_of`;
+    older files (one scrambled Sobol' set) take every ray as its own replicate: the plain Monte Carlo
+    interval, which ignores the QMC variance reduction (conservative for smooth radii).
+    """
+    attrs = part.attrs if attrs is None else attrs
+    ray = part.ray.to_numpy(np.int64)
+    spec = str((attrs.get("config") or {}).get("rays", ""))
+    if attrs.get("ray_replicates") and spec.startswith("sphere:"):
+        K = int(spec.split(":")[1])
+        return replicate_of(ray, K), replicates(K)
+    return np.arange(len(ray)), len(ray)
