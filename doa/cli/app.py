@@ -15,7 +15,7 @@ from typing import Callable, Optional
 
 import typer
 
-from doa.cli.errors import _fail, _readable_metavars, _state, handles_errors
+from doa.cli.errors import _fail, _readable_metavars, _state, check_address_space, handles_errors
 from doa.core.errors import DoaError
 from doa.estimator.pool import end_process
 
@@ -383,8 +383,7 @@ def margin_cmd(job: Path = typer.Argument(..., help="Margin job file (jobs/margi
                jobs: Optional[int] = typer.Option(None, help="Override the job's worker count."),
                out: Optional[Path] = typer.Option(None, help="Override the job's results path."),
                quiet: bool = typer.Option(False, "--quiet", help="No progress and no table."),
-               force: bool = typer.Option(False, "--force", help="Allow replacing a file that is not a doa "
-                                          "margin results file.")):
+               force: bool = typer.Option(False, "--force", help="Allow replacing a non-margin file.")):
     """Margins: bisect one scalar per method (x0 scale, stuck position, fault time, limits, reference)."""
     from doa.margin.job import margin_job_file
 
@@ -392,8 +391,9 @@ def margin_cmd(job: Path = typer.Argument(..., help="Margin job file (jobs/margi
 
 
 def main():
-    """Console-script entry point; the process ends without the interpreter's teardown (pool.end_process)."""
+    """Console-script entry point: address-space check, the command, no interpreter teardown (end_process)."""
     try:
+        check_address_space()
         app()
     except SystemExit as exc:
         end_process(exc.code)

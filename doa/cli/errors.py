@@ -18,6 +18,12 @@ from doa.core.errors import DoaError
 
 _state = {"debug": False}
 
+# the least address space (ulimit -v) a doa command is let start with: below it numpy's and scipy's OpenBLAS,
+# pyarrow and the worker pool fail at start in ways no handler can turn into one line (measured on the
+# estimate, its two-worker pool and simulate: OpenBLAS spinning at 200-300 MB and ignoring SIGTERM, aborting
+# at 600 MB, a worker pool hanging at 800 MB); see README, assumptions
+MIN_ADDRESS_SPACE_MB = 1536
+
 
 def _readable_metavars() -> None:
     """Show option types in ``--help`` as click does (``TEXT``, ``INTEGER``, ``PATH``; flags none).
@@ -42,6 +48,28 @@ def _readable_metavars() -> None:
 
     base.display_type = display_type
     base._doa_readable = True
+
+
+def check_address_space(limit: int | None = None) -> None:
+    """Refuse to start under an address-space limit below :data:`MIN_ADDRESS_SPACE_MB`: one line, exit 2.
+
+    ``limit`` is the soft ``RLIMIT_AS`` in bytes (default: this process's; unlimited passes).  Checked
+    before numpy is imported, since under such a limit its import or first call can hang in OpenBLAS.
+    """
+    if limit is None:
+        try:
+            import resource
+        except ImportError:  # pragma: no cover  (not POSIX: no such limit)
+            return
+        limit = resource.getrlimit(resource.RLIMIT_AS)[0]
+        if limit == resource.RLIM_INFINITY:
+            return
+    if limit < 0 or limit >= MIN_ADDRESS_SPACE_MB * 2**20:
+        return
+    typer.echo(f"doa: error: the address-space limit (ulimit -v) is {limit // 2**20} MB; doa needs at "
+               f"least {MIN_ADDRESS_SPACE_MB} MB (numpy's and scipy's OpenBLAS, pyarrow and the worker pool "
+               "map it at start); raise the limit", err=True)
+    sys.exit(2)
 
 
 def _fail(msg: str) -> None:

@@ -118,8 +118,10 @@ def end_process(code: int | None) -> None:
     """Stop the local workers, flush the standard streams and end the process with status ``code``.
 
     The interpreter's teardown of numpy, scipy, pandas and matplotlib costs ~0.5 s and does nothing for a
-    finished command: its files are closed and its workers are stopped here.  None is status 0; any other
-    non-integer (a message) is raised again as ``SystemExit``, for Python to print with status 1.
+    finished command: its files are closed and its workers are stopped here.  SIGINT and SIGTERM are ignored
+    from the first line on: the status is decided, and a signal during the teardown changes nothing.  None
+    is status 0; any other non-integer (a message) is raised again as ``SystemExit``, for Python to print
+    with status 1.
     """
     import atexit
     import sys
@@ -127,6 +129,7 @@ def end_process(code: int | None) -> None:
     if code is not None and not isinstance(code, int):
         raise SystemExit(code)
 
+    _ignore_signals()  # the status is decided: a signal now would only turn the teardown into a traceback
     shutdown()
     atexit._run_exitfuncs()  # joblib's and loky's clean-ups (temporary folders, the resource tracker)
     for stream in (sys.stdout, sys.stderr):
@@ -135,6 +138,20 @@ def end_process(code: int | None) -> None:
         except (OSError, ValueError):  # a closed pipe or stream: nothing more can be written to it
             pass
     os._exit(code or 0)
+
+
+def _ignore_signals() -> None:
+    """Ignore SIGINT and SIGTERM from here on (main thread only; a no-op elsewhere).
+
+    A signal that arrives once a command's exit status is decided (its output complete, or its one-line
+    error printed) no longer changes it: before, Ctrl-C while the workers were stopped or an exit function
+    ran printed a ``KeyboardInterrupt`` traceback (``Exception ignored in atexit callback``).
+    """
+    import signal
+
+    if threading.current_thread() is threading.main_thread():
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
 
 
 def shutdown() -> None:
