@@ -46,11 +46,22 @@ def _semaphores(pid: int) -> set[str]:
     return {p.name for pattern in patterns for p in shm.glob(pattern)}
 
 
+def _sigint_default():
+    """In the child before exec: SIGINT at its default, as a foreground job at a terminal has it.
+
+    A process started with SIGINT ignored (a background job of a non-interactive shell, ``pytest ... &``)
+    passes the ignored SIGINT on, and Python then installs no handler for it: the estimate ran to its end,
+    exit 0 with nothing on stderr (the 1 in 21 failure of the SIGINT row).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start(tmp_path, rays: str = "grid:16"):
     env = {**os.environ, "DOA_FLUSH_SECONDS": "0.1", "DOA_POOL_MIN_S": "0"}  # workers, however small the run
     args = [a if a != "grid:16" else rays for a in ARGS]
     proc = subprocess.Popen([sys.executable, "-m", "doa", *args], cwd=tmp_path, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=_sigint_default)
     parts = tmp_path / "r.parquet.parts"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and len(list(parts.rglob("part-*.parquet"))) < 2:
