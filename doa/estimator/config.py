@@ -132,8 +132,9 @@ class EstimateConfig:
         if not _integer(self.detection_delay) or self.detection_delay < 0:
             raise JobError(f"detection_delay: got {self.detection_delay!r}, expected a non-negative integer "
                            "number of samples")
-        if not isinstance(self.rates, bool):
-            raise JobError(f"rates: got {self.rates!r}, expected true or false")
+        for flag in ("rates", "force"):
+            if not isinstance(getattr(self, flag), bool):
+                raise JobError(f"{flag}: got {getattr(self, flag)!r}, expected true or false")
         check_robust(self)
         if self.backend not in ("loky", "dask"):
             raise JobError(f"backend: got {self.backend!r}, expected one of loky, dask")
