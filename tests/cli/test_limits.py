@@ -4,7 +4,6 @@ traceback."""
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 
@@ -28,7 +27,7 @@ def test_a_command_under_a_small_address_space_limit_is_one_line(tmp_path, mb):
     args = ["estimate", "--plant", "mimo2x5", "--fault", "stuck", "--rays", "grid:4", "--no-figure",
             "--quiet", "--out", "r.parquet"]
     res = subprocess.run([sys.executable, "-m", "doa", *args], cwd=tmp_path, capture_output=True, text=True,
-                         timeout=120, preexec_fn=_limit(mb), env={**os.environ, "OPENBLAS_NUM_THREADS": "2"})
+                         timeout=120, preexec_fn=_limit(mb))
     assert res.returncode == 2, res.stderr
     assert res.stderr == (f"doa: error: the address-space limit (ulimit -v) is {mb} MB; doa needs at "
                           f"least {MIN_ADDRESS_SPACE_MB} MB (numpy's and scipy's OpenBLAS, pyarrow and the "
