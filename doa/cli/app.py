@@ -15,7 +15,7 @@ from typing import Callable, Optional
 
 import typer
 
-from doa.cli.errors import _fail, _readable_metavars, _state, check_address_space, handles_errors
+from doa.cli.errors import _fail, _readable_metavars, _state, check_address_space, handles_errors, run
 from doa.core.errors import DoaError
 from doa.estimator.pool import end_process
 
@@ -394,7 +394,7 @@ def main():
     """Console-script entry point: address-space check, the command, no interpreter teardown (end_process)."""
     try:
         check_address_space()
-        app()
+        status = run(app)
     except SystemExit as exc:
         end_process(exc.code)
-    end_process(0)
+    end_process(status)

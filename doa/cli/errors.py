@@ -72,6 +72,42 @@ def check_address_space(limit: int | None = None) -> None:
     sys.exit(2)
 
 
+def _usage_errors() -> tuple[type, ...]:
+    """Return click's ``UsageError`` classes: typer's own copy of click (recent typer) and click's."""
+    import importlib
+
+    found = []
+    for name in ("typer._click.exceptions", "click.exceptions"):
+        try:
+            found.append(importlib.import_module(name).UsageError)
+        except (ImportError, AttributeError):
+            pass
+    return tuple(found)
+
+
+def run(app) -> int:
+    """Run the typer ``app`` on ``sys.argv`` and return its exit status; a usage error is one line, status 2.
+
+    click's own handling of bad option values and unknown options (standalone mode) prints a usage box of
+    five lines or more; here its message becomes ``doa: error: <command>: <message> (see <command> --help)``.
+    """
+    try:
+        rv = app(standalone_mode=False, prog_name="doa")
+    except typer.Abort:  # click's EOF / Ctrl-C outside a command's own handler
+        typer.echo("doa: interrupted", err=True)
+        return 130
+    except Exception as exc:
+        if not isinstance(exc, _usage_errors()):
+            raise
+        where = exc.ctx.command_path if getattr(exc, "ctx", None) is not None else "doa"
+        msg = " ".join(exc.format_message().split())
+        if not msg:  # no arguments: the help is printed (no_args_is_help), status 2 as click gives it
+            return 2
+        typer.echo(f"doa: error: {where}: {msg} (see {where} --help)", err=True)
+        return 2
+    return rv if isinstance(rv, int) and not isinstance(rv, bool) else 0
+
+
 def _fail(msg: str) -> None:
     typer.echo(f"doa: error: {msg}", err=True)
     raise typer.Exit(2)
