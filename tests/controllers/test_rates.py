@@ -27,8 +27,10 @@ def _with_rates(plant, rate):
     return dataclasses.replace(plant, faults=faults)
 
 
-# standard MPC stuck runs in the slow set: the other three cases check the same equality
-@pytest.mark.parametrize("controller, fault", [("fca", "none"), ("fca", "stuck"), ("standard", "none"),
+# the stuck cases run in the slow set: [fca-none] and [standard-none] check the same equality
+@pytest.mark.parametrize("controller, fault", [("fca", "none"),
+                                               pytest.param("fca", "stuck", marks=pytest.mark.slow),
+                                               ("standard", "none"),
                                                pytest.param("standard", "stuck", marks=pytest.mark.slow)])
 def test_huge_rate_limits_equal_the_static_loop(admire, fault, controller):
     """Rates that never bind: every ray search is the static step-by-step loop's, counters included."""
@@ -42,8 +44,9 @@ def test_huge_rate_limits_equal_the_static_loop(admire, fault, controller):
             (b.r_lo, b.r_hi, b.r_ncr, b.status, b.n_sims, b.n_steps)
 
 
-@pytest.mark.parametrize("fault", ["none", "tighter"])
-@pytest.mark.parametrize("controller", ["fca", "standard"])
+# standard MPC with the tighter limits runs in the slow set: [fca-tighter] and [standard-none] check the same
+@pytest.mark.parametrize("controller, fault", [("fca", "none"), ("fca", "tighter"), ("standard", "none"),
+                                               pytest.param("standard", "tighter", marks=pytest.mark.slow)])
 def test_rate_certified_states_never_hit_a_rate_limit(admire, fault, controller):
     """The terminal set with the rate rows |Ku (A_cl - I) x| <= r T is valid under rate limits.
 

@@ -37,7 +37,9 @@ def plain_run(loop: ClosedLoop, x0: np.ndarray, steps: int, x_eq: np.ndarray):
     return x, steps, unsaturated
 
 
-@pytest.mark.parametrize("fault", ["none", "stuck"])
+# the stuck case runs in the slow set: [none] checks the same agreement; stuck's loop is checked by
+# test_a_certified_state_converges_without_saturating[stuck]
+@pytest.mark.parametrize("fault", ["none", pytest.param("stuck", marks=pytest.mark.slow)])
 def test_run_outcomes_agree_with_long_simulation(mimo, fault):
     """Converged and diverged runs from random states agree with long plain simulations."""
     loop = ClosedLoop(mimo, fault, "unconstrained")
@@ -58,7 +60,9 @@ def test_run_outcomes_agree_with_long_simulation(mimo, fault):
     assert seen[CONVERGED] >= 3 and seen[DIVERGED] >= 3, seen  # both outcomes were checked
 
 
-@pytest.mark.parametrize("fault", ["none", "stuck"])
+# the fault-free case runs in the slow set: [stuck] checks the same claim; the fault-free loop is checked by
+# test_run_outcomes_agree_with_long_simulation[none]
+@pytest.mark.parametrize("fault", [pytest.param("none", marks=pytest.mark.slow), "stuck"])
 def test_a_certified_state_converges_without_saturating(mimo, fault):
     """A certified state converges to the equilibrium without the allocator ever saturating.
 

@@ -15,7 +15,11 @@ from doa.results.schema import read_results
 
 from ..conftest import REPO
 
-distributed = pytest.importorskip("distributed")  # part of the test extra; skipped only outside it
+
+def _distributed():
+    """The distributed package (part of the test extra; skipped only outside it), imported by the tests that
+    use it: its import costs every xdist worker's collection ~0.7 s."""
+    return pytest.importorskip("distributed")
 
 
 def _built_loops() -> int:
@@ -36,6 +40,7 @@ seed = 0
 
 
 def test_small_job_on_an_in_process_dask_cluster_equals_local(tmp_path, monkeypatch):
+    distributed = _distributed()
     monkeypatch.chdir(tmp_path)
     (tmp_path / "job.toml").write_text(SMALL_JOB)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
@@ -58,6 +63,7 @@ def test_small_job_on_an_in_process_dask_cluster_equals_local(tmp_path, monkeypa
 # fast counterpart: test_small_job_on_an_in_process_dask_cluster_equals_local (the same backend, in-process)
 @pytest.mark.slow
 def test_smoke_job_on_a_local_dask_cluster_equals_local(tmp_path, monkeypatch):
+    distributed = _distributed()
     monkeypatch.chdir(tmp_path)
     job = str(REPO / "jobs" / "smoke.toml")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
@@ -79,6 +85,7 @@ def test_smoke_job_on_a_local_dask_cluster_equals_local(tmp_path, monkeypatch):
 
 
 def test_dask_backend_without_scheduler_is_an_error(tmp_path, monkeypatch):
+    _distributed()  # skipped without the backend, as the tests above
     monkeypatch.chdir(tmp_path)
     res = CliRunner().invoke(app, ["run", str(REPO / "jobs" / "smoke.toml"), "--backend", "dask"])
     assert res.exit_code == 2

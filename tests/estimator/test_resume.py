@@ -30,6 +30,11 @@ out = "results/kill.parquet"
 """
 
 
+# fast counterparts: test_a_truncated_part_file_is_moved_aside_and_its_rays_searched_again of
+# tests/estimator/test_reliability.py (a resumed run equals the uninterrupted one) and the SIGINT row of
+# test_a_signal_flushes_finished_rows_stops_workers_and_says_how_far in tests/core/test_signals.py (a real
+# process stopped mid-run, every part file it left readable)
+@pytest.mark.slow
 @pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL")
 def test_kill_and_resume_equals_uninterrupted(tmp_path, monkeypatch):
     """The killed run is a real process (SIGKILL to its process group); the rerun runs in-process."""

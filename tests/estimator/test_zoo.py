@@ -24,8 +24,10 @@ ZOO = [
     ("di2", ("none",), "marginal"),              # planar double integrator, three thrusters
     ("stable3", ("none", "stuck"), "stable"),
     ("oscillator", ("none",), "marginal"),       # eigenvalues on the unit circle
-    ("spiral", ("none", "stuck"), "antistable"),  # anti-stable complex pair
-    # the largest anti-stable plants run in the slow set (spiral checks the same anti-stable branch)
+    ("spiral", ("none",), "antistable"),  # anti-stable complex pair
+    # the spiral with its stuck actuator and the largest anti-stable plants run in the slow set (the
+    # fault-free spiral checks the same anti-stable branch; di1 and stable3 a stuck fault)
+    pytest.param("spiral", ("stuck",), "antistable", marks=pytest.mark.slow),
     pytest.param("mixed", ("none",), "antistable", marks=pytest.mark.slow),  # real + complex anti-stable
     pytest.param("many8", ("none", "stuck"), "antistable", marks=pytest.mark.slow),  # eight actuators, d = 2
 ]

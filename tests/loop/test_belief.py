@@ -136,10 +136,12 @@ def _check_verdicts(plant, loop, controller, fault, believed, K, radii, rays):
 
 
 # standard MPC on a healthy plant believed faulty runs in the slow set: fca checks the same verdicts on those
-# beliefs ([fca-none-stuck-0], [fca-none-tighter-3] of this test), standard MPC on the other two
+# beliefs ([fca-none-stuck-0], [fca-none-tighter-3] of this test), standard MPC on [standard-tighter-none-0];
+# standard MPC with the late stuck design too: [fca-stuck-stuck-5] checks the same belief and delay
 @pytest.mark.parametrize("controller, fault, believed, K", [
     ("fca", "tighter", "none", 0), ("fca", "none", "stuck", 0), ("fca", "none", "tighter", 3),
-    ("fca", "stuck", "stuck", 5), ("standard", "tighter", "none", 0), ("standard", "stuck", "stuck", 5),
+    ("fca", "stuck", "stuck", 5), ("standard", "tighter", "none", 0),
+    pytest.param("standard", "stuck", "stuck", 5, marks=pytest.mark.slow),
     pytest.param("standard", "none", "stuck", 0, marks=pytest.mark.slow),
     pytest.param("standard", "none", "tighter", 3, marks=pytest.mark.slow)])
 def test_wrong_or_late_belief_verdicts_hold_in_long_simulations(mimo, fault, believed, K, controller):
@@ -234,9 +236,10 @@ def follows_linear_law(plant, loop, controller, fault, believed, x0, steps=40, *
 
 
 # standard MPC with a healthy plant believed faulty runs in the slow set: fca checks the same theorem on those
-# beliefs, standard MPC on the believed-healthy case
+# beliefs, standard MPC on the believed-healthy case; fca on that case too ([standard-tighter-none] checks it)
 @pytest.mark.parametrize("controller, fault, believed", [
-    ("fca", "tighter", "none"), ("fca", "none", "stuck"), ("fca", "none", "tighter"),
+    pytest.param("fca", "tighter", "none", marks=pytest.mark.slow), ("fca", "none", "stuck"),
+    ("fca", "none", "tighter"),
     ("standard", "tighter", "none"),
     pytest.param("standard", "none", "stuck", marks=pytest.mark.slow),
     pytest.param("standard", "none", "tighter", marks=pytest.mark.slow)])

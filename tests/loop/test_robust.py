@@ -74,6 +74,9 @@ def test_disturbance_decoupled_modes_fast(tmp_path):
     check_rows(df, (1.05, 1.1), (0.2, 0.1), RANGES)
 
 
+# fast counterpart: the disturbance_scale = 0.5 point of tests/sweep/test_robust_sweeps.py::
+# test_sweep_of_the_robust_knobs (the same closed form, fca, fault-free and stuck)
+@pytest.mark.slow
 def test_half_scale_disturbance_is_the_half_box(tmp_path):
     """``disturbance_scale = 0.5``: the truth of the box (0.1, 0.05), fault-free and stuck."""
     df = run(tmp_path, "half", disturbances=("gust",), disturbance_scale=0.5, controllers=("fca",))
