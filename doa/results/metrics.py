@@ -15,7 +15,10 @@
 
 Base rays: with refined grid rays (``--refine``, :mod:`doa.estimator.refine`), which crowd where the boundary
 is uncertain, the per-ray means, minima and fractions (``mean_r_over_ncr``, ``min_r_over_ncr``, ``frac_*``)
-are taken over the K equally spaced base rays (``refine_round == 0``); areas go through every ray.
+are taken over the K equally spaced base rays (``refine_round == 0``); areas go through every ray.  With
+``strata`` rays (drawn at unequal rates per band) the means and fractions are design-weighted
+(:func:`doa.results.stratified.design_mean`); the minimum is not: weights change how often a direction is
+drawn, not its value, so the minimum over the rays needs none.
 
 Inf and capped radii: a capped ray (no divergence up to ``r_cap``; its ``r_lo >= r_cap`` is only a lower
 bound).  Volumes (sphere rays) take it as unbounded, ``r = inf``, as an NCR bound along a direction that
@@ -36,6 +39,7 @@ import numpy as np
 import pandas as pd
 from scipy.special import gammaln, logsumexp, ndtri  # ndtri: scipy.stats.norm.ppf without scipy.stats
 
+from doa.results import stratified as st
 from doa.results.stratified import design_from_meta, stratified_ratio, stratified_volume
 from doa.results.volume import radial_volume as rqmc_volume
 from doa.results.volume import ray_brackets, replicate_ids
@@ -137,13 +141,7 @@ def volume_ratio(r_a: np.ndarray, r_b: np.ndarray, n: int, seed: int = 0, n_boot
 
 def wilson(k: int, n: int) -> tuple[float, float]:
     """Wilson score interval at level :data:`LEVEL` for ``k`` successes out of ``n``."""
-    if n == 0:
-        return np.nan, np.nan
-    z = float(ndtri(0.5 + LEVEL / 2))
-    p = k / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
+    return st.wilson_score(k / n, n, float(ndtri(0.5 + LEVEL / 2))) if n else (np.nan, np.nan)
 
 
 def fraction_greater(a: np.ndarray, b: np.ndarray, rel: float = 0.0) -> Estimate:
@@ -251,17 +249,19 @@ def _controller_metrics(part: pd.DataFrame, kind: str, n: int, outputs: tuple[in
     base = finite & ((part.refine_round == 0).to_numpy() if "refine_round" in part else True)  # see base rays
     q = (part.r_lo[base] / part.r_ncr[base]).to_numpy()
     counts = part.status.value_counts()
+    strata = design_from_meta(part.attrs) if kind == "strata" else None
+    q_all = np.where(base, part.r_lo / part.r_ncr, np.nan)  # strata rays: design-weighted (see base rays)
+    mean_q = st.design_mean(q_all, part.ray, strata)[0] if strata else float(q.mean()) if q.size else np.nan
     rec = {"rays": len(part), "ok": int(counts.get("ok", 0)), "capped": int(counts.get("capped", 0)),
            "heuristic": int(counts.get("orbit_heuristic", 0)), "undecided": int(counts.get("undecided", 0)),
            "other": ",".join(f"{s}:{c}" for s, c in counts.items() if s not in ("ok", "capped")),
-           "mean_r_over_ncr": float(q.mean()) if q.size else np.nan,
+           "mean_r_over_ncr": mean_q,
            "min_r_over_ncr": float(q.min()) if q.size else np.nan, "n_inf_ncr": int((~finite).sum()),
            "n_sims": int(part.n_sims.sum()) if "n_sims" in part else np.nan,
            "n_steps": int(part.n_steps.sum()) if "n_steps" in part else np.nan}
     if kind in ("sphere", "strata"):
         a, b = ray_brackets(part.status.to_numpy(), part.r_lo, part.r_hi, part.r_ncr)
         rep, R = replicate_ids(part)
-        strata = design_from_meta(part.attrs) if kind == "strata" else None
         vol = stratified_volume(a, b, part.ray, strata, n) if strata else rqmc_volume(a, b, rep, n, R)
         v_ncr = ncr_volume(part)
         r_ncr = part.r_ncr.to_numpy(float)
@@ -298,19 +298,21 @@ def _comparison(fca: pd.DataFrame, std: pd.DataFrame, kind: str, n: int, outputs
         rec["area_fca_over_standard"] = a_f / a_s if a_s > 0 else np.nan
         pair = pair[pair.refine_round_f == 0] if "refine_round_f" in pair else pair  # see base rays
     ok = pair.status_f.isin(RELIABLE).to_numpy() & pair.status_s.isin(RELIABLE).to_numpy()
+    strata = design_from_meta(fca.attrs) if kind == "strata" else None
     if kind in ("sphere", "strata"):  # paired rays, each with its certified bracket (doa.results.volume)
         a_f, b_f = ray_brackets(pair.status_f.to_numpy(), pair.r_lo_f, pair.r_hi_f, pair.r_ncr_f)
         a_s, b_s = ray_brackets(pair.status_s.to_numpy(), pair.r_lo_s, pair.r_hi_s, pair.r_ncr_s)
         rep, R = replicate_ids(pair, fca.attrs)
-        strata = design_from_meta(fca.attrs) if kind == "strata" else None
         ratio = stratified_ratio(a_f, b_f, a_s, b_s, pair.ray, strata, n) if strata else \
             rqmc_ratio(a_f, b_f, a_s, b_s, rep, n, R)
         rec.update(fca_over_standard=ratio.value, fca_over_standard_lo=ratio.lo,
                    fca_over_standard_hi=ratio.hi,
                    n_inf_pair=int((~np.isfinite(b_f) | ~np.isfinite(b_s)).sum()))
     r_lo_f = np.where(ok, pair.r_lo_f.to_numpy(float), np.nan)  # pairs with a non-star ray are left out
-    frac = fraction_greater(r_lo_f, pair.r_lo_s.to_numpy(), rel=tol)
-    cert = fraction_greater(r_lo_f, pair.r_hi_s.to_numpy())
+    greater = (lambda a, b, rel=0.0: Estimate(*st.design_greater(a, b, pair.ray, strata, rel))) \
+        if strata else fraction_greater  # strata rays: the design-weighted fraction (see base rays)
+    frac = greater(r_lo_f, pair.r_lo_s.to_numpy(), rel=tol)
+    cert = greater(r_lo_f, pair.r_hi_s.to_numpy())
     rec.update(frac_fca_gt_standard=frac.value, frac_lo=frac.lo, frac_hi=frac.hi, frac_certified=cert.value)
     return rec
 

@@ -19,6 +19,8 @@ estimated by plug-in (``σ_h²`` the band's sample variance over both stages); t
 the Welch-Satterthwaite degrees of freedom.  Brackets are handled as in :mod:`doa.results.volume`: the
 interval runs from the lower 97.5 % bound of the estimate from the lower ends ``a`` to the upper one of
 the estimate from the upper ends ``b`` (inf when some ``b`` is).  Ratios use ``z = y_f - Q y_s`` per ray.
+Per-ray means and fractions (``mean_r_over_ncr``, ``frac_*``) are ratios of two such means
+(:func:`design_mean`, :func:`design_fraction`); the fraction's interval is Wilson's at an effective size.
 """
 
 from __future__ import annotations
@@ -182,6 +184,57 @@ def stratified_ratio(a_f, b_f, a_s, b_s, ray, design: dict, n: int) -> Volume:
     top = float(max(np.nanmax(s) if np.isfinite(s).any() else 0.0 for s in shares))
     return Volume(value, lo, hi, K, len(design["pilot"]), sampling, bracket, _needed(K, sampling, bracket),
                   top, _notes(K, top))
+
+
+def wilson_score(p: float, n: float, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval for a proportion ``p`` from ``n`` (possibly effective, non-integer) trials."""
+    if not n > 0 or not np.isfinite(p):
+        return np.nan, np.nan
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(max(p * (1 - p), 0.0) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def design_mean(x, ray, design: dict) -> tuple[float, float, float, float]:
+    """Design-weighted mean of per-ray values ``x`` over the rays where ``x`` is defined (NaN: left out).
+
+    The ratio of two stratified means, ``Σ ŵ_h c_h(x 1_def) / Σ ŵ_h c_h(1_def)``: an estimate of
+    ``E[x | defined]`` over uniform directions (docs/theory.md §13a), with both stages combined by ``λ`` as
+    in :func:`stratified_mean`.  Returns ``(estimate, se, degrees of freedom, Kish effective n)``: the
+    standard error linearised (``z = 1_def (x - estimate)``, weight pool included), the Kish ``n`` the
+    inverse sum of the squared normalised ray weights ``1 / Σ ω_i²`` (``K`` for equal weights).
+    """
+    x = np.asarray(x, float)
+    keep = ~np.isnan(x)
+    if not keep.any():
+        return np.nan, np.nan, np.nan, 0.0
+    band, stage = layout(design, ray)
+    D, _, _, omega = stratified_mean(keep.astype(float), band, stage, design)
+    if not D > 0:
+        return np.nan, np.nan, np.nan, 0.0
+    m = stratified_mean(np.where(keep, x, 0.0), band, stage, design)[0] / D
+    _, se, nu, _ = stratified_mean(np.where(keep, x - m, 0.0), band, stage, design)
+    return float(m), se / D, nu, float(1.0 / np.sum(omega**2))
+
+
+def design_fraction(hit, ray, design: dict) -> tuple[float, float, float, int]:
+    """Design-weighted fraction of the rays with ``hit`` 1 (0: not, NaN: left out) and a 95 % interval.
+
+    The interval is Wilson's at the effective size ``min(p(1 - p) / se², n_Kish)`` (Korn and Graubard's
+    design-effect form, capped by the weights' own effective size: docs/theory.md §13a), with the Student-t
+    quantile at the Welch-Satterthwaite degrees of freedom.  Returns ``(fraction, lo, hi, rays used)``.
+    """
+    hit = np.asarray(hit, float)
+    p, se, nu, n_kish = design_mean(hit, ray, design)
+    n_design = p * (1 - p) / se**2 if se > 0 else np.inf
+    return p, *wilson_score(p, min(n_design, n_kish), _t(nu)), int((~np.isnan(hit)).sum())
+
+
+def design_greater(a, b, ray, design: dict, rel: float = 0.0) -> tuple[float, float, float, int]:
+    """:func:`design_fraction` of the pairs with ``a > b (1 + rel)`` (NaN pairs left out)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    hit = np.where(np.isnan(a) | np.isnan(b), np.nan, (a > b * (1 + rel)).astype(float))
+    return design_fraction(hit, ray, design)
 
 
 def neyman_scores(rows, design, n: int) -> np.ndarray:
