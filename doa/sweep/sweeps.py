@@ -76,6 +76,14 @@ from doa.sweep.points import (  # noqa: F401  (re-exported: the sweep parameters
 )
 
 
+def check_sweep_rays(base: EstimateConfig) -> None:
+    """Refuse ``strata:K`` rays: their second stage is allocated per estimate (see README, assumptions)."""
+    if str(base.rays).startswith("strata:"):
+        raise JobError(f"rays: got {base.rays!r} in a sweep, expected grid:K, sphere:K or a directions file "
+                       "(strata rays allocate their second stage per estimate, so the points of a sweep and "
+                       "its two controllers would not share directions)")
+
+
 @dataclass(frozen=True)
 class Sweep:
     """A base estimate and the points of the sweep (dicts of parameter values, in the order given).
@@ -91,6 +99,7 @@ class Sweep:
 
     def __post_init__(self):
         self.base.validate()
+        check_sweep_rays(self.base)
 
     def load_plant(self) -> Plant:
         """Return the base plant: the one given, else loaded (name, file or Plant) — call it once."""
@@ -290,6 +299,7 @@ def sweep_from_table(table: dict, p: Path, **overrides) -> tuple[Sweep, str | No
                        "computed for [estimate] jobs only)")
     plant = resolve_plant(base.plant)
     try:
+        check_sweep_rays(base)
         check_sweep_size(table.get("grid"), table.get("points"), base.force)
         names, points = expand(table.get("grid"), table.get("points"), plant.m, tuple(plant.faults))
     except JobError as exc:
