@@ -7,19 +7,9 @@ import os
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
-from doa.cli.app import app
 from doa.core.errors import DoaError, FaultError
-
-
-def _cli(args, cwd):
-    old = os.getcwd()
-    os.chdir(cwd)
-    try:
-        return CliRunner().invoke(app, args)
-    finally:
-        os.chdir(old)
+from tests.cli_runner import cli_in as _cli
 
 
 def test_the_package_exports_the_api_of_one_estimate():

@@ -5,23 +5,11 @@ Each test here fails on that code (checked by running the row's reproduction aga
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
-from doa.cli.app import app
 from doa.core.errors import JobError
-
-
-def _cli(args, cwd):
-    old = os.getcwd()
-    os.chdir(cwd)
-    try:
-        return CliRunner().invoke(app, args)
-    finally:
-        os.chdir(old)
+from tests.cli_runner import cli_in as _cli
 
 
 def test_an_empty_npy_direction_file_is_refused(tmp_path):

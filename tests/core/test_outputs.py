@@ -12,12 +12,11 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from typer.testing import CliRunner
 
-from doa.cli.app import app
 from doa.core.errors import CorruptResults, DoaError, JobError
 from doa.core.locking import OutputBusy, lock_path, output_lock, verify_held
 from doa.core.outputs import check_nesting, claim, env_number, out_path
+from tests.cli_runner import cli_in as _cli
 
 try:
     import fcntl
@@ -27,13 +26,6 @@ except ImportError:  # pragma: no cover
 posix = pytest.mark.skipif(fcntl is None, reason="needs flock")
 
 
-def _cli(args, cwd):
-    old = os.getcwd()
-    os.chdir(cwd)
-    try:
-        return CliRunner().invoke(app, args)
-    finally:
-        os.chdir(old)
 
 
 def _one_line_error(res, code=2):
