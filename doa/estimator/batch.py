@@ -66,7 +66,7 @@ PART_ROWS = 64  # rows per part file (also flushed every PART_SECONDS)
 PART_SECONDS = env_number("DOA_FLUSH_SECONDS", 2.0)  # at most this long between part files
 # a local pool is started only when the rays left are estimated above POOL_MIN_S CPU seconds on one core,
 # measured over the first PROBE_S seconds of the search (DOA_POOL_MIN_S=0: start it at once)
-POOL_MIN_S = env_number("DOA_POOL_MIN_S", 2.0)  # a bad value: a one-line error naming the variable
+POOL_MIN_S = env_number("DOA_POOL_MIN_S", 6.0)  # a bad value: a one-line error naming the variable
 PROBE_S = 0.25
 SHARE_MIN = 0.8  # ... and only while this process gets at least this share of a core (the machine has room)
 PASSES = 3  # searches of the missing rays (a part file found corrupt at the merge is searched again)
@@ -295,16 +295,21 @@ class _Here:
                 yield task
             return
         if POOL_MIN_S > 0 and not pool_started():
-            t0, c0, cost = time.perf_counter(), time.process_time(), 0.0
+            # the first PROBE_S seconds fill the active-set caches (their rays cost 2-3 times the later ones
+            # and made small estimates start a pool): the work left is extrapolated from the rays after them
+            t0, c0, cost, warm = time.perf_counter(), time.process_time(), 0.0, None
             while (task := self._take()) is not None:
                 yield task
                 cost += est.cost(task.controller)
                 wall = time.perf_counter() - t0
                 if wall < PROBE_S:
                     continue
+                if warm is None:  # the warm-up ends here
+                    t0, c0, warm = time.perf_counter(), time.process_time(), cost
+                    continue
                 cpu = time.process_time() - c0  # the work in CPU seconds; and a busy machine (a low share of
                 # a core) gives workers no core of their own: they would only add start-up and cold caches
-                if cpu >= SHARE_MIN * wall and (self.todo_cost - cost) * cpu / cost > POOL_MIN_S:
+                if cpu >= SHARE_MIN * wall and (self.todo_cost - cost) * cpu / (cost - warm) > POOL_MIN_S:
                     break
             if self.exhausted:
                 return
