@@ -41,13 +41,22 @@ REPO = Path(__file__).resolve().parents[2]
 PLANTS = ("mimo2x5", "admire")  # constant-B plants: the estimator (and so its states) needs one
 
 
-class _Recorder:
-    """Stands in for a controller and records the states it is asked about."""
+class _Enough(BaseException):
+    """Raised by the recorder once it holds ``limit`` states: the rest of the search is not needed.
 
-    def __init__(self, ctl, states: list):
-        self.ctl, self.states = ctl, states
+    A BaseException, so that no ``except Exception`` of the loop or the search takes it for a failed step.
+    """
+
+
+class _Recorder:
+    """Stands in for a controller and records the states it is asked about (at most ``limit``)."""
+
+    def __init__(self, ctl, states: list, limit: int = 2**62):
+        self.ctl, self.states, self.limit = ctl, states, limit
 
     def step(self, x, u_prev=None, ref=None):
+        if len(self.states) >= self.limit:
+            raise _Enough
         self.states.append(np.array(x, dtype=float))
         return self.ctl.step(x, u_prev, ref)
 
@@ -56,12 +65,12 @@ def estimate_states(loop: ClosedLoop, rays: np.ndarray, limit: int) -> np.ndarra
     """Return the states (in order) where the bisection of ``rays`` asks the controller, at most ``limit``."""
     states: list = []
     ctl, fused = loop.ctl, loop.fused
-    loop.ctl, loop.fused = _Recorder(ctl, states), None
+    loop.ctl, loop.fused = _Recorder(ctl, states, limit), None
     try:
         for d in rays:
             search_ray(loop, d)
-            if len(states) >= limit:
-                break
+    except _Enough:  # the first ``limit`` states are those of the full search: deterministic, in order
+        pass
     finally:
         loop.ctl, loop.fused = ctl, fused
     return np.array(states[:limit])

@@ -19,6 +19,8 @@ def test_estimate_states_are_the_states_the_bisection_visits(mimo):
     states = estimate_states(loop, D[:1], 10_000)
     assert states.shape[1] == mimo.n and len(states) > 10
     assert loop.fused is not None  # restored after recording
+    few = estimate_states(ClosedLoop(mimo, "stuck", "fca"), D, 7)  # stopped at the limit: the same states
+    np.testing.assert_array_equal(few, states[:7])
 
 
 def test_step_benchmarks_report_every_method(mimo):

@@ -272,7 +272,13 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("name", list(CASES))
+# slow: the fast twin of [dynamic scheme without rate limits in job] is tests/cli/test_bad_input.py::
+# test_bad_input[dynamic scheme without rate limits] (the same check and message, from the command line)
+SLOW_CASES = {"dynamic scheme without rate limits in job"}
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_CASES else n
+                                  for n in CASES])
 def test_bad_input(tmp_path, monkeypatch, name):
     monkeypatch.chdir(tmp_path)
     build, fragment = CASES[name]

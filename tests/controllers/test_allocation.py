@@ -1,5 +1,7 @@
 """Pseudo-inverse allocation and its feasible region (eq. 12-15, 21-23) against hand results and theory."""
 
+from functools import cache
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -42,15 +44,21 @@ def test_region_inside_attainable_set(mimo, fault):
     assert 0 < alloc.volume_ratio() < 1
 
 
+@cache
+def _allocator(fault):
+    """One plant, allocator and region per fault for all examples (building them is not under test)."""
+    mimo = load_plant("mimo2x5")
+    f = mimo.fault(fault)
+    alloc = build_allocator(mimo.B, f)
+    return mimo, f, alloc, alloc.region().vertices()
+
+
 @settings(max_examples=200, deadline=None)
 @given(st.sampled_from(["none", "tighter", "stuck"]),
        st.lists(st.floats(0, 1), min_size=16, max_size=16))
 def test_allocation_inside_region_is_exact_and_admissible(fault, weights):
     """A convex combination of region vertices is allocated with B u = v exactly and u in the box."""
-    mimo = load_plant("mimo2x5")
-    f = mimo.fault(fault)
-    alloc = build_allocator(mimo.B, f)
-    V = alloc.region().vertices()
+    mimo, f, alloc, V = _allocator(fault)
     w = np.array(weights[: len(V)]) + 1e-9
     v = (w / w.sum()) @ V
     u = alloc.allocate(v)

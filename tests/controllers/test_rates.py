@@ -28,9 +28,11 @@ def _with_rates(plant, rate):
 
 
 # the stuck cases run in the slow set: [fca-none] and [standard-none] check the same equality
+# slow: the fast twin of [standard-none] is tests/controllers/test_rates.py::
+# test_huge_rate_limits_equal_the_static_loop[fca-none] (the same rate clip on the same plant and limits)
 @pytest.mark.parametrize("controller, fault", [("fca", "none"),
                                                pytest.param("fca", "stuck", marks=pytest.mark.slow),
-                                               ("standard", "none"),
+                                               pytest.param("standard", "none", marks=pytest.mark.slow),
                                                pytest.param("standard", "stuck", marks=pytest.mark.slow)])
 def test_huge_rate_limits_equal_the_static_loop(admire, fault, controller):
     """Rates that never bind: every ray search is the static step-by-step loop's, counters included."""
@@ -44,8 +46,12 @@ def test_huge_rate_limits_equal_the_static_loop(admire, fault, controller):
             (b.r_lo, b.r_hi, b.r_ncr, b.status, b.n_sims, b.n_steps)
 
 
-# standard MPC with the tighter limits runs in the slow set: [fca-tighter] and [standard-none] check the same
-@pytest.mark.parametrize("controller, fault", [("fca", "none"), ("fca", "tighter"), ("standard", "none"),
+# the tighter limits run in the slow set: [fca-none] and [standard-none] check the same with the plant's own
+# limits (slow: the fast twins are tests/controllers/test_rates.py::
+# test_rate_certified_states_never_hit_a_rate_limit[fca-none] and [standard-none])
+@pytest.mark.parametrize("controller, fault", [("fca", "none"),
+                                               pytest.param("fca", "tighter", marks=pytest.mark.slow),
+                                               ("standard", "none"),
                                                pytest.param("standard", "tighter", marks=pytest.mark.slow)])
 def test_rate_certified_states_never_hit_a_rate_limit(admire, fault, controller):
     """The terminal set with the rate rows |Ku (A_cl - I) x| <= r T is valid under rate limits.

@@ -138,9 +138,12 @@ def _check_radii(plant_name, fault, controller, k):
         assert res.r_hi - res.r_lo <= tol * res.r_hi
 
 
+# slow: the fast twin of [mimo2x5-none-fca-terminal-2] is tests/controllers/test_terminal.py::
+# test_bisection_finds_the_feasibility_radius_fast[admire-none-fca-terminal-3] (the same check, other plant)
 @pytest.mark.parametrize("plant_name, fault, controller, k", [
     ("admire", "none", "fca-terminal", 3), ("admire", "stuck", "standard-terminal", 2),
-    ("mimo2x5", "none", "fca-terminal", 2), ("mimo2x5", "stuck", "standard-terminal", 2)])
+    pytest.param("mimo2x5", "none", "fca-terminal", 2, marks=pytest.mark.slow),
+    ("mimo2x5", "stuck", "standard-terminal", 2)])
 def test_bisection_finds_the_feasibility_radius_fast(plant_name, fault, controller, k):
     """The bisection's bracket holds the LP feasibility radius: a few rays on ADMIRE and mimo2x5."""
     _check_radii(plant_name, fault, controller, k)

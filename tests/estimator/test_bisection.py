@@ -253,7 +253,10 @@ def test_an_estimate_started_from_guesses_has_the_same_rows(tmp_path):
     assert b.n_sims.sum() < a.n_sims.sum()
 
 
-def test_admire_rays_equal_the_plain_bisection_with_and_without_guesses():
+# slow: the fast twin of [standard] is tests/estimator/test_bisection.py::
+# test_admire_rays_equal_the_plain_bisection_with_and_without_guesses[fca] (the same search, other controller)
+@pytest.mark.parametrize("c", ["fca", pytest.param("standard", marks=pytest.mark.slow)])
+def test_admire_rays_equal_the_plain_bisection_with_and_without_guesses(c):
     """ADMIRE (stuck elevon; orbit tests and non-star rays occur): the plain bisection's result.
 
     Brackets, statuses and seen radii, and the same ``decided_by`` whatever the guess (on the ray's
@@ -261,15 +264,14 @@ def test_admire_rays_equal_the_plain_bisection_with_and_without_guesses():
     """
     plant = load_plant("admire")
     D = make_rays("sphere:2", plant.C, 0).D
-    for c in ("fca", "standard"):
-        loop = ClosedLoop(plant, "stuck", c)
-        for d in D:
-            rn = loop.ncr.radius(d)
-            assert math.isfinite(rn)
-            res = search_ray(loop, d, tol=1e-2)
-            ref = _plain(lambda r, d=d, loop=loop: _classified(loop, r * d), rn, 1e-2)
-            assert _fields(res) == pytest.approx(ref, nan_ok=True)
-            for g in (0.9 * res.r_lo, 0.99 * res.r_lo, res.r_hi, 1.03 * res.r_hi):
-                again = search_ray(loop, d, tol=1e-2, r_guess=g)
-                assert _fields(again) == pytest.approx(ref, nan_ok=True)
-                assert again.decided_by == res.decided_by
+    loop = ClosedLoop(plant, "stuck", c)
+    for d in D:
+        rn = loop.ncr.radius(d)
+        assert math.isfinite(rn)
+        res = search_ray(loop, d, tol=1e-2)
+        ref = _plain(lambda r, d=d, loop=loop: _classified(loop, r * d), rn, 1e-2)
+        assert _fields(res) == pytest.approx(ref, nan_ok=True)
+        for g in (0.9 * res.r_lo, 0.99 * res.r_lo, res.r_hi, 1.03 * res.r_hi):
+            again = search_ray(loop, d, tol=1e-2, r_guess=g)
+            assert _fields(again) == pytest.approx(ref, nan_ok=True)
+            assert again.decided_by == res.decided_by

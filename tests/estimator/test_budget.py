@@ -78,7 +78,8 @@ def test_projection_is_the_euclidean_projection():
     assert np.array_equal(project_polytope(np.array([0.3, -0.2]), G, h, np.zeros(2)), [0.3, -0.2])
 
 
-@pytest.mark.parametrize("controller", ["fca", "standard"])
+# slow: the fast twin is tests/estimator/test_budget.py::test_budgeted_loop_is_simulation_only[fca]
+@pytest.mark.parametrize("controller", ["fca", pytest.param("standard", marks=pytest.mark.slow)])
 def test_budgeted_loop_is_simulation_only(controller):
     """Not fused (no active-set cache), status ok_simulated; a large budget brackets the exact domain."""
     p = PLANTS["mimo2x5"]

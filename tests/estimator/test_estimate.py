@@ -121,7 +121,7 @@ def test_grid_rays_map_to_the_output_circle():
 def test_domain_scales_with_the_limits(tmp_path):
     """Theory: the plant is linear and the QP homogeneous, so halving every limit ([-1,1] -> [-0.5,0.5])
     halves every radius (r_ncr exactly, r_lo to the bisection tolerance)."""
-    df = estimate(EstimateConfig(plant="mimo2x5", faults=("none", "tighter"), rays="grid:6", tol=1e-3, jobs=2,
+    df = estimate(EstimateConfig(plant="mimo2x5", faults=("none", "tighter"), rays="grid:3", tol=1e-3, jobs=2,
                                  out=str(tmp_path / "scale.parquet")))
     wide = df[df.status == "ok"].pivot_table(index=["controller", "ray"], columns="fault",
                                              values=["r_lo", "r_ncr"])

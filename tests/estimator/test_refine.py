@@ -219,6 +219,8 @@ def test_refined_file_checks_and_figure(box_runs, tmp_path):
     pyplot().close(fig)
 
 
+# slow: the fast twin is tests/estimator/test_refine.py::test_interrupted_refined_run_resumes_the_same
+@pytest.mark.slow
 @pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="needs SIGKILL")
 def test_killed_refined_job_resumes(tmp_path, monkeypatch):
     """A `doa run` of a refined [estimate] job killed (SIGKILL) once refined rows are stored; the rerun

@@ -94,9 +94,11 @@ def test_exact_ncr_of_a_scalar_mode_by_hand(scalar_plant_file, lam, expected):
         np.testing.assert_allclose(r, [expected, expected], rtol=1e-12)
 
 
-# the tighter limits run in the slow set: [none] checks the same slab with the plant's own limits, [stuck]
-# with a stuck actuator's offset
-@pytest.mark.parametrize("fault", ["none", pytest.param("tighter", marks=pytest.mark.slow), "stuck"])
+# the plant's own and the tighter limits run in the slow set (slow: the fast twin is
+# tests/estimator/test_validation.py::test_mimo_ncr_is_the_exact_slab[stuck], the same slab with a stuck
+# actuator's offset)
+@pytest.mark.parametrize("fault", [pytest.param("none", marks=pytest.mark.slow),
+                                   pytest.param("tighter", marks=pytest.mark.slow), "stuck"])
 def test_mimo_ncr_is_the_exact_slab(mimo, fault):
     """mimo2x5 has one real anti-stable pole (1.07): its NCR is a slab, known in closed form.
 

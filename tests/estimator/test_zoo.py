@@ -20,7 +20,9 @@ from ..ncr_oracle import controller_set, n_step_radius
 PLANTS = Path(__file__).parent.parent / "plants"
 # plant, faults, kind of spectrum
 ZOO = [
-    ("di1", ("none", "stuck"), "marginal"),      # 1-D double integrator, one actuator more than controls
+    # slow: the fast twins of di1 are tests/estimator/test_zoo.py::test_zoo_plant[di2-faults1-marginal]
+    # (a double integrator) and [stable3-faults2-stable] (a stuck fault)
+    pytest.param("di1", ("none", "stuck"), "marginal", marks=pytest.mark.slow),  # 1-D double integrator
     ("di2", ("none",), "marginal"),              # planar double integrator, three thrusters
     ("stable3", ("none", "stuck"), "stable"),
     ("oscillator", ("none",), "marginal"),       # eigenvalues on the unit circle

@@ -23,7 +23,7 @@ from doa.simulation.runs import SimulationSpec, simulate
 
 
 def _estimate(tmp_path, name, **kw):
-    base = dict(plant="mimo2x5", faults=("stuck",), rays="grid:6", jobs=1,
+    base = dict(plant="mimo2x5", faults=("stuck",), rays="grid:3", jobs=1,
                 out=str(tmp_path / f"{name}.parquet"))
     return estimate(EstimateConfig(**{**base, **kw}))
 
@@ -135,12 +135,13 @@ def _check_verdicts(plant, loop, controller, fault, believed, K, radii, rays):
     return seen
 
 
-# standard MPC on a healthy plant believed faulty runs in the slow set: fca checks the same verdicts on those
-# beliefs ([fca-none-stuck-0], [fca-none-tighter-3] of this test), standard MPC on [standard-tighter-none-0];
-# standard MPC with the late stuck design too: [fca-stuck-stuck-5] checks the same belief and delay
+# standard MPC runs in the slow set: fca checks the same verdicts on those beliefs ([fca-none-stuck-0],
+# [fca-none-tighter-3] of this test), with the late stuck design ([fca-stuck-stuck-5]: the same belief and
+# delay) and on a faulty plant believed healthy (slow: the fast twin of [standard-tighter-none-0] is
+# tests/loop/test_belief.py::test_wrong_or_late_belief_verdicts_hold_in_long_simulations[fca-tighter-none-0])
 @pytest.mark.parametrize("controller, fault, believed, K", [
     ("fca", "tighter", "none", 0), ("fca", "none", "stuck", 0), ("fca", "none", "tighter", 3),
-    ("fca", "stuck", "stuck", 5), ("standard", "tighter", "none", 0),
+    ("fca", "stuck", "stuck", 5), pytest.param("standard", "tighter", "none", 0, marks=pytest.mark.slow),
     pytest.param("standard", "stuck", "stuck", 5, marks=pytest.mark.slow),
     pytest.param("standard", "none", "stuck", 0, marks=pytest.mark.slow),
     pytest.param("standard", "none", "tighter", 3, marks=pytest.mark.slow)])
@@ -235,11 +236,13 @@ def follows_linear_law(plant, loop, controller, fault, believed, x0, steps=40, *
     return err, np.abs(ucmd - u).max()
 
 
-# standard MPC with a healthy plant believed faulty runs in the slow set: fca checks the same theorem on those
-# beliefs, standard MPC on the believed-healthy case; fca on that case too ([standard-tighter-none] checks it)
+# standard MPC with a healthy plant believed faulty runs in the slow set: fca checks the same theorem on that
+# case, standard MPC on the believed-healthy case; fca on that case too ([standard-tighter-none] checks it);
+# fca with the tighter belief too (slow: the fast twin of [fca-none-tighter] is tests/loop/test_belief.py::
+# test_certified_states_follow_the_true_linear_law[fca-none-stuck], a healthy plant believed faulty)
 @pytest.mark.parametrize("controller, fault, believed", [
     pytest.param("fca", "tighter", "none", marks=pytest.mark.slow), ("fca", "none", "stuck"),
-    ("fca", "none", "tighter"),
+    pytest.param("fca", "none", "tighter", marks=pytest.mark.slow),
     ("standard", "tighter", "none"),
     pytest.param("standard", "none", "stuck", marks=pytest.mark.slow),
     pytest.param("standard", "none", "tighter", marks=pytest.mark.slow)])

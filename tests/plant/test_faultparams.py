@@ -58,6 +58,11 @@ def test_every_fault_parameter_is_documented_in_the_module_docstring():
     assert all(f"\n{name} " in fp.__doc__ for name in FAULT_PARAMS)
 
 
+# slow: the fast twin is tests/sweep/test_sweeps.py::
+# test_gain_one_is_the_nominal_fault_and_a_gain_is_the_plant_files_fault (a derived gain gives the
+# plant file's fault's rows) with tests/plant/test_faultparams.py::
+# test_one_gain_is_replaced_and_the_others_are_kept
+@pytest.mark.slow
 def test_a_derived_gain_estimates_like_the_plant_files_fault(mimo, tmp_path):
     """Actuator 2 of ``none`` derived to 0.3 is the plant file's ``weak2``: the same rows, to the bit."""
     derived = apply_fault_params(mimo, {"effectiveness_actuator": 2, "effectiveness": 0.3}, ("none",))

@@ -132,8 +132,11 @@ def _search_fields(res):
     return (res.r_lo, res.r_hi, res.r_ncr, res.status, res.n_sims, res.n_steps, res.n_bisect)
 
 
-@pytest.mark.parametrize("plant_name,fault,rays", [("mimo2x5", "none", 3), ("mimo2x5", "tighter", 3),
-                                                   ("mimo2x5", "stuck", 3), ("admire", None, 2)])
+# slow: the fast twins are tests/qp/test_fastqp.py::test_fused_estimate_rows_equal_the_step_by_step_reference
+# [mimo2x5-tighter-3] and [mimo2x5-stuck-3] (the same fused-vs-step comparison, other limits)
+@pytest.mark.parametrize("plant_name,fault,rays", [pytest.param("mimo2x5", "none", 3, marks=pytest.mark.slow),
+                                                   ("mimo2x5", "tighter", 3), ("mimo2x5", "stuck", 3),
+                                                   pytest.param("admire", None, 2, marks=pytest.mark.slow)])
 def test_fused_estimate_rows_equal_the_step_by_step_reference(plant_name, fault, rays):
     """Whole ray searches (every bisection decision) with the fused loop equal those one step at a time."""
     from doa.estimator.bisection import search_ray

@@ -78,7 +78,8 @@ def coverage(n: int, K: int, seeds: int, spread: float, pool: int) -> dict:
     return hits
 
 
-@pytest.mark.parametrize("n", [2, 14])
+# slow: the fast twin is tests/results/test_stratified.py::test_strata_interval_covers_known_volumes[2]
+@pytest.mark.parametrize("n", [2, pytest.param(14, marks=pytest.mark.slow)])
 def test_strata_interval_covers_known_volumes(n):
     """Nominal 95 %: covers in >= 90 % of 20 seeds (strata:512; every seed its own bands and 2^14-pool).
 
