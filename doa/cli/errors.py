@@ -72,14 +72,14 @@ def check_address_space(limit: int | None = None) -> None:
     sys.exit(2)
 
 
-def _usage_errors() -> tuple[type, ...]:
-    """Return click's ``UsageError`` classes: typer's own copy of click (recent typer) and click's."""
+def _click_errors() -> tuple[type, ...]:
+    """Return click's ``ClickException`` classes: typer's own copy of click (recent typer) and click's."""
     import importlib
 
     found = []
     for name in ("typer._click.exceptions", "click.exceptions"):
         try:
-            found.append(importlib.import_module(name).UsageError)
+            found.append(importlib.import_module(name).ClickException)
         except (ImportError, AttributeError):
             pass
     return tuple(found)
@@ -97,12 +97,15 @@ def run(app) -> int:
         typer.echo("doa: interrupted", err=True)
         return 130
     except Exception as exc:
-        if not isinstance(exc, _usage_errors()):
+        if not isinstance(exc, _click_errors()):
             raise
-        where = exc.ctx.command_path if getattr(exc, "ctx", None) is not None else "doa"
         msg = " ".join(exc.format_message().split())
+        if not hasattr(exc, "ctx"):  # another of click's errors (a file it could not open): bad input too
+            typer.echo(f"doa: error: {msg}", err=True)
+            return 2
         if not msg:  # no arguments: the help is printed (no_args_is_help), status 2 as click gives it
             return 2
+        where = exc.ctx.command_path if exc.ctx is not None else "doa"
         typer.echo(f"doa: error: {where}: {msg} (see {where} --help)", err=True)
         return 2
     return rv if isinstance(rv, int) and not isinstance(rv, bool) else 0

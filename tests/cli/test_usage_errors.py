@@ -42,3 +42,28 @@ def test_run_returns_the_commands_status_and_maps_usage_errors(monkeypatch, caps
     monkeypatch.setattr(sys, "argv", ["doa", "estimate", "--plant", "nosuch"])
     assert run(app) == 2  # a DoaError inside the command: its own one line, typer.Exit(2) passed through
     assert capsys.readouterr().err.strip().startswith("doa: error: unknown plant 'nosuch'")
+
+
+def test_another_click_error_is_one_line_and_status_2(monkeypatch, capsys):
+    """click's errors that are not usage errors (a file it cannot open) are bad input too: one line, 2."""
+    import importlib
+
+    import typer
+
+    from doa.cli.errors import _click_errors
+
+    exceptions = importlib.import_module(_click_errors()[0].__module__)  # the click typer itself uses
+    tiny = typer.Typer()
+
+    @tiny.command()
+    def go():
+        raise exceptions.FileError("data.csv", hint="no such file")
+
+    @tiny.command()
+    def other():
+        pass
+
+    monkeypatch.setattr(sys, "argv", ["doa", "go"])
+    assert run(tiny) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("doa: error: ") and "data.csv" in err[0], err
