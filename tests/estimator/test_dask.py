@@ -28,6 +28,14 @@ def _built_loops() -> int:
     return len(worker._LOOPS)
 
 
+def _same_rows(n: int) -> None:
+    """``dask.parquet`` and ``local.parquet`` hold the same ``n`` rows (wall time aside) and configuration."""
+    on_dask, local = read_results("dask.parquet"), read_results("local.parquet")
+    assert len(local) == n
+    pd.testing.assert_frame_equal(on_dask.drop(columns="wall_s"), local.drop(columns="wall_s"))
+    assert on_dask.attrs["config_hash"] == local.attrs["config_hash"]
+
+
 SMALL_JOB = """
 [estimate]
 plant = "mimo2x5"
@@ -54,10 +62,7 @@ def test_small_job_on_an_in_process_dask_cluster_equals_local(tmp_path, monkeypa
     res = CliRunner().invoke(app, ["run", "job.toml", "--quiet", "--no-figure", "--out", "local.parquet",
                                    "--jobs", "1"])
     assert res.exit_code == 0, res.output
-    on_dask, local = read_results("dask.parquet"), read_results("local.parquet")
-    assert len(local) == 8
-    pd.testing.assert_frame_equal(on_dask.drop(columns="wall_s"), local.drop(columns="wall_s"))
-    assert on_dask.attrs["config_hash"] == local.attrs["config_hash"]
+    _same_rows(8)
 
 
 # fast counterpart: test_small_job_on_an_in_process_dask_cluster_equals_local (the same backend, in-process)
@@ -78,10 +83,7 @@ def test_smoke_job_on_a_local_dask_cluster_equals_local(tmp_path, monkeypatch):
     res = CliRunner().invoke(app, ["run", job, "--quiet", "--no-figure", "--out", "local.parquet",
                                    "--jobs", "2"])
     assert res.exit_code == 0, res.output
-    on_dask, local = read_results("dask.parquet"), read_results("local.parquet")
-    assert len(local) == 48
-    pd.testing.assert_frame_equal(on_dask.drop(columns="wall_s"), local.drop(columns="wall_s"))
-    assert on_dask.attrs["config_hash"] == local.attrs["config_hash"]
+    _same_rows(48)
 
 
 def test_dask_backend_without_scheduler_is_an_error(tmp_path, monkeypatch):
