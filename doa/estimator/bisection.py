@@ -22,20 +22,22 @@ an orbit test, ``undecided`` when it is an unclassified run (or nothing converge
 lower end is a simulation.
 
 **Fewer runs, the same bracket.**  The bisection's radii are fixed by its outcomes, so a run is needed only
-where the outcomes so far do not settle it.  If the converging radii along the ray form an interval
-``[0, r*)``, a radius at or below one that converged converges and one at or above one that did not, does
-not (:class:`_Known`).  So the radius an all-converging bisection ends on, ``r_ncr (1 - 2^-k)``
+where the outcomes so far do not settle it.  If the converging radii along the ray form an interval ``[0,
+r*)``, a radius at or below one that converged converges and one at or above one that did not, does not
+(:class:`_Known`).  So the radius an all-converging bisection ends on, ``r_ncr (1 - 2^-k)``
 (:func:`path_end`), is run first: when it converges, it is the bisection's final ``r_lo`` and no other
-bisection radius needs a run (most rays of a stuck actuator end there).  A guess of the boundary (the same
-ray at the previous sweep point) runs the two ends of the bracket it would give and, when one misses, radii
-of the bisection at widening distances on that side (:data:`GUESS_WIDTHS`).  Then the bisection runs
-only the radii not implied.  The final ``r_lo`` and ``r_hi`` are always simulated.  If either contradicts
-what was implied, or the star check fails, the ray is not an interval and the plain bisection is run
-(every radius simulated, the runs so far reused), so such a ray gets the plain bisection's result too.
-The result differs from the plain bisection's only where a radius it would simulate, and this search
-does not, contradicts the runs made here (a hole, or a solver failure, the search never visits); then the
-bracket is still certified (``r_lo`` converged, ``r_hi`` did not or is ``r_ncr``).  ``n_bisect`` counts the
-radii run to bracket the boundary (probe and guess runs included, the doubling and the star check not).
+bisection radius needs a run (most rays of a stuck actuator end there).  A guess of the boundary (the same ray
+at the previous sweep point) runs the two ends of the bracket it would give and, when one misses, radii of the
+bisection at widening distances on that side (:data:`GUESS_WIDTHS`).  Then
+:func:`doa.estimator.steering.steer` runs radii of the bisection picked by a model of the runs' step counts
+near the boundary, and the bisection runs only the radii still not implied.  The final ``r_lo`` and ``r_hi``
+are always simulated.  If either contradicts what was implied, or the star check fails, the ray is not an
+interval and the plain bisection is run (every radius simulated, the runs so far reused), so such a ray gets
+the plain bisection's result too.  The result differs from the plain bisection's only where a radius it would
+simulate, and this search does not, contradicts the runs made here (a hole, or a solver failure, the search
+never visits); then the bracket is still certified (``r_lo`` converged, ``r_hi`` did not or is ``r_ncr``).
+``n_bisect`` counts the radii run to bracket the boundary (probe, guess and steered runs included, the
+doubling and the star check not).
 
 The star check is run on every ray that would be ``ok``: its radii are below ``r_lo``, and a radius below
 one that converged is implied to converge only if the converging radii form an interval, which is what the
@@ -78,11 +80,11 @@ from doa.core.outcomes import (  # noqa: F401  (RAY_STATUSES re-exported)
     SOLVER_FAILED,
     UNDECIDED,
 )
+from doa.estimator.steering import MAX_HALVINGS, path_end, path_length, steer, steps_per_e_fold  # noqa: F401
 from doa.loop.closedloop import ClosedLoop
 
 STAR_CHECK = (0.25, 0.5, 0.75)  # fractions of r_lo re-simulated to catch non-star-shaped rays
 RETRY_BUDGET = 4  # an undecided run is retried once with this many times the budget
-MAX_HALVINGS = 60  # bisection steps from r_lo = 0 before the ray is given up as undecided
 # infeasible: outside a terminal MPC's feasible set X_N
 NOT_IN_DOMAIN = (DIVERGED, BOUNDED, BOUNDED_BAND, UNDECIDED, INFEASIBLE)
 IMPLIED_OUT = "implied_out"  # not in the domain, implied by a smaller radius that was not (never stored)
@@ -134,6 +136,7 @@ class _Runs:
         self.loop, self.d = loop, d
         self.n_sims = self.n_steps = self.n_radii = 0
         self.outcomes: dict[float, str] = {}
+        self.first: dict[float, tuple[str, int]] = {}  # certain first runs: radius -> (outcome, steps)
         self.checked: set[float] = set()  # radii first simulated by a star check
         self.seen = {UNDECIDED: np.nan, BOUNDED: np.nan}  # smallest radius of each outcome
 
@@ -157,6 +160,8 @@ class _Runs:
         self.n_sims += 1
         self.n_radii += 1
         self.n_steps += steps
+        if out in (CONVERGED, DIVERGED):
+            self.first[r] = (out, steps)
         if out == UNDECIDED:  # a recurrent orbit is classified at once, anything else gets a longer run
             out, steps = loop.classify(band=False)
             self.n_steps += steps
@@ -228,6 +233,12 @@ class _Known:
         elif out in NOT_IN_DOMAIN:
             self.hi = min(self.hi, r)
 
+    def run(self, sim: _Runs, r: float) -> str:
+        """Run ``r`` ahead of the bisection (:meth:`_Runs.probe`, not in ``seen``) and add its outcome."""
+        out = sim.probe(r)
+        self.add(r, out)
+        return out
+
     def outcome(self, sim: _Runs, r: float) -> str:
         """Return the outcome at ``r``: run (or recalled) unless implied by the runs so far."""
         if r not in sim.outcomes:
@@ -238,34 +249,6 @@ class _Known:
         out = sim(r)
         self.add(r, out)
         return out
-
-
-def path_end(r_lo: float, r_hi: float, tol: float, r_b: float) -> tuple[float, float]:
-    """Return the final bracket of a bisection of ``[r_lo, r_hi]`` if exactly the radii ``<= r_b`` converge.
-
-    Computed with the bisection's own arithmetic, so the radii are the ones it would simulate:
-    ``path_end(0, r_ncr, tol, r_ncr)`` is ``(r_ncr (1 - 2^-k), r_ncr)`` with ``2^-k <= tol``.
-    """
-    return _path(r_lo, r_hi, tol, r_b)[:2]
-
-
-def path_length(r_lo: float, r_hi: float, tol: float, r_b: float) -> int:
-    """Return how many radii that bisection simulates (the plain count :func:`path_end`'s path takes)."""
-    return _path(r_lo, r_hi, tol, r_b)[2]
-
-
-def _path(r_lo: float, r_hi: float, tol: float, r_b: float) -> tuple[float, float, int]:
-    n = 0
-    while r_hi - r_lo > tol * r_hi:
-        if r_lo == 0 and n >= MAX_HALVINGS:
-            break
-        r = 0.5 * (r_lo + r_hi)
-        n += 1
-        if r <= r_b:
-            r_lo = r
-        else:
-            r_hi = r
-    return r_lo, r_hi, n
 
 
 def _bisect(sim: _Runs, r_lo: float, r_hi: float, upper: str, tol: float,
@@ -342,6 +325,12 @@ def _probe(sim: _Runs, known: _Known, r_ncr: float, tol: float, r_guess: float |
         known.add(top, sim.probe(top))
 
 
+def _steps_per_e_fold(loop) -> float | None:
+    """Return the model's slope for ``loop``'s plant (:func:`doa.estimator.steering.steps_per_e_fold`)."""
+    plant = getattr(loop, "plant", None)
+    return None if plant is None else steps_per_e_fold(plant.A)
+
+
 def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float = 1e6,
                r_start: float = 1.0, r_guess: float | None = None) -> RayResult:
     """Largest ``r`` with ``x0 = r d`` converging, bracketed to ``r_hi - r_lo <= tol r_hi``.
@@ -378,6 +367,9 @@ def search_ray(loop: ClosedLoop, d: np.ndarray, tol: float = 1e-3, r_cap: float 
     n0 = sim.n_radii  # the doubling's runs are not bisection runs
     if np.isfinite(r_ncr):
         _probe(sim, known, r_ncr, tol, r_guess)
+        b = _steps_per_e_fold(loop)
+        if status == OK and b is not None and known.hi < r_ncr:
+            steer(lambda r: known.run(sim, r), known, sim.first, r_ncr, tol, b, CONVERGED, DIVERGED)
     if status == OK:
         start = (r_lo, r_hi, upper)
         status, r_lo, r_hi, upper, consistent = _bisect(sim, *start, tol, known)
