@@ -52,6 +52,9 @@ class FusedLoop:
         # actuators pinned exactly by the controller (zero row of E, e0 at lo = hi) never need a clip
         fixed = (np.abs(self.E).max(axis=1) == 0) & (lo == hi) & (self.e0 == lo)
         self.clip_idx = np.flatnonzero(~fixed)
+        i = self.clip_idx
+        self.all_clip = i.size == lo.size  # every actuator is clip-checked: no gather of its rows
+        self.lo_clip, self.hi_clip = lo[i], hi[i]
         self.last_row = np.hstack([np.zeros((1, n)), one])
         self.fixed_rows = np.vstack([self.last_row, ncr_rows])  # the same in every entry's fused matrix
         self.n_ncr = ncr_rows.shape[0]
@@ -76,16 +79,25 @@ class FusedLoop:
         nq = e.Mx.shape[0] - nz
         b = q0 + nq + 2 * i.size
         F = np.empty((b, n1))  # rows [x+; 1; NCR; QP; clip], columns [x 1]
-        F[:n, :n], F[:n, n] = self.step.fused(Ux, u0)
+        st = self.step  # x+ rows: st.fused(Ux, u0), (A + G Ux, G u0 + a), written in place
+        np.add(st.A, st.G @ Ux, out=F[:n, :n])
+        if st.a is None:
+            F[:n, n] = st.G @ u0
+        else:
+            np.add(st.G @ u0, st.a, out=F[:n, n])
         F[n:q0] = self.fixed_rows
         F[q0:q0 + nq, :n] = e.Mx[nz:]
         F[q0:q0 + nq, n] = e.m0[nz:]
-        c = q0 + nq
-        Ui = Ux[i]
-        F[c:c + i.size, :n] = Ui
-        F[c:c + i.size, n] = u0[i] - self.lo[i] + CLIP_TOL
-        np.negative(Ui, out=F[c + i.size:, :n])
-        F[c + i.size:, n] = self.hi[i] - u0[i] + CLIP_TOL
+        c, ni = q0 + nq, i.size
+        Ui, ui = (Ux, u0) if self.all_clip else (Ux[i], u0[i])
+        F[c:c + ni, :n] = Ui
+        col = F[c:c + ni, n]
+        np.subtract(ui, self.lo_clip, out=col)
+        col += CLIP_TOL
+        np.negative(Ui, out=F[c + ni:, :n])
+        col = F[c + ni:, n]
+        np.subtract(self.hi_clip, ui, out=col)
+        col += CLIP_TOL
         e.aux = (F, b, q0, b)
         self.cache.count(e, F.nbytes)
         return e.aux

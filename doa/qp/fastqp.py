@@ -41,6 +41,7 @@ MAX_BYTES = 32e6  # and at most this many bytes of cached entries per cache (arr
 SUCCESSORS = 3  # successors remembered per active set
 PDAS_STEPS = 3  # primal-dual active-set steps tried before asking the QP backend
 RANK_TOL = 1e-10  # active sets whose M = G_A P⁻¹ G_A' has a Cholesky pivot below this are not used
+_min, _max = np.minimum.reduce, np.maximum.reduce  # ndarray.min/max less their Python wrappers (same value)
 
 
 class Entry:
@@ -108,7 +109,15 @@ class ActiveSetCache:
         self.GKa = self.G @ self.Ka
         self.eq = self.lo == self.hi  # two-sided equalities: multiplier sign is free
         self.signed = ~self.eq  # rows whose multiplier sign is checked when active
+        self._flip_sides = np.array([1, -1, 0], dtype=np.int8)  # new side per margin block (step_sides)
+        self.all_signed = bool(self.signed.all())  # no equality row: every active multiplier is checked
+        # a bound on every Cholesky pivot of any M = G_A P⁻¹ G_A' (r_ii <= sqrt(M_ii)), with a margin for
+        # rounding: a smallest pivot above RANK_TOL times it passes the rank test without the largest one
+        self.piv_bound = max(1.0, float(np.sqrt(np.diagonal(self.GPiG).max(initial=0.0))) * (1 + 1e-6))
         self.bound = np.vstack([self.lo, self.lo, self.hi])  # bound[side + 1, row]: b_A of an active row
+        # the same values flat, row-major per row: b_A = bound_flat[off3[rows] + sides[rows]] (one gather)
+        self.bound_flat = np.ascontiguousarray(self.bound.T).ravel()
+        self.off3 = 3 * np.arange(self.q) + 1
         self.hi_tol = self.hi + primal_tol  # margin offsets of the inactive rows
         self.lo_tol = self.lo - primal_tol
         self.max_sets, self.max_bytes = max_sets, max_bytes
@@ -121,20 +130,29 @@ class ActiveSetCache:
 
     # -- building -------------------------------------------------------------------------------------
     def build(self, sides: np.ndarray) -> Entry | None:
-        """Return the entry of active set ``sides`` (int8 (q,), -1/0/+1); None if G_A is rank deficient."""
+        """Return the entry of active set ``sides`` (int8 (q,), -1/0/+1); None if G_A is rank deficient.
+
+        The arithmetic of every array is fixed (the same products and sums in the same order whatever the
+        path), so an entry is the same to the bit however often it is built; the call count is kept low
+        because each numpy call, not the flops, is what a build costs at these sizes.
+        """
         key = sides.tobytes()
         e = self.sets.get(key)
         if e is not None:
             self.sets.move_to_end(key)
             return e
-        act = sides != 0
+        act = sides.astype(bool)  # sides are -1/0/+1: nonzero is active
         rows = act.nonzero()[0]
-        free = (~act).nonzero()[0]
-        nz, nA, nf = self.nz, rows.size, free.size
+        nz, nA = self.nz, rows.size
         if nA > nz:
             return None
-        sgn = self.signed[rows]
-        d = rows[sgn]  # active rows whose multiplier sign is checked
+        free = (~act).nonzero()[0]
+        nf = free.size
+        if self.all_signed:
+            sgn, d = None, rows  # every active row's multiplier sign is checked
+        else:
+            sgn = self.signed[rows]
+            d = rows[sgn]  # active rows whose multiplier sign is checked
         # rows [z; hi - Gz; Gz - lo; s λ], columns [x 1]
         out = np.empty((nz + 2 * nf + d.size, self.Ka.shape[1]))
         GZ = out[nz + nf:nz + 2 * nf]
@@ -143,16 +161,20 @@ class ActiveSetCache:
             cM, info = dpotrf(Gr.take(rows, 1).T, lower=False, clean=False, overwrite_a=True)
             if info != 0:
                 return None
-            piv = np.diagonal(cM)
-            if piv.min() <= RANK_TOL * max(1.0, piv.max()):
+            piv = cM.diagonal()
+            pmin = _min(piv)
+            if pmin <= RANK_TOL * self.piv_bound and pmin <= RANK_TOL * max(1.0, _max(piv)):
                 return None
             sr = sides[rows]
             rhs = self.GKa.take(rows, 0)
-            rhs[:, -1] -= self.bound[sr + 1, rows]
+            rhs[:, -1] -= self.bound_flat.take(self.off3.take(rows) + sr)  # bound[sr + 1, rows]
             lam, info = dpotrs(cM, rhs, lower=False, overwrite_b=True)  # λ = lam [x; 1]
             np.subtract(self.Ka, self.PiGT.take(rows, 0).T @ lam, out=out[:nz])
             np.subtract(self.GKa.take(free, 0), Gr.take(free, 1).T @ lam, out=GZ)
-            np.multiply(sr[sgn][:, None], lam.compress(sgn, 0), out=out[nz + 2 * nf:])  # s λ (s = ±1: exact)
+            if sgn is None:
+                np.multiply(sr[:, None], lam, out=out[nz + 2 * nf:])  # s λ (s = ±1: exact)
+            else:
+                np.multiply(sr[sgn][:, None], lam.compress(sgn, 0), out=out[nz + 2 * nf:])
         else:
             out[:nz] = self.Ka
             GZ[:] = self.GKa
@@ -181,7 +203,7 @@ class ActiveSetCache:
         """``z`` of entry ``e`` at ``x`` if it is the optimum there (all margins >= 0), else None."""
         v = e.Mx @ x
         v += e.m0
-        return v[: self.nz] if v[self.nz:].min() >= 0.0 else None
+        return v[: self.nz] if _min(v[self.nz:]) >= 0.0 else None
 
     def find(self, x: np.ndarray, pdas: bool = True) -> tuple[Entry | None, np.ndarray | None]:
         """Return the cached active set of the optimum at ``x`` and ``v = Mx x + m0``, or ``(None, None)``.
@@ -192,14 +214,14 @@ class ActiveSetCache:
         nz = self.nz
         v = e.Mx @ x
         v += e.m0
-        if v[nz:].min() >= 0.0:
+        if _min(v[nz:]) >= 0.0:
             self.n_hit += 1
             return e, v
         prev = e
         for f in e.succ:
             w = f.Mx @ x
             w += f.m0
-            if w[nz:].min() >= 0.0:
+            if _min(w[nz:]) >= 0.0:
                 self.n_succ += 1
                 self.last = f
                 return f, w
@@ -209,7 +231,7 @@ class ActiveSetCache:
                 break
             v = e.Mx @ x
             v += e.m0
-            if v[nz:].min() >= 0.0:
+            if _min(v[nz:]) >= 0.0:
                 self.n_pdas += 1
                 self._follow(prev, e)
                 return e, v
@@ -225,13 +247,11 @@ class ActiveSetCache:
         """Sides after adding the violated inactive rows of ``e`` at ``v`` and dropping wrong-signed ones."""
         flips = e.flips
         if flips is None:  # a free row violates at most one of its bounds (lo <= hi): no row set twice
-            nf, nd = e.nfree, e.signed.size
-            val = np.zeros(2 * nf + nd, dtype=np.int8)
-            val[:nf] = 1
-            val[nf:2 * nf] = -1
-            flips = e.flips = (np.concatenate([e.free, e.free, e.signed]), val)
+            nf = e.nfree
+            flips = e.flips = (np.concatenate((e.free, e.free, e.signed)),
+                               np.repeat(self._flip_sides, (nf, nf, e.signed.size)))
         rows, val = flips
-        neg = v[self.nz:] < 0
+        neg = v[self.nz:] < 0.0
         sides = e.sides.copy()
         sides[rows[neg]] = val[neg]
         return sides
@@ -245,7 +265,7 @@ class ActiveSetCache:
         if e is not None:
             v = e.Mx @ x
             v += e.m0
-            if v[self.nz:].min() >= 0.0:
+            if _min(v[self.nz:]) >= 0.0:
                 self.n_learned += 1
                 self._follow(self.last, e)
                 return e, v
