@@ -37,8 +37,10 @@ def zoo(rays: str = "sphere:8", tol: float = 1e-3, plants=ZOO) -> list[dict]:
     """Search ``rays`` of each plant (its ``stuck`` fault, else its first) with a fresh loop per controller.
 
     A row per (plant, controller): ``us_per_step`` (search wall over MPC steps, the cache starting empty),
-    ``runs_per_ray``, ``steps_per_ray``, ``s_per_ray``, ``statuses`` and ``solved_by`` (the backend that
-    answered each cache miss); or ``error`` when the estimator refuses the plant (the planar robot's
+    ``cpu_us_per_step`` (the process's CPU time over the same steps: less sensitive than the wall to other
+    processes on a shared machine, though it counts every thread of the process), ``runs_per_ray``,
+    ``steps_per_ray``, ``s_per_ray``, ``statuses`` and ``solved_by`` (the backend that answered each cache
+    miss); or ``error`` when the estimator refuses the plant (the planar robot's
     effectiveness depends on the position).
     """
     out = []
@@ -57,15 +59,16 @@ def zoo(rays: str = "sphere:8", tol: float = 1e-3, plants=ZOO) -> list[dict]:
             except DoaError as exc:
                 out.append({**row, "error": f"{type(exc).__name__}: {str(exc).split(';')[0]}"})
                 continue
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             res = [search_ray(loop, d, tol=tol) for d in D]
-            wall = time.perf_counter() - t0
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             steps = sum(r.n_steps for r in res)
             statuses: dict[str, int] = {}
             for r in res:
                 statuses[r.status] = statuses.get(r.status, 0) + 1
             qp = getattr(loop.ctl, "qp", None)
             out.append({**row, "us_per_step": round(wall / max(steps, 1) * 1e6, 1),
+                        "cpu_us_per_step": round(cpu / max(steps, 1) * 1e6, 1),
                         "runs_per_ray": round(float(np.mean([r.n_sims for r in res])), 2),
                         "steps_per_ray": round(steps / len(D)), "s_per_ray": round(wall / len(D), 3),
                         "statuses": statuses, "solved_by": dict(getattr(qp, "solved_by", {}))})
@@ -101,17 +104,18 @@ def format_zoo(res: dict) -> list[str]:
     """Markdown lines of the zoo, the 6-mode plant against the plain loop and the recorded QPs."""
     lines = []
     if res.get("zoo"):
-        lines += ["", "| plant zoo | fault | controller | µs/step | runs/ray | steps/ray | s/ray | "
-                  "statuses | misses solved by |", "|---|---|---|---|---|---|---|---|---|"]
+        lines += ["", "| plant zoo | fault | controller | µs/step | CPU µs/step | runs/ray | steps/ray | "
+                  "s/ray | statuses | misses solved by |", "|---|---|---|---|---|---|---|---|---|---|"]
         for r in res["zoo"]:
             if "us_per_step" not in r:
                 lines.append(f"| {r['plant']} | {r.get('fault', '–')} | {r.get('controller', '–')} | "
-                             f"– | – | – | – | {r['error']} | |")
+                             f"– | – | – | – | – | {r['error']} | |")
                 continue
             st = ", ".join(f"{k} {v}" for k, v in sorted(r["statuses"].items()))
             by = ", ".join(f"{k} {v}" for k, v in r["solved_by"].items())
             lines.append(f"| {r['plant']} ({r['rays']}, tol {r['tol']:g}) | {r['fault']} | "
-                         f"{r['controller']} | {r['us_per_step']} | {r['runs_per_ray']} | "
+                         f"{r['controller']} | {r['us_per_step']} | {r.get('cpu_us_per_step', '–')} | "
+                         f"{r['runs_per_ray']} | "
                          f"{r['steps_per_ray']} | {r['s_per_ray']} | {st} | {by} |")
     if res.get("qp_replay"):
         lines += ["", "| recorded QPs | controller | QPs | cache fresh µs | cache warm µs | DAQP alone µs | "

@@ -132,6 +132,7 @@ def test_zoo_and_the_issue_rows_are_in_the_targets():
     ok = [r for r in z if "us_per_step" in r]
     assert {(r["plant"], r["controller"]) for r in ok} == {("box6", "fca"), ("box6", "standard")}
     assert all(r["runs_per_ray"] >= 1 and sum(r["statuses"].values()) == 2 for r in ok)
+    assert all(r["cpu_us_per_step"] > 0 and r["steps_per_ray"] > 0 for r in ok)  # CPU time of real steps
     assert any(r["plant"] == "planar_robot" and "error" in r for r in z)  # refused: B(x) not constant
     res = {"zoo": z, "box6_vs_plain": box6_vs_plain(short=True), "qp_replay": qp_replay_rows(rays="sphere:2")}
     assert all(r["cache_max_error"] < 1e-8 and r["qps"] > 0 for r in res["qp_replay"])

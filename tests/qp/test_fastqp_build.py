@@ -111,3 +111,37 @@ def test_cache_bytes_are_the_cached_entries_arrays_and_stay_bounded(mimo):
         assert small.nbytes <= bound + biggest
     assert small.n_pdas + small.n_learned > len(small.sets)  # more sets were built than kept: it evicted
     assert any(e.aux is not None for e in small.sets.values())
+
+
+@pytest.mark.parametrize("controller", ["fca", "standard"])
+def test_rank_test_is_the_pivot_rule_with_the_largest_pivot(mimo, controller):
+    """build() refuses an active set iff the documented pivot rule, evaluated in full, refuses it.
+
+    The rule on ``M = G_A P⁻¹ G_A'`` (the cache's own matrix, factored by LAPACK as build does): more active
+    rows than variables, M not positive definite, or its smallest Cholesky pivot at most RANK_TOL times
+    max(1, its largest).  build skips the largest pivot when the smallest clears ``piv_bound``, a bound on
+    every pivot; the bound must hold and no decision may change.  Random active sets of mimo2x5 (the fca
+    QP has dependent rows: some sets are refused).
+    """
+    from scipy.linalg.lapack import dpotrf
+
+    from doa.qp.fastqp import RANK_TOL
+
+    qp = ClosedLoop(mimo, "stuck", controller).ctl.qp
+    rng = np.random.default_rng(3)
+    refused = kept = 0
+    for _ in range(300):
+        cache = ActiveSetCache(qp.P, qp.Lx, qp.c0, qp.G, qp.lo, qp.hi)
+        sides = _random_sides(rng, cache, int(rng.integers(1, cache.q)))
+        rows = np.flatnonzero(sides)
+        bad = rows.size > cache.nz
+        if not bad:
+            c, info = dpotrf(cache.GPiG[np.ix_(rows, rows)], lower=False)
+            piv = np.diag(c)
+            bad = info != 0 or piv.min() <= RANK_TOL * max(1.0, piv.max())
+            if info == 0:
+                assert piv.max() <= cache.piv_bound
+        assert (cache.build(sides) is None) == bad
+        refused += bad
+        kept += not bad
+    assert kept >= 100 and (refused >= 20 or controller == "standard")  # box rows: never dependent
