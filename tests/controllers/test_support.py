@@ -187,6 +187,30 @@ def test_region_support_needs_no_scipy_optimize():
     assert out.stdout.strip().splitlines()[-1] == "False"
 
 
+_FIRST_RAY = """
+import json, os, sys
+import doa.estimator.worker as worker
+search = worker.search_ray
+def first(*args, **kwargs):
+    search(*args, **kwargs)
+    print(json.dumps([m for m in ("scipy.optimize", "scipy.spatial") if m in sys.modules]), flush=True)
+    os._exit(0)
+worker.search_ray = first
+from doa.cli.app import main
+sys.argv = ["doa", "estimate", "--plant", "mimo2x5", "--fault", "stuck", "--controller", "fca", "--rays",
+            "grid:2", "--jobs", "1", "--quiet", "--out", sys.argv[1]]
+main()
+"""
+
+
+def test_first_ray_of_an_fca_estimate_needs_no_scipy_optimize(tmp_path):
+    """The fresh process's first FCA-MPC ray (its NCR bound: region supports) imports no LP solver."""
+    proc = subprocess.run([sys.executable, "-c", _FIRST_RAY, str(tmp_path / "r.parquet")],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "[]"
+
+
 @pytest.mark.parametrize("plant,fault", [("spiral", "none"), ("spiral", "stuck"), ("mixed", "none")])
 def test_complex_pair_ncr_matches_its_series(plant, fault):
     """Complex anti-stable pair: the NCR's support rows lie above the exact series, and within 1e-4 of it.
