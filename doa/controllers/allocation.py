@@ -247,11 +247,13 @@ def enumerate_vertices(G: np.ndarray, g: np.ndarray) -> np.ndarray | None:
 
     ``None`` (the caller solves an LP instead) when: the polytope is not certainly bounded (:func:`_bounded`),
     there are more than :data:`MAX_CANDIDATES` candidates, some basis has ``s_min / s_max`` between
-    :data:`SINGULAR_RCOND` and :data:`WELL_RCOND` (its vertex is not accurate to the tolerance), or no
-    candidate is feasible (an empty polytope).
+    :data:`SINGULAR_RCOND` and :data:`WELL_RCOND` (its vertex is not accurate to the tolerance), no
+    candidate is feasible (an empty polytope), or ``G``, ``g`` hold a non-finite entry.
     """
     G, g = np.asarray(G, dtype=float), np.asarray(g, dtype=float)
     d = G.shape[1]
+    if not (np.all(np.isfinite(G)) and np.all(np.isfinite(g))):
+        return None
     A, lo, hi = _slabs(G, g)
     s = len(A)
     two = np.isfinite(lo)

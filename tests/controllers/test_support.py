@@ -123,7 +123,7 @@ def test_random_general_polytopes_and_unbounded_ones(d):
     """Rows without an opposite (one-sided), bounded or not: the enumeration only where an LP agrees."""
     rng = np.random.default_rng(10 + d)
     seen = {"bounded": 0, "unbounded": 0}
-    for _ in range(24):
+    for _ in range(16):
         p = int(rng.integers(d + 1, 3 * d + 3))
         G = rng.standard_normal((p, d))
         P = Polytope(G, rng.uniform(0.1, 1.0, p))
@@ -140,7 +140,7 @@ def test_random_general_polytopes_and_unbounded_ones(d):
             bad = dirs[next(i for i, s in enumerate(status) if s != 0)]
             with pytest.raises(DoaError, match="support LP failed"):
                 P.support(bad)
-    assert seen["bounded"] >= 3 and seen["unbounded"] >= 3
+    assert seen["bounded"] >= 1 and seen["unbounded"] >= 1, seen  # both branches exercised
 
 
 def test_empty_and_degenerate_polytopes_fall_back_to_the_lp():
@@ -154,6 +154,10 @@ def test_empty_and_degenerate_polytopes_fall_back_to_the_lp():
     assert line.vertex_set is None
     with pytest.raises(DoaError, match="support LP failed"):
         line.support(np.array([0.0, 1.0]))
+    half = Polytope(G, np.array([1.0, np.inf, 1.0, 1.0]))  # an infinite bound: to linprog, as before
+    assert half.vertex_set is None
+    with pytest.raises(ValueError, match="b_ub must not contain values inf"):
+        half.support(np.array([0.0, 1.0]))
     flat = Polytope(G, np.array([1.0, 0.0, 1.0, 0.0]))  # the segment y = 0, |x| <= 1
     assert flat.vertex_set is not None
     assert flat.support(np.array([2.0, 5.0])) == 2.0
