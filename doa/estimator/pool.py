@@ -21,8 +21,9 @@ import time
 _WATCH: dict = {}
 _WARM: dict = {}
 
-# what a worker imports before its first ray: the estimator's modules and scipy.optimize (the NCR's LPs)
-WORKER_MODULES = ("doa.estimator.config", "doa.estimator.worker", "scipy.optimize")
+# what a worker imports before its first ray: the estimator's modules (the allocator regions' supports no
+# longer need scipy.optimize: doa.controllers.allocation.Polytope.support enumerates their vertices)
+WORKER_MODULES = ("doa.estimator.config", "doa.estimator.worker")
 
 
 def watch_parent(parent: int | None = None, interval: float = 1.0) -> None:
