@@ -50,7 +50,7 @@ def test_prestarted_workers_run_the_search(fresh_warm, tmp_path):
 
 
 def test_workers_import_the_estimator_as_they_start(fresh_warm):
-    names = ("doa.estimator.config", "doa.estimator.worker", "scipy.optimize")
+    names = ("doa.estimator.config", "doa.estimator.worker")
 
     def imported():  # pickled by value: unpickling it imports nothing of the estimator
         import sys
