@@ -314,12 +314,19 @@ def _zoo_targets(res: dict) -> list[dict]:
                      "now": (f"{r['cache_over_daqp']}× ({r['cache_fresh_us']} µs / {r['daqp_us']} µs; warm "
                              f"second pass {r['cache_warm_us']} µs; piqp {r['piqp_us']} µs)"),
                      "target": "≤ 0.5×", "met": r["cache_over_daqp"] <= 0.5})
-    us = {(r["plant"], r["controller"]): r["us_per_step"] for r in res.get("zoo", []) if "us_per_step" in r}
+    # CPU µs per step decide (a shared machine's load changes the wall µs of one short search by 2-4x);
+    # the wall figures are printed beside them
+    zoo = [r for r in res.get("zoo", []) if "us_per_step" in r]
+    key = "cpu_us_per_step" if zoo and all("cpu_us_per_step" in r for r in zoo) else "us_per_step"
+    us = {(r["plant"], r["controller"]): r[key] for r in zoo}
+    wall = {(r["plant"], r["controller"]): r["us_per_step"] for r in zoo}
     if us:
         worst, best = max(us, key=us.get), min(us, key=us.get)
         ratio = round(us[worst] / us[best], 1)
-        rows.append({"what": "plant zoo: µs per step inside an estimate, slowest plant over fastest",
-                     "now": f"{ratio}× ({' '.join(worst)} {us[worst]} µs / {' '.join(best)} {us[best]} µs)",
+        kind = "CPU µs" if key == "cpu_us_per_step" else "µs"
+        rows.append({"what": f"plant zoo: {kind} per step inside an estimate, slowest plant over fastest",
+                     "now": (f"{ratio}× ({' '.join(worst)} {us[worst]} µs / {' '.join(best)} {us[best]} µs; "
+                             f"wall {wall[worst]} / {wall[best]} µs)"),
                      "target": "< 10×", "met": ratio < 10})
     return rows
 

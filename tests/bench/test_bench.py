@@ -142,3 +142,17 @@ def test_zoo_and_the_issue_rows_are_in_the_targets():
     assert any(w.startswith("plant zoo") for w in whats)
     text = "\n".join(format_zoo(res))
     assert "| plant zoo |" in text and "| recorded QPs |" in text and "planar_robot" in text
+
+
+def test_the_zoo_row_is_decided_by_cpu_time_with_the_wall_beside_it():
+    """The slowest-over-fastest ratio of CPU µs per step (the wall µs of a short search follow the load)."""
+    from doa.bench.targets import _zoo_targets
+
+    zoo = [{"plant": "a", "controller": "fca", "us_per_step": 900.0, "cpu_us_per_step": 120.0},
+           {"plant": "b", "controller": "fca", "us_per_step": 50.0, "cpu_us_per_step": 40.0}]
+    row = next(r for r in _zoo_targets({"zoo": zoo}) if r["what"].startswith("plant zoo"))
+    assert row["now"].startswith("3.0×") and "wall 900.0 / 50.0 µs" in row["now"] and row["met"]
+    for r in zoo:  # an older JSON without the CPU column: the wall decides
+        del r["cpu_us_per_step"]
+    row = next(r for r in _zoo_targets({"zoo": zoo}) if r["what"].startswith("plant zoo"))
+    assert row["now"].startswith("18.0×") and not row["met"]
