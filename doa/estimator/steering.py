@@ -14,7 +14,7 @@ the steps a run takes grow like
 
 Two converging runs ``r1 < r2`` with steps ``T1 < T2`` then give ``R - r2 = (r2 - r1) ρ / (1 - ρ)``,
 ``ρ = λ^-(T2 - T1)``, and two diverging runs give ``R`` from above in the same way.  The slope ``1 / ln λ``
-comes from the plant, not from a fit (mimo2x5: 34.0 steps per decade of ``R - r`` predicted, 31–35 seen on
+comes from the plant, not from a fit (mimo2x5: 34.0 steps per decade of ``R - r`` predicted, 27–35 seen on
 the stuck actuator's rays).  Where the model is silent (steps not growing, ``λ <= 1``, fewer than two
 runs on a side) the next run is the plain bisection's next radius.
 
