@@ -6,7 +6,7 @@ Two builders:
   delays, ``G_ij(z) = b_ij z^{-k_ij} / (z - a_ij)``, realised with one lag state per non-zero element and one
   shared delay line per input (the longest delay that input needs).  For the paper's eq. 34 this gives the
   minimal 14-state realization ``y11, y12, y21, y22, v1[t-1..t-7], v2[t-1..t-3]``.
-* :func:`zoh` — zero-order-hold discretisation of a continuous-time ``(A, B)`` pair (scipy's cont2discrete).
+* :func:`zoh` — zero-order-hold discretisation of a continuous-time ``(A, B)`` pair (cont2discrete's formula).
 
 and the position-dependent effectiveness of a cable robot, :func:`cable_effectiveness` (paper eq. 31).
 """
@@ -84,12 +84,19 @@ def transfer_matrix_ss(gain, pole, delay) -> StateSpace:
 
 
 def zoh(A, B, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretisation of ``dx/dt = A x + B v`` at sampling time ``Ts`` (s)."""
-    from scipy.signal import cont2discrete  # imported here: scipy.signal costs ~1 s, only ZOH plants need it
+    """Zero-order-hold discretisation of ``dx/dt = A x + B v`` at sampling time ``Ts`` (s).
 
-    n = A.shape[0]
-    Ad, Bd, *_ = cont2discrete((A, B, np.eye(n), np.zeros((n, B.shape[1]))), Ts, method="zoh")
-    return np.asarray(Ad), np.asarray(Bd)
+    ``expm(Ts [[A, B], [0, 0]]) = [[Ad, Bd], [0, I]]``, the matrix scipy's ``cont2discrete(method="zoh")``
+    builds and exponentiates, so the result is the same to the bit (tested); scipy.signal itself is not
+    imported (with scipy.stats it costs about 2 s of CPU in every process that loads a ZOH plant).
+    """
+    from scipy.linalg import expm
+
+    A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+    n, m = A.shape[0], B.shape[1]
+    em = np.vstack((np.hstack((A, B)), np.zeros((m, n + m))))
+    ms = expm(Ts * em)[:n, :]
+    return ms[:, :n], ms[:, n:]
 
 
 def cable_effectiveness(motors: np.ndarray, position: np.ndarray) -> np.ndarray:

@@ -79,3 +79,29 @@ def test_cable_effectiveness_columns_are_unit_vectors_towards_motors(pos):
     for i, motor in enumerate(p.motors):
         direction = (motor - np.array(pos)) / np.linalg.norm(motor - np.array(pos))
         np.testing.assert_allclose(B[:, i], direction)
+
+
+def test_zoh_is_scipys_cont2discrete_to_the_bit():
+    """The same matrix exponential as ``cont2discrete(method="zoh")``: equal bits, ADMIRE and random pairs."""
+    from scipy.signal import cont2discrete
+
+    rng = np.random.default_rng(5)
+    Ac = np.array([[-0.543, 0.013, 0, 0.978, 0], [0, -0.12, 0.221, 0, -0.966], [0, -10.52, -0.997, 0, 0.617],
+                   [2.62, -0.003, 0, -0.506, 0], [0, 0.708, -0.093, 0, -0.213]])  # ADMIRE's A (above)
+    pairs = [(Ac, rng.normal(size=(5, 3)), 0.05)]
+    pairs += [(rng.normal(size=(n, n)), rng.normal(size=(n, m)), ts)
+              for n, m, ts in [(1, 1, 0.1), (3, 2, 0.05), (5, 3, 0.01), (8, 4, 1.0)]]
+    for A, B, ts in pairs:
+        Ad, Bd = zoh(A, B, ts)
+        ref = cont2discrete((A, B, np.eye(len(A)), np.zeros((len(A), B.shape[1]))), ts, method="zoh")
+        assert np.array_equal(Ad, ref[0]) and np.array_equal(Bd, ref[1])
+
+
+def test_loading_a_zoh_plant_does_not_import_scipy_signal():
+    import subprocess
+    import sys
+
+    code = ("import sys; from doa.plant.model import load_plant; load_plant('admire'); "
+            "print('scipy.signal' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
