@@ -52,17 +52,30 @@ def path_length(r_lo: float, r_hi: float, tol: float, r_b: float) -> int:
 
 
 def _path(r_lo: float, r_hi: float, tol: float, r_b: float) -> tuple[float, float, int]:
+    r_lo, r_hi, n, _ = _walk(r_lo, r_hi, tol, lambda r: r <= r_b)
+    return r_lo, r_hi, n
+
+
+def _walk(r_lo: float, r_hi: float, tol: float, converges) -> tuple[float, float, int, float | None]:
+    """Bisect ``[r_lo, r_hi]`` with the bisection's arithmetic, ``converges(r)`` deciding each midpoint.
+
+    ``converges`` returns ``None`` to stop at a midpoint: the result is then the bracket before it, the
+    count so far (that midpoint included) and the midpoint; otherwise the final bracket, the count, ``None``.
+    """
     n = 0
     while r_hi - r_lo > tol * r_hi:
         if r_lo == 0 and n >= MAX_HALVINGS:
             break
         r = 0.5 * (r_lo + r_hi)
         n += 1
-        if r <= r_b:
+        side = converges(r)
+        if side is None:
+            return r_lo, r_hi, n, r
+        if side:
             r_lo = r
         else:
             r_hi = r
-    return r_lo, r_hi, n
+    return r_lo, r_hi, n, None
 
 
 def next_radius(lo: float, hi: float, r_ncr: float, tol: float) -> tuple[float | None, int]:
@@ -71,20 +84,10 @@ def next_radius(lo: float, hi: float, r_ncr: float, tol: float) -> tuple[float |
     A radius ``<= lo`` is implied to converge and one ``>= hi`` not to (the interval assumption), as in
     :class:`doa.estimator.bisection._Known`.  ``(None, 0)``: the bisection's final bracket is settled.
     """
-    r_lo, r_hi, n, first, left = 0.0, r_ncr, 0, None, 0
-    while r_hi - r_lo > tol * r_hi:
-        if r_lo == 0 and n >= MAX_HALVINGS:
-            break
-        r = 0.5 * (r_lo + r_hi)
-        n += 1
-        if r <= lo:
-            r_lo = r
-        elif r >= hi:
-            r_hi = r
-        elif first is None:
-            first, left = r, path_length(r_lo, r_hi, tol, r)  # the bisection's runs from here, r the first
-            break
-    return first, left
+    r_lo, r_hi, _, first = _walk(0.0, r_ncr, tol, lambda r: True if r <= lo else (False if r >= hi else None))
+    if first is None:
+        return None, 0
+    return first, path_length(r_lo, r_hi, tol, first)  # the bisection's runs from here, ``first`` the first
 
 
 def steps_per_e_fold(A: np.ndarray) -> float | None:
