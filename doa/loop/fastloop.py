@@ -79,12 +79,7 @@ class FusedLoop:
         nq = e.Mx.shape[0] - nz
         b = q0 + nq + 2 * i.size
         F = np.empty((b, n1))  # rows [x+; 1; NCR; QP; clip], columns [x 1]
-        st = self.step  # x+ rows: st.fused(Ux, u0), (A + G Ux, G u0 + a), written in place
-        np.add(st.A, st.G @ Ux, out=F[:n, :n])
-        if st.a is None:
-            F[:n, n] = st.G @ u0
-        else:
-            np.add(st.G @ u0, st.a, out=F[:n, n])
+        self.step.fused(Ux, u0, out=F[:n])  # x+ rows [A + G Ux, G u0 + a], written in place
         F[n:q0] = self.fixed_rows
         F[q0:q0 + nq, :n] = e.Mx[nz:]
         F[q0:q0 + nq, n] = e.m0[nz:]

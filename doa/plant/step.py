@@ -110,9 +110,18 @@ class PlantStep:
         f = self.G @ u
         return f if self.a is None else f + self.a
 
-    def fused(self, Ux: np.ndarray, u0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Return ``(A + G Ux, G u0 + a)``: ``x+ = M x + c`` of a step whose applied ``u = Ux x + u0``."""
-        return self.A + self.G @ Ux, self.input(u0)
+    def fused(self, Ux: np.ndarray, u0: np.ndarray,
+              out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Return ``(A + G Ux, G u0 + a)``: ``x+ = M x + c`` of a step whose applied ``u = Ux x + u0``.
+
+        ``out``: an (n, n + 1) array (or view) the two are written into, as ``[M c]`` (the same values).
+        """
+        if out is None:
+            return self.A + self.G @ Ux, self.input(u0)
+        n = self.A.shape[0]
+        np.add(self.A, self.G @ Ux, out=out[:, :n])
+        out[:, n] = self.input(u0)
+        return out[:, :n], out[:, n]
 
     def clip(self, u: np.ndarray) -> np.ndarray:
         """Return the applied positions: ``u`` clipped into the pinned box."""
